@@ -1,0 +1,339 @@
+"""The capture unit: turns the acceptances of N US checkers into measures (seed 002 §4, seed 000 §4–5.2)."""
+
+import enum
+
+from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from .us_checker import TrainSignature
+
+
+__all__ = ["Mode", "MeasureSignature", "Capture"]
+
+
+class Mode(enum.IntEnum):
+    """What opens a measure."""
+    #: The first acceptance opens it; arrivals are reported relative to channel 0 (seed 002).
+    DTOA = 0
+    #: The trigger input (the RF control signal, seed 000 §4) opens it; arrivals are reported
+    #: relative to the trigger.
+    TOA = 1
+
+
+class MeasureSignature(wiring.Signature):
+    """A closed measure, as the capture unit presents it.
+
+    Every member but ``done`` holds its value from the cycle of ``done`` until the next one.
+
+    Members
+    -------
+    done : Out(1)
+        Strobe, one cycle: a new measure is presented.
+    mode : Out(1)
+        The :class:`Mode` the measure was taken in.
+    valid : Out(channels)
+        Bit k is set if channel k was registered in the measure.
+    first : Out(range(channels))
+        Index of the registered channel whose arrival came first (lowest index on a tie);
+        0 when no channel was registered.
+    t_first : Out(timestamp_width)
+        Timestamp of the first arrival (in TOA mode with no arrival: of the trigger).
+    delay : Out(signed(delay_width)).array(channels)
+        Arrival of channel k, cycles, "later minus reference": in DTOA mode the reference is
+        channel 0 (or, if channel 0 is missing, the first channel); in TOA mode it is the
+        trigger. 0 for a channel that is not valid.
+    pulses : Out(pulse_width).array(channels)
+        Pulse count of each registered channel's burst; 0 for a channel that is not valid.
+    timeout : Out(1)
+        The window closed with channels missing (``valid`` is not all ones).
+    rejected : Out(1)
+        A channel was accepted in the window but its arrival was more than the window away
+        from the opening one (or, in TOA mode, before the trigger); it is not valid.
+    incomplete : Out(1)
+        A registered channel's burst had not ended when the guard time ran out: its pulse
+        count is the count so far.
+    saturated : Out(1)
+        A registered channel's pulse count saturated.
+    """
+
+    def __init__(self, *, channels, timestamp_width, delay_width, pulse_width):
+        super().__init__({
+            "done":       Out(1),
+            "mode":       Out(1),
+            "valid":      Out(channels),
+            "first":      Out(range(channels)),
+            "t_first":    Out(timestamp_width),
+            "delay":      Out(signed(delay_width)).array(channels),
+            "pulses":     Out(pulse_width).array(channels),
+            "timeout":    Out(1),
+            "rejected":   Out(1),
+            "incomplete": Out(1),
+            "saturated":  Out(1),
+        })
+
+
+class Capture(wiring.Component):
+    """Group the acceptances of N channels into measures, with a window and a guard time.
+
+    A measure goes through four phases.
+
+    *Idle*: waiting. In DTOA mode the first acceptance opens the measure; in TOA mode a rising
+    edge of ``trigger`` does. The *anchor* is the opening arrival (the lowest-index channel if
+    several are accepted in the same cycle) or the trigger's timestamp.
+
+    *Open*, for at most ``window`` cycles after the opening cycle: each channel's first
+    acceptance is registered, with its arrival relative to the anchor, if that lies in
+    ``[-window, window]`` (in TOA mode, ``[0, window]``); otherwise ``measure.rejected`` is set
+    and the channel stays missing. The measure closes when every channel is registered or
+    the window has run out; a measure with missing channels is flagged ``timeout``, never
+    dropped and never merged with the next burst.
+
+    *Drain*: the guard timer starts when the measure closes. The measure waits for the
+    bursts of its registered channels to end so that their pulse counts are known (or for
+    the guard time to run out, which sets ``incomplete``), then computes the first channel
+    and the differences (``channels + 1`` cycles) and strobes ``measure.done``.
+
+    *Guard*: acceptances are ignored until ``guard`` cycles after the close. A channel also
+    stays *disarmed* after the guard until its checker has been silent once: a channel still
+    ringing (or hearing an echo) when the guard ends cannot start a half measure.
+
+    Timestamps are compared modulo ``2**timestamp_width``, which is exact while a measure
+    spans less than half the counter range (guaranteed by the window width).
+
+    ``enable`` low, or a ``clear`` strobe, abandons the measure in progress without a record
+    and returns to idle (channels disarmed until silent).
+
+    Parameters
+    ----------
+    channels : int
+        Number of receivers, at least 2.
+    timestamp_width, window_width, pulse_width : int
+        Widths of the timestamps, the window and guard settings, and the pulse counts, bits.
+
+    Members
+    -------
+    rx : In(TrainSignature).array(channels)
+        The checkers' outputs.
+    timestamp : In(timestamp_width)
+        Free-running cycle counter (the same one the checkers see).
+    trigger : In(1)
+        Synchronized trigger input (TOA mode); its rising edge opens a measure.
+    enable, mode, clear : In(1)
+        Control. ``mode`` is a :class:`Mode`; it is sampled when a measure opens.
+    window, guard : In(window_width)
+        Window and guard time, cycles.
+    measure : Out(MeasureSignature)
+        The last closed measure.
+    open, guarding : Out(1)
+        Status: a measure is open (or draining); the guard time is running.
+    """
+
+    def __init__(self, *, channels=3, timestamp_width=32, window_width=23, pulse_width=8):
+        if not isinstance(channels, int) or isinstance(channels, bool):
+            raise TypeError(f"channel count must be an integer, not {channels!r}")
+        if channels < 2:
+            raise ValueError(f"channel count must be at least 2, not {channels!r}")
+        if not isinstance(window_width, int) or window_width < 1:
+            raise ValueError(f"window width must be a positive integer, not {window_width!r}")
+        if not isinstance(timestamp_width, int) or timestamp_width < window_width + 2:
+            raise ValueError(f"timestamp width must be at least the window width + 2 "
+                             f"({window_width + 2}), not {timestamp_width!r}")
+        self.channels = channels
+        self.timestamp_width = timestamp_width
+        self.window_width = window_width
+        self.pulse_width = pulse_width
+        self.delay_width = window_width + 2
+        train = TrainSignature(timestamp_width=timestamp_width, pulse_width=pulse_width)
+        super().__init__({
+            "rx":        In(train).array(channels),
+            "timestamp": In(timestamp_width),
+            "trigger":   In(1),
+            "enable":    In(1, init=1),
+            "mode":      In(1),
+            "clear":     In(1),
+            "window":    In(window_width, init=(1 << window_width) - 1),
+            "guard":     In(window_width, init=(1 << window_width) - 1),
+            "measure":   Out(MeasureSignature(channels=channels, timestamp_width=timestamp_width,
+                                              delay_width=self.delay_width, pulse_width=pulse_width)),
+            "open":      Out(1),
+            "guarding":  Out(1),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        n = self.channels
+        ww, rw = self.window_width, self.window_width + 1  # rel: signed, |rel| <= window
+
+        accept = Cat(ch.accept for ch in self.rx)
+        busy = Cat(ch.busy for ch in self.rx)
+        ended = Cat(ch.ended for ch in self.rx)
+
+        trigger_prev = Signal()
+        m.d.sync += trigger_prev.eq(self.trigger)
+        trigger_rise = self.trigger & ~trigger_prev
+
+        # Per-measure state.
+        mode = Signal()
+        anchor = Signal(self.timestamp_width)
+        registered = Signal(n)
+        rel = Array(Signal(signed(rw), name=f"rel{k}") for k in range(n))
+        drained = Signal(n)
+        counts = Array(Signal(self.pulse_width, name=f"count{k}") for k in range(n))
+        rejected = Signal()
+        incomplete = Signal()
+        saturated = Signal()
+        elapsed = Signal(ww)    # cycles since the measure opened, saturating
+        guard_cnt = Signal(ww)  # cycles since the measure closed, saturating
+        armed = Signal(n)       # channel silent at least once since the last close
+
+        abort = ~self.enable | self.clear
+
+        def offset(k):
+            """Arrival of channel k relative to the anchor, modulo the timestamp range."""
+            return (self.rx[k].arrival - anchor)[:self.timestamp_width].as_signed()
+
+        def in_range(value, toa):
+            """``value`` in [-window, window], or [0, window] in TOA mode."""
+            lowest = Mux(toa, 0, -Cat(self.window, Const(0, 1)).as_signed())
+            return (value >= lowest) & (value <= self.window)
+
+        def register(k, off, toa):
+            with m.If(in_range(off, toa)):
+                m.d.sync += [registered[k].eq(1), rel[k].eq(off)]
+            with m.Else():
+                m.d.sync += rejected.eq(1)
+
+        def track_burst_ends():
+            for k in range(n):
+                with m.If(registered[k] & ~drained[k] & ended[k]):
+                    m.d.sync += [drained[k].eq(1), counts[k].eq(self.rx[k].pulses)]
+                    with m.If(self.rx[k].saturated):
+                        m.d.sync += saturated.eq(1)
+
+        def open_measure():
+            m.d.sync += [registered.eq(0), drained.eq(0), rejected.eq(0), incomplete.eq(0),
+                         saturated.eq(0), elapsed.eq(1), guard_cnt.eq(0)]
+            m.d.sync += [r.eq(0) for r in rel]
+            m.d.sync += [c.eq(0) for c in counts]
+            m.next = "OPEN"
+
+        def count_guard():
+            with m.If(guard_cnt != (1 << ww) - 1):
+                m.d.sync += guard_cnt.eq(guard_cnt + 1)
+
+        # Record being assembled, and the scan that finds the first channel.
+        scan = Signal(range(n + 1))
+        found = Signal()
+        best = Signal(range(n))
+        best_rel = Signal(signed(rw))
+
+        with m.FSM(name="phase") as phase:
+            with m.State("IDLE"):
+                m.d.sync += armed.eq(armed | ~busy)
+                with m.If(~abort):
+                    with m.If(self.mode == 1):
+                        with m.If(trigger_rise):
+                            open_measure()
+                            m.d.sync += [mode.eq(1), anchor.eq(self.timestamp)]
+                    with m.Elif((accept & armed).any()):
+                        open_measure()
+                        m.d.sync += mode.eq(0)
+                        # The lowest-index accepting channel is the anchor.
+                        opener = Signal(self.timestamp_width)
+                        for k in reversed(range(n)):
+                            with m.If(accept[k] & armed[k]):
+                                m.d.comb += opener.eq(self.rx[k].arrival)
+                        m.d.sync += anchor.eq(opener)
+                        for k in range(n):
+                            with m.If(accept[k] & armed[k]):
+                                off = (self.rx[k].arrival - opener)[:self.timestamp_width].as_signed()
+                                register(k, off, Const(0))
+
+            with m.State("OPEN"):
+                m.d.sync += armed.eq(armed | ~busy)
+                with m.If(elapsed != (1 << ww) - 1):
+                    m.d.sync += elapsed.eq(elapsed + 1)
+                now_registered = Signal(n)
+                m.d.comb += now_registered.eq(registered)
+                with m.If(elapsed <= self.window):
+                    for k in range(n):
+                        with m.If(accept[k] & armed[k] & ~registered[k]):
+                            register(k, offset(k), mode)
+                            with m.If(in_range(offset(k), mode)):
+                                m.d.comb += now_registered[k].eq(1)
+                track_burst_ends()
+                with m.If(abort):
+                    m.next = "IDLE"
+                with m.Elif(now_registered.all() | (elapsed >= self.window)):
+                    m.d.sync += [armed.eq(0), guard_cnt.eq(0)]
+                    m.next = "DRAIN"
+
+            with m.State("DRAIN"):
+                count_guard()
+                track_burst_ends()
+                with m.If(abort):
+                    m.next = "IDLE"
+                with m.Elif((drained == registered) | (guard_cnt >= self.guard)):
+                    for k in range(n):
+                        with m.If(registered[k] & ~drained[k]):
+                            m.d.sync += [counts[k].eq(self.rx[k].pulses), incomplete.eq(1)]
+                            with m.If(self.rx[k].saturated):
+                                m.d.sync += saturated.eq(1)
+                    m.d.sync += [scan.eq(0), found.eq(0), best.eq(0), best_rel.eq(0)]
+                    m.next = "SCAN"
+
+            with m.State("SCAN"):
+                # One channel per cycle: keep the registered channel with the smallest offset.
+                count_guard()
+                k = scan[:max(1, (n - 1).bit_length())]
+                with m.If(registered.bit_select(k, 1) & (~found | (rel[k] < best_rel))):
+                    m.d.sync += [found.eq(1), best.eq(k), best_rel.eq(rel[k])]
+                m.d.sync += scan.eq(scan + 1)
+                with m.If(abort):
+                    m.next = "IDLE"
+                with m.Elif(scan == n - 1):
+                    m.next = "PUBLISH"
+
+            with m.State("PUBLISH"):
+                count_guard()
+                reference = Signal(signed(rw))
+                with m.If(mode == 1):
+                    m.d.comb += reference.eq(0)
+                with m.Elif(registered[0]):
+                    m.d.comb += reference.eq(rel[0])
+                with m.Else():
+                    m.d.comb += reference.eq(best_rel)
+                for k in range(n):
+                    m.d.sync += [
+                        self.measure.delay[k].eq(Mux(registered[k], rel[k] - reference, 0)),
+                        self.measure.pulses[k].eq(Mux(registered[k], counts[k], 0)),
+                    ]
+                m.d.sync += [
+                    self.measure.done.eq(1),
+                    self.measure.mode.eq(mode),
+                    self.measure.valid.eq(registered),
+                    self.measure.first.eq(best),
+                    self.measure.t_first.eq(anchor + Mux(registered.any(), best_rel, 0)),
+                    self.measure.timeout.eq(~registered.all()),
+                    self.measure.rejected.eq(rejected),
+                    self.measure.incomplete.eq(incomplete),
+                    self.measure.saturated.eq(saturated),
+                ]
+                m.next = "GUARD"
+
+            with m.State("GUARD"):
+                count_guard()
+                with m.If(abort | (guard_cnt >= self.guard)):
+                    m.next = "IDLE"
+
+        with m.If(self.measure.done):
+            m.d.sync += self.measure.done.eq(0)
+        with m.If(abort):
+            m.d.sync += armed.eq(0)
+
+        m.d.comb += [
+            self.open.eq(~(phase.ongoing("IDLE") | phase.ongoing("GUARD"))),
+            self.guarding.eq(~(phase.ongoing("IDLE") | phase.ongoing("OPEN"))),
+        ]
+        return m

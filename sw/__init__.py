@@ -1,0 +1,1 @@
+"""Localization math: pure, vectorized numpy functions over arrays of measures, in SI units."""
