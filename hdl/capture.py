@@ -95,14 +95,15 @@ class Capture(wiring.Component):
     and the differences (``channels + 1`` cycles) and strobes ``measure.done``.
 
     *Guard*: acceptances are ignored until ``guard`` cycles after the close. A channel also
-    stays *disarmed* after the guard until its checker has been silent once: a channel still
+    stays *disarmed* after the guard until its checker has been quiet once: a channel still
     ringing (or hearing an echo) when the guard ends cannot start a half measure.
 
     Timestamps are compared modulo ``2**timestamp_width``, which is exact while a measure
     spans less than half the counter range (guaranteed by the window width).
 
     ``enable`` low, or a ``clear`` strobe, abandons the measure in progress without a record
-    and returns to idle (channels disarmed until silent).
+    and runs a guard time from the cycle enable returns (or clear falls). After reset the
+    unit is idle with every channel disarmed until it has been quiet for ``period_max``.
 
     Parameters
     ----------
@@ -166,7 +167,7 @@ class Capture(wiring.Component):
         ww, rw = self.window_width, self.window_width + 1  # rel: signed, |rel| <= window
 
         accept = Cat(ch.accept for ch in self.rx)
-        busy = Cat(ch.busy for ch in self.rx)
+        quiet = Cat(ch.quiet for ch in self.rx)
         ended = Cat(ch.ended for ch in self.rx)
 
         trigger_prev = Signal()
@@ -185,7 +186,7 @@ class Capture(wiring.Component):
         saturated = Signal()
         elapsed = Signal(ww)    # cycles since the measure opened, saturating
         guard_cnt = Signal(ww)  # cycles since the measure closed, saturating
-        armed = Signal(n)       # channel silent at least once since the last close
+        armed = Signal(n)       # channel quiet at least once since the last close or reset
 
         abort = ~self.enable | self.clear
 
@@ -230,8 +231,10 @@ class Capture(wiring.Component):
 
         with m.FSM(name="phase") as phase:
             with m.State("IDLE"):
-                m.d.sync += armed.eq(armed | ~busy)
-                with m.If(~abort):
+                m.d.sync += armed.eq(armed | quiet)
+                with m.If(abort):
+                    m.next = "GUARD"
+                with m.Else():
                     with m.If(self.mode == 1):
                         with m.If(trigger_rise):
                             open_measure()
@@ -251,7 +254,7 @@ class Capture(wiring.Component):
                                 register(k, off, Const(0))
 
             with m.State("OPEN"):
-                m.d.sync += armed.eq(armed | ~busy)
+                m.d.sync += armed.eq(armed | quiet)
                 with m.If(elapsed != (1 << ww) - 1):
                     m.d.sync += elapsed.eq(elapsed + 1)
                 now_registered = Signal(n)
@@ -264,7 +267,7 @@ class Capture(wiring.Component):
                                 m.d.comb += now_registered[k].eq(1)
                 track_burst_ends()
                 with m.If(abort):
-                    m.next = "IDLE"
+                    m.next = "GUARD"
                 with m.Elif(now_registered.all() | (elapsed >= self.window)):
                     m.d.sync += [armed.eq(0), guard_cnt.eq(0)]
                     m.next = "DRAIN"
@@ -273,7 +276,7 @@ class Capture(wiring.Component):
                 count_guard()
                 track_burst_ends()
                 with m.If(abort):
-                    m.next = "IDLE"
+                    m.next = "GUARD"
                 with m.Elif((drained == registered) | (guard_cnt >= self.guard)):
                     for k in range(n):
                         with m.If(registered[k] & ~drained[k]):
@@ -291,7 +294,7 @@ class Capture(wiring.Component):
                     m.d.sync += [found.eq(1), best.eq(k), best_rel.eq(rel[k])]
                 m.d.sync += scan.eq(scan + 1)
                 with m.If(abort):
-                    m.next = "IDLE"
+                    m.next = "GUARD"
                 with m.Elif(scan == n - 1):
                     m.next = "PUBLISH"
 
@@ -324,13 +327,15 @@ class Capture(wiring.Component):
 
             with m.State("GUARD"):
                 count_guard()
-                with m.If(abort | (guard_cnt >= self.guard)):
+                with m.If(~abort & (guard_cnt >= self.guard)):
                     m.next = "IDLE"
 
         with m.If(self.measure.done):
             m.d.sync += self.measure.done.eq(0)
+        # Abandoning a measure (or disabling) also runs a guard time, counted from the
+        # release of clear / enable, so the rest of the burst cannot make a half measure.
         with m.If(abort):
-            m.d.sync += armed.eq(0)
+            m.d.sync += [armed.eq(0), guard_cnt.eq(0)]
 
         m.d.comb += [
             self.open.eq(~(phase.ongoing("IDLE") | phase.ongoing("GUARD"))),

@@ -20,6 +20,9 @@ class TrainSignature(wiring.Signature):
         ``accept`` until the next train starts.
     busy : Out(1)
         A train is in progress (at least one valid pulse, and no silence since).
+    quiet : Out(1)
+        No pulse for more than ``period_max`` cycles (counted from reset, too), and none
+        pending: the receiver is silent.
     ended : Out(1)
         Strobe, one cycle: an accepted train has ended (silence, or an out-of-window period).
     pulses : Out(pulse_width)
@@ -34,6 +37,7 @@ class TrainSignature(wiring.Signature):
             "accept":    Out(1),
             "arrival":   Out(timestamp_width),
             "busy":      Out(1),
+            "quiet":     Out(1),
             "ended":     Out(1),
             "pulses":    Out(pulse_width),
             "saturated": Out(1),
@@ -129,8 +133,9 @@ class USChecker(wiring.Component):
         pending = Signal()  # a high run that may still become a pulse
         m.d.comb += pending.eq(self.rx & (high_run_next < min_high))
 
-        # Cycles since the rising edge of the last pulse (saturating: "long ago").
-        since_pulse = Signal(pw, init=period_top)
+        # Cycles since the rising edge of the last pulse (saturating). It starts from 0 at
+        # reset so that a receiver is not taken as quiet until it has been silent.
+        since_pulse = Signal(pw)
         # Period and timestamp of the rising edge of the current candidate pulse.
         cand_period = Signal(pw)
         cand_ts = Signal(self.timestamp_width)
@@ -148,9 +153,15 @@ class USChecker(wiring.Component):
         silent = (since_pulse > self.period_max) & ~pending
         in_window = (period >= self.period_min) & (period <= self.period_max)
 
+        # A pulse that does not extend the current train starts a new one.
+        start = Signal()
+        m.d.comb += start.eq(pulse & ~((count != 0) & in_window))
+
         m.d.comb += [
             self.train.busy.eq(count != 0),
-            self.train.arrival.eq(arrival),
+            self.train.quiet.eq(silent),
+            # The new train's arrival is visible in the cycle it starts (and may accept in).
+            self.train.arrival.eq(Mux(start, edge_ts, arrival)),
             self.train.pulses.eq(count),
             self.train.saturated.eq(saturated),
         ]
@@ -170,7 +181,7 @@ class USChecker(wiring.Component):
             m.d.comb += self.train.ended.eq(accepted)
 
         with m.If(pulse):
-            with m.If((count != 0) & in_window):
+            with m.If(~start):
                 with m.If(count == count_top):
                     m.d.sync += saturated.eq(1)
                 with m.Else():
