@@ -198,6 +198,8 @@ def test_two_and_four_channels(channels, starts):
     assert m["first"] == starts.index(min(starts))
 
 
+# A constructor that raises leaves an object Amaranth warns was never elaborated.
+@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")
 def test_capture_rejects_bad_parameters():
     with pytest.raises(ValueError, match=r"^channel count must be at least 2, not 1$"):
         Capture(channels=1)

@@ -1,0 +1,43 @@
+"""`build.py verilog` and the generated Verilog: it is written where asked and passes Verilator lint."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from toolchain import verilator_lint
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def build(*args):
+    return subprocess.run([sys.executable, str(ROOT / "build.py"), *args],
+                          capture_output=True, text=True, cwd=ROOT)
+
+
+@pytest.mark.parametrize("channels, clk", [(3, "50e6"), (2, "52e6"), (4, "100e6")])
+def test_generated_verilog_passes_verilator_lint(tmp_path, channels, clk):
+    result = build("verilog", "-o", str(tmp_path), "--channels", str(channels), "--clk-freq", clk)
+    assert result.returncode == 0, result.stderr
+    verilog = tmp_path / "receive_path.v"
+    text = verilog.read_text()
+    assert "module receive_path(" in text
+    # One comparator input per channel.
+    assert f"input [{channels - 1}:0] rx;" in text
+    lint = verilator_lint(verilog)
+    assert lint.returncode == 0, lint.stderr
+    assert "%Warning" not in lint.stderr and "%Error" not in lint.stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--channels", "1"], "channel count must be between 2 and 16, not 1"),
+    (["--channels", "x"], "expected an integer, not 'x'"),
+    (["--clk-freq", "1e3"], "clock frequency must be at least 400 kHz, not 1000.0"),
+])
+def test_bad_options_are_named(tmp_path, args, message):
+    result = build("verilog", "-o", str(tmp_path), *args)
+    assert result.returncode == 2
+    assert message in result.stderr
+    assert not (tmp_path / "receive_path.v").exists()
