@@ -1,5 +1,6 @@
 """Receive path end to end at the pins: arrival orders, window, guard, TOA mode, wrap, reset."""
 
+import gc
 import itertools
 
 import pytest
@@ -205,6 +206,7 @@ def test_capture_rejects_bad_parameters():
         Capture(channels=1)
     with pytest.raises(ValueError, match=r"^timestamp width must be at least the window width \+ 2 \(25\), not 24$"):
         Capture(timestamp_width=24, window_width=23)
+    gc.collect()  # let the warning fire here, where it is filtered
 
 
 # --- Properties on random pulse trains ----------------------------------------------------
