@@ -1,0 +1,271 @@
+"""The register map: one description from which the register file, the soft-CPU model's
+addresses and every export (Markdown, JSON, C, SVD) are made. No address is written elsewhere."""
+
+import enum
+from dataclasses import dataclass, field as dc_field
+
+from hdl.params import ReceiveParams
+
+
+__all__ = ["Access", "Field", "Register", "RecordLayout", "RegisterMap", "ID_WORD", "VERSION"]
+
+
+#: Identification word: ASCII "DTOA".
+ID_WORD = 0x44544F41
+#: Register-map version, major.minor; the major number changes when an address moves.
+VERSION = (1, 0)
+
+
+class Access(enum.Enum):
+    """Access type of a field, as amaranth-soc names them."""
+    R = "r"        #: read-only; writes to a register made only of R fields get ERR
+    RW = "rw"      #: read-write; writes outside [minimum, maximum] are rejected
+    RW1C = "rw1c"  #: read, write one to clear (sticky event bits)
+    W = "w"        #: write-only strobe; reads as 0
+
+
+@dataclass(frozen=True)
+class Field:
+    """A field of a register.
+
+    Parameters
+    ----------
+    name : str
+    offset, width : int
+        Bit position and width.
+    access : Access
+    reset : int
+        Value after reset.
+    doc : str
+        What it means, with its unit.
+    minimum, maximum : int or None
+        Accepted range of an RW field (default: anything that fits ``width``).
+    """
+
+    name: str
+    offset: int
+    width: int
+    access: Access
+    reset: int = 0
+    doc: str = ""
+    minimum: int = 0
+    maximum: int | None = None
+
+    def __post_init__(self):
+        if self.maximum is None:
+            object.__setattr__(self, "maximum", (1 << self.width) - 1)
+        if not 0 <= self.offset and self.offset + self.width <= 32:
+            raise ValueError(f"field {self.name!r} does not fit a 32-bit register")
+        if not self.minimum <= self.reset <= self.maximum:
+            raise ValueError(f"field {self.name!r}: reset value {self.reset} outside "
+                             f"[{self.minimum}, {self.maximum}]")
+
+    @property
+    def mask(self):
+        return ((1 << self.width) - 1) << self.offset
+
+
+@dataclass(frozen=True)
+class Register:
+    """A 32-bit register at a byte address."""
+
+    name: str
+    address: int
+    fields: tuple
+    doc: str = ""
+
+    @property
+    def reset(self):
+        return sum(f.reset << f.offset for f in self.fields if f.access is not Access.W)
+
+    @property
+    def writable(self):
+        return any(f.access is not Access.R for f in self.fields)
+
+    @property
+    def access(self):
+        kinds = {f.access for f in self.fields}
+        if kinds == {Access.R}:
+            return "r"
+        if kinds == {Access.W}:
+            return "w"
+        return "rw"
+
+    def field(self, name):
+        for f in self.fields:
+            if f.name == name:
+                return f
+        raise KeyError(f"register {self.name} has no field {name!r}")
+
+
+@dataclass(frozen=True)
+class RecordLayout:
+    """Layout of one measure record in the RAM ring, in 32-bit words.
+
+    Word 0 is the record's sequence number, word 1 its flags, word 2 the first-arrival
+    timestamp, then one signed arrival difference per channel, then the pulse counts,
+    four 8-bit counts per word (channel k in byte k % 4 of word k // 4).
+    """
+
+    channels: int
+
+    SEQ = 0
+    FLAGS = 1
+    T_FIRST = 2
+    DELAY0 = 3
+
+    #: Bits of the FLAGS word: name -> (offset, width, meaning).
+    FLAG_FIELDS = {
+        "VALID":      (0, 16, "bit k set: channel k was registered"),
+        "FIRST":      (16, 4, "index of the channel that heard the burst first"),
+        "TIMEOUT":    (20, 1, "the window closed with channels missing"),
+        "REJECTED":   (21, 1, "an arrival lay more than the window from the opening one (TOA: before the trigger)"),
+        "INCOMPLETE": (22, 1, "a burst had not ended when the guard ran out; its pulse count is partial"),
+        "SATURATED":  (23, 1, "a pulse count saturated"),
+        "MODE":       (24, 1, "0 DTOA (differences to channel 0), 1 TOA (to the trigger)"),
+        "OVERFLOW":   (25, 1, "writing this record overwrote (or dropped) an unread one"),
+    }
+
+    @property
+    def pulses0(self):
+        return self.DELAY0 + self.channels
+
+    @property
+    def words(self):
+        return self.pulses0 + (self.channels + 3) // 4
+
+    @property
+    def stride(self):
+        """Words between records: the record size rounded up to a power of two."""
+        return 1 << (self.words - 1).bit_length()
+
+    def word_names(self):
+        names = ["SEQ", "FLAGS", "T_FIRST"]
+        names += [f"DELAY{k}" for k in range(self.channels)]
+        names += [f"PULSES{4 * w}_{min(4 * w + 3, self.channels - 1)}"
+                  for w in range((self.channels + 3) // 4)]
+        return names
+
+
+@dataclass(frozen=True)
+class RegisterMap:
+    """The peripheral's register map for a given receive path and ring depth.
+
+    Parameters
+    ----------
+    params : ReceiveParams
+    ring_depth : int
+        Number of records the RAM ring keeps, a power of two from 2 to 256 (default 16).
+    """
+
+    params: ReceiveParams = ReceiveParams()
+    ring_depth: int = 16
+    registers: tuple = dc_field(init=False)
+
+    RING_BASE = 0x100
+
+    def __post_init__(self):
+        d = self.ring_depth
+        if not isinstance(d, int) or isinstance(d, bool) or d < 2 or d > 256 or d & (d - 1):
+            raise ValueError(f"ring depth must be a power of two from 2 to 256, not {d!r}")
+        object.__setattr__(self, "registers", tuple(self._describe()))
+
+    @property
+    def record(self):
+        return RecordLayout(self.params.channels)
+
+    @property
+    def ring_bytes(self):
+        return self.ring_depth * self.record.stride * 4
+
+    @property
+    def addr_width(self):
+        """Width of the Wishbone word address."""
+        return ((self.RING_BASE + self.ring_bytes) // 4 - 1).bit_length()
+
+    def __getitem__(self, name):
+        for reg in self.registers:
+            if reg.name == name:
+                return reg
+        raise KeyError(f"no register named {name!r}")
+
+    def address(self, name):
+        """Byte address of a register."""
+        return self[name].address
+
+    def record_address(self, seq, word=0):
+        """Byte address of word ``word`` of the record with sequence number ``seq``."""
+        slot = seq % self.ring_depth
+        return self.RING_BASE + (slot * self.record.stride + word) * 4
+
+    def _describe(self):
+        p = self.params
+        R, RW, RW1C, W = Access.R, Access.RW, Access.RW1C, Access.W
+        pw, ww = p.period_width, p.window_width
+        period_top = (1 << pw) - 2  # the period counter must be able to exceed period_max
+        return [
+            Register("ID", 0x000, (Field("ID", 0, 32, R, ID_WORD, "ASCII 'DTOA'"),),
+                     "Identification"),
+            Register("VERSION", 0x004, (
+                Field("MINOR", 0, 16, R, VERSION[1], "register-map minor version"),
+                Field("MAJOR", 16, 16, R, VERSION[0], "register-map major version"),
+            ), "Register-map version"),
+            Register("CHANNELS", 0x008, (Field("CHANNELS", 0, 5, R, p.channels, "number of receivers"),),
+                     "Channel count"),
+            Register("CLK_FREQ", 0x00C, (Field("HZ", 0, 32, R, round(p.clk_freq), "clock frequency, Hz"),),
+                     "Clock frequency: converts every *_cyc value to seconds"),
+            Register("WIDTHS", 0x010, (
+                Field("TIMESTAMP", 0, 6, R, p.timestamp_width, "timestamp counter width, bits"),
+                Field("WINDOW", 8, 6, R, ww, "window and guard counter width, bits"),
+                Field("PERIOD", 16, 6, R, pw, "period and high-time counter width, bits"),
+                Field("PULSE", 24, 6, R, p.pulse_width, "pulse counter width, bits"),
+            ), "Counter widths"),
+            Register("RING", 0x014, (
+                Field("DEPTH", 0, 16, R, self.ring_depth, "records the ring keeps"),
+                Field("STRIDE", 16, 16, R, self.record.stride * 4, "bytes from one record to the next"),
+            ), "Ring geometry"),
+            Register("RING_BASE", 0x018, (Field("ADDRESS", 0, 32, R, self.RING_BASE, "byte address of slot 0"),),
+                     "Ring base address; record with sequence s is in slot s % DEPTH"),
+            Register("CTRL", 0x020, (
+                Field("ENABLE", 0, 1, RW, 1, "measure; 0 abandons the measure in progress"),
+                Field("MODE", 1, 1, RW, 0, "0 DTOA (first acceptance opens), 1 TOA (trigger opens)"),
+                Field("IRQ_ENABLE", 2, 1, RW, 0, "drive the interrupt output while IRQ_PENDING"),
+                Field("CLEAR", 8, 1, W, 0, "write 1: abandon the measure in progress and run a guard time"),
+            ), "Control"),
+            Register("STATUS", 0x024, (
+                Field("FILL", 0, 16, R, 0, "unread records in the ring: min(SEQ - ACK, DEPTH)"),
+                Field("OPEN", 16, 1, R, 0, "a measure is open or being completed"),
+                Field("GUARDING", 17, 1, R, 0, "the guard time is running"),
+                Field("IRQ_PENDING", 24, 1, RW1C, 0, "a record was written since last cleared"),
+                Field("OVERFLOW", 25, 1, RW1C, 0, "a record was lost (see OVERFLOWS) since last cleared"),
+                Field("WRITE_ERROR", 26, 1, RW1C, 0, "a write was rejected since last cleared"),
+            ), "Status"),
+            Register("OVERFLOWS", 0x028, (Field("COUNT", 0, 32, R, 0,
+                     "records lost, saturating: overwritten before ACK, or dropped while a record was being written"),),
+                     "Ring overflow count"),
+            Register("SEQ", 0x02C, (Field("SEQ", 0, 32, R, 0,
+                     "sequence number of the newest complete record (0: none yet); changes only after the record is written"),),
+                     "Sequence word the CPU polls"),
+            Register("ACK", 0x030, (Field("SEQ", 0, 32, RW, 0,
+                     "sequence number of the last record consumed; writing s commits the read of record s: "
+                     "ERR if it was overwritten since (it is then counted in OVERFLOWS) or if s is ahead of SEQ"),),
+                     "Read acknowledge"),
+            Register("TIMESTAMP", 0x034, (Field("CYC", 0, 32, R, 0, "free-running counter, cycles (low 32 bits)"),),
+                     "Timestamp now"),
+            Register("PULSES_REQUIRED", 0x040, (Field("COUNT", 0, p.pulse_width, RW, p.default_pulses_required,
+                     "consecutive carrier pulses that accept a burst", minimum=1),), "US checker: pulses required"),
+            Register("PERIOD_MIN", 0x044, (Field("CYC", 0, pw, RW, p.default_period_min_cyc,
+                     "shortest accepted rising-edge-to-rising-edge period, cycles", minimum=1, maximum=period_top),),
+                     "US checker: shortest period"),
+            Register("PERIOD_MAX", 0x048, (Field("CYC", 0, pw, RW, p.default_period_max_cyc,
+                     "longest accepted period, cycles; longer silence ends a train", minimum=1, maximum=period_top),),
+                     "US checker: longest period"),
+            Register("MIN_HIGH", 0x04C, (Field("CYC", 0, pw, RW, p.default_min_high_cyc,
+                     "shortest high time of a pulse, cycles; shorter is a glitch", minimum=1),),
+                     "US checker: minimum high time"),
+            Register("WINDOW", 0x050, (Field("CYC", 0, ww, RW, p.default_window_cyc,
+                     "measurement window after the opening acceptance (TOA: the trigger), cycles"),),
+                     "Measurement window"),
+            Register("GUARD", 0x054, (Field("CYC", 0, ww, RW, p.default_guard_cyc,
+                     "guard time after each measure, cycles"),), "Guard time"),
+        ]
