@@ -70,7 +70,8 @@ class WishboneMaster:
 
     async def idle(self, cycles=1):
         """Spend ``cycles`` cycles off the bus (the firmware doing something else)."""
-        await self.ctx.tick().repeat(cycles)
+        if cycles > 0:
+            await self.ctx.tick().repeat(cycles)
 
     async def wait_irq(self):
         """Wait until the interrupt line is high."""

@@ -19,7 +19,10 @@ def pack(parts):
     for offset, width, value in sorted(parts, key=lambda part: part[0]):
         if offset > at:
             pieces.append(Const(0, offset - at))
-        pieces.append(value[:width])
+        value = value[:width]
+        pieces.append(value)
+        if len(value) < width:
+            pieces.append(Const(0, width - len(value)))
         at = offset + width
     if at < 32:
         pieces.append(Const(0, 32 - at))
