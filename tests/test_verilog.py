@@ -1,4 +1,4 @@
-"""`build.py verilog` and the generated Verilog: it is written where asked and passes Verilator lint."""
+"""`build.py verilog` and the generated Verilog of the peripheral: written where asked, passes Verilator lint."""
 
 import subprocess
 import sys
@@ -21,9 +21,9 @@ def build(*args):
 def test_generated_verilog_passes_verilator_lint(tmp_path, channels, clk):
     result = build("verilog", "-o", str(tmp_path), "--channels", str(channels), "--clk-freq", clk)
     assert result.returncode == 0, result.stderr
-    verilog = tmp_path / "receive_path.v"
+    verilog = tmp_path / "peripheral.v"
     text = verilog.read_text()
-    assert "module receive_path(" in text
+    assert "module peripheral(" in text and "bus__ack" in text and "irq" in text
     # One comparator input per channel.
     assert f"input [{channels - 1}:0] rx;" in text
     lint = verilator_lint(verilog)
@@ -40,4 +40,4 @@ def test_bad_options_are_named(tmp_path, args, message):
     result = build("verilog", "-o", str(tmp_path), *args)
     assert result.returncode == 2
     assert message in result.stderr
-    assert not (tmp_path / "receive_path.v").exists()
+    assert not (tmp_path / "peripheral.v").exists()
