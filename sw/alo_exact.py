@@ -1,0 +1,103 @@
+"""Exact ALO: x, y and heading fitted to all four arrival differences with the spherical-wave
+model (no plane-wave approximation), started from the paper's closed form."""
+
+import numpy as np
+
+from .alo import OK, arrival_differences, closed_form, receiver_positions, wrap_angle
+
+
+__all__ = ["exact", "alo_jacobian"]
+
+
+def alo_jacobian(xy, heading, transmitters, spacing, c):
+    """Model arrival differences and their derivatives with respect to (x, y, heading).
+
+    Returns
+    -------
+    model : ndarray, shape (n, 2T), seconds
+    jac : ndarray, shape (n, 2T, 3), seconds per metre (x, y) and per radian (heading)
+    """
+    tx = np.asarray(transmitters, dtype=float)
+    rx = receiver_positions(xy, heading, spacing)                       # (n, 3, 3)
+    vec = rx[:, None, :, :] - tx[None, :, None, :]                      # (n, T, 3, 3)
+    dist = np.linalg.norm(vec, axis=-1)                                 # (n, T, 3)
+    unit = vec / dist[..., None]                                        # d dist / d receiver
+    model = (dist[..., 1:] - dist[..., :1]) / c                         # (n, T, 2)
+    h = np.asarray(heading, dtype=float)
+    # d receiver / d heading: R1 fixed, R2 = a (-sin, cos), R3 = a (-cos, -sin).
+    dr = np.zeros(rx.shape)
+    dr[:, 1, 0], dr[:, 1, 1] = -spacing * np.sin(h), spacing * np.cos(h)
+    dr[:, 2, 0], dr[:, 2, 1] = -spacing * np.cos(h), -spacing * np.sin(h)
+    ddist_dpsi = np.einsum("ntkd,nkd->ntk", unit, dr)                   # (n, T, 3)
+    j = np.empty(model.shape + (3,))
+    # Moving the robot moves every receiver alike.
+    j[..., 0] = (unit[..., 1:, 0] - unit[..., :1, 0]) / c
+    j[..., 1] = (unit[..., 1:, 1] - unit[..., :1, 1]) / c
+    j[..., 2] = (ddist_dpsi[..., 1:] - ddist_dpsi[..., :1]) / c
+    n = model.shape[0]
+    return model.reshape(n, -1), j.reshape(n, -1, 3)
+
+
+def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1e-12):
+    """Levenberg–Marquardt fit of (x, y, heading) to the measured arrival differences.
+
+    Parameters
+    ----------
+    dt : ndarray, shape (n, T, 2), seconds
+        ``[dt2, dt3]`` per transmitter (T >= 2).
+    transmitters : ndarray, shape (T, 3), metres
+    spacing : float, metres
+    c : float, m/s
+    init : tuple (xy, heading) or None
+        Starting point; default the closed form (first two transmitters).
+    iterations : int
+    tolerance : float
+        Stop when every step is below this many metres (and radians).
+
+    Returns
+    -------
+    xy : ndarray, shape (n, 2), metres
+    heading : ndarray, shape (n,), radians
+    status : ndarray of str: ``"ok"``, ``"non-physical-delay"`` (no start), or
+        ``"no-convergence"``.
+    """
+    dt = np.asarray(dt, dtype=float)
+    n = dt.shape[0]
+    target = dt.reshape(n, -1)
+    if init is None:
+        xy, heading, status = closed_form(dt[:, :2], np.asarray(transmitters)[:2], spacing, c)
+    else:
+        xy, heading = (np.array(v, dtype=float) for v in init)
+        status = np.full(n, OK, dtype=object)
+    status = np.asarray(status, dtype=object)
+    alive = np.all(np.isfinite(xy), axis=-1) & np.isfinite(heading) & np.all(np.isfinite(target), axis=-1)
+    theta = np.concatenate([np.nan_to_num(xy), np.nan_to_num(heading)[:, None]], axis=1)
+    lam = np.full(n, 1e-3)
+    # Residuals in metres of path (c * seconds) keep the normal equations well scaled.
+    model, jac = alo_jacobian(theta[:, :2], theta[:, 2], transmitters, spacing, c)
+    cost = np.sum((c * (model - target)) ** 2, axis=1)
+    converged = ~alive
+    for _ in range(iterations):
+        r = c * (model - target)
+        jm = c * jac
+        jtj = np.einsum("nmi,nmj->nij", jm, jm)
+        g = np.einsum("nmi,nm->ni", jm, r)
+        damp = jtj + lam[:, None, None] * (np.eye(3) * np.maximum(np.diagonal(jtj, axis1=1, axis2=2), 1e-12)[:, None, :])
+        step = -np.linalg.solve(damp, g[..., None])[..., 0]
+        step[converged] = 0
+        trial = theta + step
+        t_model, t_jac = alo_jacobian(trial[:, :2], trial[:, 2], transmitters, spacing, c)
+        t_cost = np.sum((c * (t_model - target)) ** 2, axis=1)
+        better = (t_cost <= cost) & ~converged
+        theta = np.where(better[:, None], trial, theta)
+        model = np.where(better[:, None], t_model, model)
+        jac = np.where(better[:, None, None], t_jac, jac)
+        cost = np.where(better, t_cost, cost)
+        lam = np.where(better, lam * 0.3, lam * 10)
+        converged |= better & (np.max(np.abs(step), axis=1) < tolerance)
+        if converged.all():
+            break
+    status = np.where(alive & ~converged, "no-convergence", status)
+    xy = np.where(alive[:, None], theta[:, :2], np.nan)
+    heading = np.where(alive, wrap_angle(theta[:, 2]), np.nan)
+    return xy, heading, status.astype(str)

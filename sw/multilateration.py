@@ -1,0 +1,298 @@
+"""Positions from times of flight (TOA) and from arrival times with an unknown offset (TDOA):
+the closed forms of seed 000 and least squares for any number of receivers, 2D or 3D."""
+
+import numpy as np
+
+
+__all__ = ["circle_intersection", "toa_two_sensors", "tdoa_three_collinear",
+           "toa_least_squares", "tdoa_least_squares", "check_receivers"]
+
+OK = "ok"
+NO_INTERSECTION = "no-intersection"
+DEGENERATE = "degenerate-geometry"
+NO_CONVERGENCE = "no-convergence"
+
+
+def check_receivers(receivers, minimum):
+    """Validate receiver positions: finite, shape (N, 2 or 3), N >= ``minimum``, distinct."""
+    r = np.asarray(receivers, dtype=float)
+    if r.ndim != 2 or r.shape[1] not in (2, 3):
+        raise ValueError(f"receivers must be an array of shape (N, 2) or (N, 3), not {r.shape}")
+    if r.shape[0] < minimum:
+        raise ValueError(f"this method needs at least {minimum} receivers, not {r.shape[0]}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"receiver positions must be finite, not {r.tolist()!r}")
+    gaps = np.linalg.norm(r[:, None] - r[None, :], axis=-1) + np.eye(len(r))
+    if np.any(gaps == 0):
+        i, j = np.argwhere(np.triu(gaps == 0))[0]
+        raise ValueError(f"receivers {i + 1} and {j + 1} coincide at {r[i].tolist()!r}")
+    return r
+
+
+def circle_intersection(c1, r1, c2, r2):
+    """Intersection of two circles, seed 000 eq. 2–5 generalised to any two centres.
+
+    In the frame with c1 at the origin and c2 at (L, 0):
+    ``x = (r1² - r2² + L²) / (2L)`` and ``ρ = r1² - x²``. ρ < 0: no intersection (eq. 3);
+    ρ = 0: one point (eq. 4); ρ > 0: two points ``(x, ±sqrt ρ)`` (eq. 5).
+
+    Parameters
+    ----------
+    c1, c2 : array_like, shape (2,), metres
+    r1, r2 : ndarray, shape (n,), metres
+
+    Returns
+    -------
+    left, right : ndarray, shape (n, 2), metres
+        The intersection on the left of the line c1 → c2 (``+sqrt ρ``, the one seed 000
+        keeps) and the one on the right; NaN where there is none.
+    rho : ndarray, shape (n,), square metres.
+    """
+    c1, c2 = np.asarray(c1, dtype=float), np.asarray(c2, dtype=float)
+    r1, r2 = np.asarray(r1, dtype=float), np.asarray(r2, dtype=float)
+    delta = c2 - c1
+    length = np.hypot(*delta)
+    if length == 0:
+        raise ValueError(f"circle centres coincide at {c1.tolist()!r}")
+    ex = delta / length
+    ey = np.array([-ex[1], ex[0]])
+    x = (r1 ** 2 - r2 ** 2 + length ** 2) / (2 * length)
+    rho = r1 ** 2 - x ** 2
+    with np.errstate(invalid="ignore"):
+        y = np.where(rho >= 0, np.sqrt(np.maximum(rho, 0)), np.nan)
+    base = c1 + x[..., None] * ex
+    return base + y[..., None] * ey, base - y[..., None] * ey, rho
+
+
+def toa_two_sensors(t, receivers, c, t0=0.0):
+    """Synchronous two-sensor TOA, seed 000 eq. 7–8: ``r_i = (t_i - t0) c``, circle
+    intersection, the solution on the left of sensor 1 → sensor 2 (y > 0 for sensors along
+    +x, as seed 000 takes it).
+
+    Parameters
+    ----------
+    t : ndarray, shape (n, 2), seconds
+    receivers : ndarray, shape (2, 2), metres
+    c : float, m/s
+    t0 : float or ndarray, seconds (emission time)
+
+    Returns
+    -------
+    xy : ndarray, shape (n, 2), metres (NaN without a solution)
+    status : ndarray of str: ``"ok"`` or ``"no-intersection"``
+    """
+    r = check_receivers(receivers, 2)[:, :2]
+    dist = (np.asarray(t, dtype=float) - np.asarray(t0, dtype=float)[..., None]) * c
+    left, _, rho = circle_intersection(r[0], dist[:, 0], r[1], dist[:, 1])
+    status = np.where(rho >= 0, OK, NO_INTERSECTION)
+    return left, status
+
+
+def tdoa_three_collinear(t, receivers, c):
+    """Asynchronous three-sensor TDOA with the unknown offset d0, seed 000 eq. 9–11.
+
+    Sensors on a line (sensor 1 at the origin of that line); the measured distances are
+    ``d_i = c (t_i - min t)`` and the true ones ``D_i = d_i + d0``, with eq. 10
+    ``d0 = [x3 (d1² - d2² + x2²) - x2 (d1² - d3² + x3²)] / (2 [x3 (d2 - d1) - x2 (d3 - d1)])``
+    and eq. 11 for the position, left of the line sensor 1 → sensor 2.
+
+    Returns
+    -------
+    xy : ndarray, shape (n, 2), metres
+    d0 : ndarray, shape (n,), metres
+    status : ndarray of str: ``"ok"``, ``"no-intersection"``, ``"degenerate-geometry"``
+        (eq. 10's denominator vanishes: the object is on the sensors' symmetry axis or the
+        times carry no information)
+    """
+    r = check_receivers(receivers, 3)[:, :2]
+    ex = r[1] - r[0]
+    ex = ex / np.hypot(*ex)
+    ey = np.array([-ex[1], ex[0]])
+    rel = r - r[0]
+    if np.any(np.abs(rel @ ey) > 1e-9 * np.abs(rel @ ex).max()):
+        raise ValueError(f"seed 000's TDOA closed form needs three collinear sensors, not {r.tolist()!r}")
+    x2, x3 = rel[1] @ ex, rel[2] @ ex
+    t = np.asarray(t, dtype=float)
+    d = c * (t - t.min(axis=1, keepdims=True))
+    d1, d2, d3 = d[:, 0], d[:, 1], d[:, 2]
+    num = x3 * (d1 ** 2 - d2 ** 2 + x2 ** 2) - x2 * (d1 ** 2 - d3 ** 2 + x3 ** 2)
+    den = 2 * (x3 * (d2 - d1) - x2 * (d3 - d1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d0 = np.where(np.abs(den) > 1e-12, num / den, np.nan)
+    big1, big3 = d1 + d0, d3 + d0
+    x0 = (big1 ** 2 - big3 ** 2 + x3 ** 2) / (2 * x3)
+    rho = big1 ** 2 - x0 ** 2
+    with np.errstate(invalid="ignore"):
+        y0 = np.sqrt(rho)
+    xy = r[0] + x0[:, None] * ex + y0[:, None] * ey
+    status = np.where(np.isnan(d0), DEGENERATE, np.where(rho >= 0, OK, NO_INTERSECTION))
+    xy[status != OK] = np.nan
+    return xy, d0, status
+
+
+def _tdoa_linear(t, present, r, c):
+    """Linear least squares for TDOA (receiver 1 as origin and reference):
+    ``2 s_i . p + 2 d_i r_1 = |s_i|² - d_i²`` with ``d_i = c (t_i - t_1)``; needs every
+    time and N >= D + 2. Returns starting points (n, D) or None."""
+    n_rx, dim = r.shape
+    if n_rx < dim + 2:
+        return None
+    s = r[1:] - r[0]
+    d = c * (t[:, 1:] - t[:, :1])
+    a = np.concatenate([np.broadcast_to(2 * s, d.shape + (dim,)), 2 * d[..., None]], axis=-1)
+    b = np.sum(s ** 2, axis=1) - d ** 2
+    sol = np.einsum("nij,nj->ni", np.linalg.pinv(a), b)
+    out = r[0] + sol[:, :dim]
+    return np.where(np.all(present, axis=1)[:, None], out, r.mean(axis=0))
+
+
+def _gauss_newton(residual_jac, theta, iterations, tolerance):
+    """Batched Levenberg–Marquardt; ``residual_jac(theta) -> (r (n, m), J (n, m, k))``."""
+    n, k = theta.shape
+    r, j = residual_jac(theta)
+    cost = np.sum(r ** 2, axis=1)
+    lam = np.full(n, 1e-3)
+    done = ~np.isfinite(cost)
+    for _ in range(iterations):
+        jtj = np.einsum("nmi,nmj->nij", j, j)
+        g = np.einsum("nmi,nm->ni", j, r)
+        diag = np.maximum(np.diagonal(jtj, axis1=1, axis2=2), 1e-12)
+        a = jtj + lam[:, None, None] * np.eye(k) * diag[:, None, :]
+        step = -_solve(a, g)
+        step[done] = 0
+        trial = theta + step
+        tr, tj = residual_jac(trial)
+        tcost = np.sum(tr ** 2, axis=1)
+        better = (tcost <= cost) & ~done
+        theta = np.where(better[:, None], trial, theta)
+        r = np.where(better[:, None], tr, r)
+        j = np.where(better[:, None, None], tj, j)
+        cost = np.where(better, tcost, cost)
+        lam = np.where(better, np.maximum(lam * 0.3, 1e-9), lam * 10)
+        done |= better & (np.max(np.abs(step), axis=1) < tolerance)
+        if done.all():
+            break
+    return theta, done
+
+
+def _solve(a, g):
+    """Batched ``a x = g``, least-squares where a row's system is singular."""
+    try:
+        return np.linalg.solve(a, g[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return np.einsum("nij,nj->ni", np.linalg.pinv(a), g)
+
+
+def _initial_guess(r, n, offset=1.0):
+    """A start on the left of receiver 1 → receiver 2, away from the receivers' centroid,
+    so that mirror ambiguities resolve the way seed 000 resolves them."""
+    centre = r.mean(axis=0)
+    ex = r[1] - r[0]
+    ex = ex / np.linalg.norm(ex)
+    if r.shape[1] == 2:
+        left = np.array([-ex[1], ex[0]])
+    else:
+        left = np.cross([0.0, 0.0, 1.0], ex)
+        left = left / np.linalg.norm(left) if np.linalg.norm(left) > 0 else np.array([0.0, 1.0, 0.0])
+    scale = max(np.ptp(r, axis=0).max(), 0.1)
+    return np.tile(centre + offset * scale * left, (n, 1))
+
+
+def toa_least_squares(t, receivers, c, *, t0=0.0, init=None, iterations=50, tolerance=1e-10):
+    """Least-squares TOA position (any N >= dimension; 2D or 3D receivers).
+
+    Minimises ``sum_i (|p - s_i| - c (t_i - t0))²``, the maximum-likelihood fit under
+    independent Gaussian timing noise. With two receivers (2D) or collinear receivers the
+    mirror solution on the left of receiver 1 → receiver 2 is returned.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n, N), seconds; NaN marks a missing receiver.
+    receivers : ndarray, shape (N, D), metres
+    c : float, m/s
+
+    Returns
+    -------
+    xy : ndarray, shape (n, D), metres
+    status : ndarray of str: ``"ok"`` or ``"no-convergence"``
+    """
+    r = check_receivers(receivers, 2)
+    t = np.atleast_2d(np.asarray(t, dtype=float))
+    n = t.shape[0]
+    ranges = c * (t - np.asarray(t0, dtype=float)[..., None])
+    present = np.isfinite(ranges)
+    ranges = np.where(present, ranges, 0.0)
+
+    def residual_jac(p):
+        vec = p[:, None, :] - r[None]
+        dist = np.linalg.norm(vec, axis=-1)
+        res = np.where(present, dist - ranges, 0.0)
+        jac = np.where(present[..., None], vec / np.maximum(dist, 1e-12)[..., None], 0.0)
+        return res, jac
+
+    theta = _initial_guess(r, n) if init is None else np.array(init, dtype=float)
+    theta, done = _gauss_newton(residual_jac, theta, iterations, tolerance)
+    enough = present.sum(axis=1) >= min(r.shape[1], 2)
+    status = np.where(done & enough, OK, NO_CONVERGENCE)
+    return np.where((status == OK)[:, None], theta, np.nan), status
+
+
+def tdoa_least_squares(t, receivers, c, *, init=None, iterations=50, tolerance=1e-10):
+    """Least-squares TDOA position with the unknown emission time as a parameter.
+
+    Minimises ``sum_i (|p - s_i| / c + t_e - t_i)²`` over ``p`` and the emission time
+    ``t_e`` (relative to the times given), the maximum-likelihood fit under independent
+    Gaussian noise on each arrival time. Needs N >= D + 1 receivers; for collinear
+    receivers the solution on the left of receiver 1 → receiver 2 is returned.
+
+    Returns
+    -------
+    xy : ndarray, shape (n, D), metres
+    t_emit : ndarray, shape (n,), seconds (the estimated common offset)
+    status : ndarray of str
+    """
+    r = check_receivers(receivers, 3)
+    t = np.atleast_2d(np.asarray(t, dtype=float))
+    n, dim = t.shape[0], r.shape[1]
+    present = np.isfinite(t)
+    tt = np.where(present, t, 0.0)
+
+    def residual_jac(theta):
+        p, te = theta[:, :dim], theta[:, dim]
+        vec = p[:, None, :] - r[None]
+        dist = np.linalg.norm(vec, axis=-1)
+        res = np.where(present, dist + c * (te[:, None] - tt), 0.0)   # metres
+        jp = vec / np.maximum(dist, 1e-12)[..., None]
+        jac = np.concatenate([jp, np.full(dist.shape + (1,), c)], axis=-1)
+        return res, np.where(present[..., None], jac, 0.0)
+
+    if init is not None:
+        theta, done = _gauss_newton(residual_jac, np.array(init, dtype=float), iterations, tolerance)
+    else:
+        # Several starts, the best fit kept: a point on the left of receiver 1 -> 2 (the
+        # mirror convention), and where N >= D + 2 the linear least-squares solution of
+        # the range-difference equations (exact for noise-free times).
+        starts = [_initial_guess(r, n)]
+        linear = _tdoa_linear(tt, present, r, c)
+        if linear is not None:
+            starts.append(linear)
+        best = None
+        for p0 in starts:
+            first = np.nanmin(np.where(present, tt, np.nan), axis=1)
+            te0 = first - np.min(np.linalg.norm(p0[:, None] - r[None], axis=-1), axis=1) / c
+            th, dn = _gauss_newton(residual_jac, np.concatenate([p0, te0[:, None]], axis=1),
+                                   iterations, tolerance)
+            cost = np.sum(residual_jac(th)[0] ** 2, axis=1)
+            cost = np.where(dn, cost, np.inf)
+            if best is None:
+                best = (th, dn, cost)
+            else:
+                # A tie (mirror images) keeps the earlier start: the left solution.
+                take = cost < best[2] * (1 - 1e-6) - 1e-18
+                best = (np.where(take[:, None], th, best[0]), np.where(take, dn, best[1]),
+                        np.where(take, cost, best[2]))
+        theta, done = best[0], best[1]
+    enough = present.sum(axis=1) >= dim + 1
+    status = np.where(done & enough, OK, NO_CONVERGENCE)
+    ok = status == OK
+    return np.where(ok[:, None], theta[:, :dim], np.nan), np.where(ok, theta[:, dim], np.nan), status
