@@ -57,6 +57,46 @@ def cmd_regmap(args):
         sys.stdout.write(text)
 
 
+def _point(dims):
+    def parse(text):
+        try:
+            values = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected comma-separated metres, not {text!r}") from None
+        if len(values) not in dims:
+            raise argparse.ArgumentTypeError(
+                f"expected {' or '.join(map(str, dims))} comma-separated coordinates, not {text!r}")
+        return values
+    return parse
+
+
+def cmd_locate(args):
+    from sw import locate as loc
+    from sw.sound import speed_of_sound
+
+    if args.speed is not None and args.temperature is not None:
+        raise ValueError("give --speed or --temperature, not both")
+    c = args.speed if args.speed is not None else speed_of_sound(
+        20.0 if args.temperature is None else args.temperature)
+    path = Path(args.file)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ValueError(f"cannot read {path}: {error.strerror}") from None
+    if args.method == "alo":
+        columns = loc.alo_columns()
+    else:
+        n = len(args.receivers) if args.receivers else len(loc.DEFAULT_RECEIVERS[args.method])
+        columns = loc.time_columns(n)
+    values, problems = loc.read_rows(text, columns)
+    fixes, unsolved = loc.locate(args.method, values, receivers=args.receivers,
+                                 transmitters=args.transmitters, spacing=args.spacing, c=c,
+                                 solver=args.solver)
+    for _, message in sorted(set(problems) | set(unsolved)):
+        print(f"build.py locate: {path.name}: {message}", file=sys.stderr)
+    sys.stdout.write((loc.format_json if args.json else loc.format_csv)(args.method, fixes))
+
+
 def _add_hardware_options(p):
     p.add_argument("--channels", type=_positive_int, default=3, metavar="N",
                    help="number of receivers, 2 to 16 (default: 3)")
@@ -82,6 +122,23 @@ def main(argv=None):
     p.add_argument("-o", "--output", metavar="FILE", help="write to FILE instead of standard output")
     _add_hardware_options(p)
     p.set_defaults(func=cmd_regmap)
+
+    p = sub.add_parser("locate", help="positions (and ALO headings) from a CSV of measured times")
+    p.add_argument("file", metavar="FILE", help="CSV with a header row, one row per shot, times in seconds")
+    p.add_argument("--method", choices=["toa", "tdoa", "alo"], required=True)
+    p.add_argument("--receivers", type=_point((2, 3)), nargs="+", metavar="X,Y",
+                   help="receiver positions, metres (default: the seed 000 bench of the method)")
+    p.add_argument("--transmitters", type=_point((3,)), nargs=2, metavar="X,Y,Z",
+                   help="ALO transmitters, metres (default: 0,0,2.8 2.4,0,2.8)")
+    p.add_argument("--spacing", type=float, default=0.03, metavar="A",
+                   help="ALO receiver spacing, metres (default: 0.03)")
+    p.add_argument("--speed", type=float, metavar="M_PER_S", help="speed of sound, m/s")
+    p.add_argument("--temperature", type=float, metavar="CELSIUS",
+                   help="air temperature for the speed of sound (default: 20 °C)")
+    p.add_argument("--solver", choices=["closed-form", "least-squares", "exact"],
+                   help="default: the most accurate that applies (exact for alo, least-squares otherwise)")
+    p.add_argument("--json", action="store_true", help="print a JSON array instead of CSV")
+    p.set_defaults(func=cmd_locate)
 
     args = parser.parse_args(argv)
     try:

@@ -38,7 +38,7 @@ def alo_jacobian(xy, heading, transmitters, spacing, c):
     return model.reshape(n, -1), j.reshape(n, -1, 3)
 
 
-def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1e-12):
+def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1e-10):
     """Levenberg–Marquardt fit of (x, y, heading) to the measured arrival differences.
 
     Parameters
@@ -52,7 +52,8 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
         Starting point; default the closed form (first two transmitters).
     iterations : int
     tolerance : float
-        Stop when every step is below this many metres (and radians).
+        Converged when a step is below this many metres (and radians), or the residual
+        below 1 pm (noise-free data).
 
     Returns
     -------
@@ -95,6 +96,7 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
         cost = np.where(better, t_cost, cost)
         lam = np.where(better, lam * 0.3, lam * 10)
         converged |= better & (np.max(np.abs(step), axis=1) < tolerance)
+        converged |= cost < 1e-24
         if converged.all():
             break
     status = np.where(alive & ~converged, "no-convergence", status)

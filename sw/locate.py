@@ -1,0 +1,235 @@
+"""Batch localization for users who bring their own measured times: the CSV format of
+`build.py locate`, per-row validation, and the choice of solver."""
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .alo import closed_form
+from .alo_exact import exact
+from .multilateration import (check_receivers, tdoa_least_squares, tdoa_three_collinear,
+                              toa_least_squares, toa_two_sensors)
+
+
+__all__ = ["METHODS", "SOLVERS", "LocateError", "alo_columns", "time_columns", "read_rows",
+           "locate", "format_csv", "format_json"]
+
+METHODS = ("toa", "tdoa", "alo")
+SOLVERS = ("closed-form", "least-squares", "exact")
+
+#: Defaults: seed 002 §6's room, and the benches of seed 000 (SYSTEM.md §2).
+DEFAULT_TRANSMITTERS = ((0.0, 0.0, 2.80), (2.40, 0.0, 2.80))
+DEFAULT_RECEIVERS = {"toa": ((0.0, 0.0), (0.60, 0.0)), "tdoa": ((0.0, 0.0), (0.30, 0.0), (0.60, 0.0))}
+
+
+class LocateError(ValueError):
+    """Input that cannot be solved at all (a missing column, an empty file, bad options)."""
+
+
+def alo_columns():
+    return ["tx1_dt2_s", "tx1_dt3_s", "tx2_dt2_s", "tx2_dt3_s"]
+
+
+def time_columns(n):
+    return [f"t{k + 1}_s" for k in range(n)]
+
+
+def read_rows(text, columns):
+    """Parse a CSV with a header row; return ``(values (n, k), problems)``.
+
+    ``problems`` is a list of ``(row_index, message)``; a row with a problem keeps its
+    place with NaN values. Row numbers in messages count the header as line 1.
+
+    Raises
+    ------
+    LocateError
+        If the file is empty or a required column is missing.
+    """
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise LocateError("the file is empty: expected a header row with " + ", ".join(columns)) from None
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise LocateError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+                          f"(the header has {', '.join(header) or 'nothing'})")
+    index = [header.index(c) for c in columns]
+    values, problems = [], []
+    for line, row in enumerate(reader, start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        out = []
+        for name, i in zip(columns, index):
+            cell = row[i].strip() if i < len(row) else ""
+            try:
+                v = float(cell)
+            except ValueError:
+                v = math.nan
+                problems.append((len(values), f"line {line}, column {name}: {cell!r} is not a number"))
+            else:
+                if not math.isfinite(v):
+                    problems.append((len(values), f"line {line}, column {name}: {cell!r} is not a finite number"))
+                    v = math.nan
+            out.append(v)
+        values.append(out)
+    return np.array(values, dtype=float).reshape(-1, len(columns)), problems
+
+
+@dataclass
+class Fixes:
+    xy: np.ndarray          # (n, D) metres
+    heading: np.ndarray     # (n,) radians, ALO only
+    status: np.ndarray      # (n,) str
+
+
+def _default_solver(method, receivers):
+    if method == "alo":
+        return "exact"
+    return "least-squares"
+
+
+def locate(method, values, *, receivers=None, transmitters=None, spacing=0.03, c=343.2,
+           solver=None, line_numbers=None):
+    """Solve every row; return ``(Fixes, problems)``.
+
+    Parameters
+    ----------
+    method : ``"toa"``, ``"tdoa"`` or ``"alo"``
+    values : ndarray, shape (n, k): times in seconds as read by :func:`read_rows` (NaN
+        marks a bad cell; that row gets status ``bad-input``).
+    receivers : ndarray, shape (N, 2 or 3), metres (TOA, TDOA)
+    transmitters : ndarray, shape (2, 3), metres (ALO)
+    spacing : float, metres (ALO)
+    c : float, m/s
+    solver : one of SOLVERS or None (the most accurate that applies)
+
+    Returns
+    -------
+    Fixes, and a list of ``(row_index, message)`` for rows that could not be solved.
+    """
+    if method not in METHODS:
+        raise LocateError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
+    if not (isinstance(c, (int, float)) and math.isfinite(c) and c > 0):
+        raise LocateError(f"speed of sound must be a positive number of m/s, not {c!r}")
+    n = values.shape[0]
+    lines = line_numbers if line_numbers is not None else list(range(2, n + 2))
+    problems = []
+    bad = ~np.all(np.isfinite(values), axis=1)
+
+    if method == "alo":
+        tx = np.asarray(DEFAULT_TRANSMITTERS if transmitters is None else transmitters, dtype=float)
+        if not (spacing > 0 and math.isfinite(spacing)):
+            raise LocateError(f"receiver spacing must be positive, not {spacing!r}")
+        solver = solver or "exact"
+        if solver not in ("closed-form", "exact"):
+            raise LocateError(f"solver {solver!r} does not apply to alo (closed-form or exact)")
+        dt = np.nan_to_num(values).reshape(n, 2, 2)
+        limit = spacing / c
+        too_big = np.abs(dt) > limit * (1 + 1e-9)
+        for i, j in zip(*np.nonzero(too_big.reshape(n, 4) & ~bad[:, None])):
+            problems.append((int(i), f"line {lines[i]}, column {alo_columns()[j]}: {float(values[i, j])!r} s is more "
+                                     f"than spacing/c = {limit:.6g} s allows"))
+        nonphys = too_big.reshape(n, 4).any(axis=1) & ~bad
+        try:
+            fn = exact if solver == "exact" else closed_form
+            xy, heading, status = fn(dt, tx, spacing, c)
+        except ValueError as error:
+            raise LocateError(str(error)) from None
+        status = status.astype(object)
+        status[nonphys] = "non-physical-delay"
+    else:
+        rx = np.asarray(DEFAULT_RECEIVERS[method] if receivers is None else receivers, dtype=float)
+        try:
+            rx = check_receivers(rx, 2 if method == "toa" else 3)
+        except ValueError as error:
+            raise LocateError(str(error)) from None
+        if values.shape[1] != len(rx):
+            raise LocateError(f"{len(rx)} receivers need {len(rx)} time columns, not {values.shape[1]}")
+        solver = solver or _default_solver(method, rx)
+        t = np.where(bad[:, None], 0.0, values)
+        # Physical limits: a time of flight is not negative; two arrivals cannot differ by
+        # more than the receivers' distance allows.
+        nonphys = np.zeros(n, dtype=bool)
+        if method == "toa":
+            for i, j in zip(*np.nonzero((t < 0) & ~bad[:, None])):
+                problems.append((int(i), f"line {lines[i]}, column t{j + 1}_s: a negative time of flight {float(values[i, j])!r}"))
+                nonphys[i] = True
+        gaps = np.linalg.norm(rx[:, None] - rx[None], axis=-1) / c
+        excess = np.abs(t[:, :, None] - t[:, None, :]) > gaps[None] * (1 + 1e-9) + 1e-15
+        for i in np.nonzero(excess.any(axis=(1, 2)) & ~bad)[0]:
+            j, k = np.argwhere(excess[i])[0]
+            problems.append((int(i), f"line {lines[i]}, columns t{j + 1}_s and t{k + 1}_s differ by "
+                                     f"{abs(t[i, j] - t[i, k]):.6g} s, more than the {gaps[j, k]:.6g} s "
+                                     f"the receivers' distance allows"))
+            nonphys[i] = True
+        if method == "toa":
+            if solver == "closed-form":
+                if len(rx) != 2 or rx.shape[1] != 2:
+                    raise LocateError("the closed-form TOA solver (seed 000 eq. 7–8) takes exactly two 2D receivers")
+                xy, status = toa_two_sensors(t, rx, c)
+            elif solver == "least-squares":
+                xy, status = toa_least_squares(t, rx, c)
+            else:
+                raise LocateError("solver 'exact' applies to alo only; toa takes closed-form or least-squares")
+        else:
+            if solver == "closed-form":
+                if len(rx) != 3 or rx.shape[1] != 2:
+                    raise LocateError("the closed-form TDOA solver (seed 000 eq. 9–11) takes exactly three collinear 2D receivers")
+                try:
+                    xy, _, status = tdoa_three_collinear(t, rx, c)
+                except ValueError as error:
+                    raise LocateError(str(error)) from None
+            elif solver == "least-squares":
+                xy, _, status = tdoa_least_squares(t, rx, c)
+            else:
+                raise LocateError("solver 'exact' applies to alo only; tdoa takes closed-form or least-squares")
+        status = status.astype(object)
+        status[nonphys] = "non-physical-delay"
+        heading = np.full(n, np.nan)
+    status[bad] = "bad-input"
+    failed = (status != "ok")
+    xy = np.where(failed[:, None], np.nan, xy)
+    heading = np.where(failed, np.nan, heading)
+    for i in np.nonzero(failed & ~bad)[0]:
+        if not any(row == i for row, _ in problems):
+            problems.append((int(i), f"line {lines[i]}: {status[i]}"))
+    return Fixes(xy, heading, status.astype(str)), sorted(problems)
+
+
+def _columns(method, dim):
+    cols = ["x_m", "y_m"] + (["z_m"] if dim == 3 else [])
+    return cols + (["heading_deg"] if method == "alo" else []) + ["status"]
+
+
+def _records(method, fixes):
+    dim = fixes.xy.shape[1]
+    out = []
+    for k in range(len(fixes.status)):
+        values = [None if not np.isfinite(v) else float(v) for v in fixes.xy[k]]
+        if method == "alo":
+            h = fixes.heading[k]
+            # Degrees counter-clockwise from +x, in [0, 360).
+            values.append(None if not np.isfinite(h) else float(np.degrees(h) % 360.0) + 0.0)
+        out.append(dict(zip(_columns(method, dim), values + [str(fixes.status[k])])))
+    return out
+
+
+def format_csv(method, fixes):
+    """CSV text: ``x_m,y_m[,z_m][,heading_deg],status``; empty coordinates where unsolved."""
+    records = _records(method, fixes)
+    cols = _columns(method, fixes.xy.shape[1])
+    lines = [",".join(cols)]
+    for r in records:
+        lines.append(",".join("" if r[c] is None else (r[c] if c == "status" else f"{r[c] + 0.0:.6f}")
+                              for c in cols))
+    return "\n".join(lines) + "\n"
+
+
+def format_json(method, fixes):
+    """The same as a JSON array of objects (null where unsolved)."""
+    return json.dumps(_records(method, fixes), indent=1) + "\n"

@@ -1,0 +1,120 @@
+"""`build.py locate`: every method on the shipped examples, bad rows, JSON, bad options."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sw.alo import arrival_differences
+from sw.sound import speed_of_sound
+
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
+C = speed_of_sound(20.0)
+
+
+def locate(*args):
+    return subprocess.run([sys.executable, str(ROOT / "build.py"), "locate", *map(str, args)],
+                          capture_output=True, text=True)
+
+
+def rows(stdout):
+    lines = stdout.strip().splitlines()
+    return lines[0], [line.split(",") for line in lines[1:]]
+
+
+@pytest.mark.parametrize("method, truth", [
+    ("toa", [[0.10, 0.30], [0.30, 0.50], [0.55, 0.75], [-0.05, 0.40]]),
+    ("tdoa", [[0.10, 0.30], [0.30, 0.50], [0.55, 0.75], [-0.05, 0.40]]),
+])
+@pytest.mark.parametrize("solver", ["closed-form", "least-squares"])
+def test_toa_and_tdoa_examples(method, truth, solver):
+    result = locate(EXAMPLES / f"{method}.csv", "--method", method, "--solver", solver)
+    assert result.returncode == 0, result.stderr
+    header, body = rows(result.stdout)
+    assert header == "x_m,y_m,status"
+    got = np.array([[float(x), float(y)] for x, y, status in body])
+    assert all(status == "ok" for *_, status in body)
+    # The example times carry 10 significant digits: positions to a micrometre.
+    np.testing.assert_allclose(got, truth, atol=1e-5)
+
+
+@pytest.mark.parametrize("solver, tolerance", [("exact", 1e-5), ("closed-form", 0.05)])
+def test_alo_example(solver, tolerance):
+    result = locate(EXAMPLES / "alo.csv", "--method", "alo", "--solver", solver)
+    header, body = rows(result.stdout)
+    assert header == "x_m,y_m,heading_deg,status"
+    got = np.array([[float(v) for v in row[:3]] for row in body])
+    np.testing.assert_allclose(got[:, :2], [[1.0, 1.0], [1.6, 1.0], [1.6, 2.0]], atol=tolerance)
+    heading_error = (got[:, 2] - [0.0, 90.0, 180.0] + 180) % 360 - 180
+    assert np.abs(heading_error).max() < (1e-3 if solver == "exact" else 1.0)
+
+
+def test_json_output_matches_csv():
+    csv_out = rows(locate(EXAMPLES / "toa.csv", "--method", "toa").stdout)[1]
+    data = json.loads(locate(EXAMPLES / "toa.csv", "--method", "toa", "--json").stdout)
+    assert [d["status"] for d in data] == ["ok"] * 4
+    np.testing.assert_allclose([[d["x_m"], d["y_m"]] for d in data],
+                               [[float(x), float(y)] for x, y, _ in csv_out], atol=1e-6)
+
+
+def test_bad_rows_keep_their_place_and_good_rows_are_solved(tmp_path):
+    dt = arrival_differences(np.array([[1.0, 1.0]]), np.array([0.3]), np.array([[0, 0, 2.8], [2.4, 0, 2.8]]), 0.03, C)
+    good = ",".join(f"{v:.12e}" for v in dt.ravel())
+    f = tmp_path / "shots.csv"
+    f.write_text("tx1_dt2_s,tx1_dt3_s,tx2_dt2_s,tx2_dt3_s\n"
+                 f"{good}\n"
+                 "abc,0,0,0\n"
+                 "nan,0,0,0\n"
+                 "1e-3,0,0,0\n"
+                 f"{good}\n")
+    result = locate(f, "--method", "alo", "--json")
+    assert result.returncode == 0
+    data = json.loads(result.stdout)
+    assert [d["status"] for d in data] == ["ok", "bad-input", "bad-input", "non-physical-delay", "ok"]
+    assert data[1]["x_m"] is None and abs(data[4]["x_m"] - 1.0) < 1e-6
+    assert "line 3, column tx1_dt2_s: 'abc' is not a number" in result.stderr
+    assert "line 4, column tx1_dt2_s: 'nan' is not a finite number" in result.stderr
+    assert "line 5, column tx1_dt2_s: 0.001 s is more than spacing/c" in result.stderr
+
+
+def test_tdoa_difference_beyond_the_receivers_distance(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text("t1_s,t2_s,t3_s\n0,0.01,0.0005\n")      # 10 ms: 3.4 m, the bench is 0.6 m
+    result = locate(f, "--method", "tdoa")
+    assert rows(result.stdout)[1] == [["", "", "non-physical-delay"]]
+    assert "columns t1_s and t2_s differ by 0.01 s" in result.stderr
+
+
+def test_no_intersection_status(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text("t1_s,t2_s\n0.0003,0.0003\n")            # two 10 cm circles 60 cm apart
+    assert rows(locate(f, "--method", "toa", "--solver", "closed-form").stdout)[1] == [["", "", "no-intersection"]]
+
+
+def test_receivers_speed_and_3d(tmp_path):
+    rx = np.array([[0, 0, 0], [2, 0, 0.5], [0, 2, 0.2], [2, 2, 1.0]])
+    p = np.array([0.7, 1.1, 0.4])
+    t = np.linalg.norm(p - rx, axis=1) / 340.0
+    f = tmp_path / "t.csv"
+    f.write_text("t1_s,t2_s,t3_s,t4_s\n" + ",".join(f"{v:.12e}" for v in t) + "\n")
+    result = locate(f, "--method", "toa", "--speed", "340", "--receivers", *[",".join(map(str, r)) for r in rx])
+    header, body = rows(result.stdout)
+    assert header == "x_m,y_m,z_m,status"
+    np.testing.assert_allclose([float(v) for v in body[0][:3]], p, atol=1e-6)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--method", "toa", "--receivers", "0,0", "0,0"], "receivers 1 and 2 coincide at [0.0, 0.0]"),
+    (["--method", "toa", "--receivers", "0,0", "1,0", "2,0"], "missing column t3_s"),
+    (["--method", "alo", "--solver", "least-squares"], "solver 'least-squares' does not apply to alo"),
+    (["--method", "toa", "--speed", "340", "--temperature", "20"], "give --speed or --temperature, not both"),
+    (["--method", "alo", "--spacing", "-1"], "receiver spacing must be positive, not -1.0"),
+])
+def test_bad_options_are_named(args, message):
+    result = locate(EXAMPLES / "toa.csv" if "toa" in args else EXAMPLES / "alo.csv", *args)
+    assert result.returncode == 2 and message in result.stderr
