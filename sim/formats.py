@@ -1,0 +1,210 @@
+"""Logic-analyzer files in and out: VCD (sigrok/PulseView exports included), a CSV of edges
+(``time_s,channel,value``), and sampled CSV with a time column (sigrok and Saleae style)."""
+
+import csv
+import io
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .waveform import Waveform, WaveformError
+
+
+__all__ = ["read_waveform", "read_vcd", "read_edges_csv", "read_sampled_csv",
+           "write_vcd", "write_edges_csv", "write_sampled_csv", "FORMATS"]
+
+_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9, "ps": 1e-12, "fs": 1e-15}
+
+
+def _from_levels(times, levels, name):
+    """Edge times of a signal from (time, level) samples; the level is 0 before."""
+    times, levels = np.asarray(times, dtype=float), np.asarray(levels, dtype=int)
+    prev = np.concatenate([[0], levels[:-1]])
+    return times[levels != prev]
+
+
+def read_vcd(text):
+    """Read one-bit signals from VCD text; names are the variables' reference names (the
+    innermost scope's, as sigrok writes ``D0``, Amaranth ``rx0``...)."""
+    from vcd.reader import TokenKind, tokenize
+    scale = 1e-9
+    ids = {}          # id code -> name
+    widths = {}
+    changes = {}      # name -> list of (time, value)
+    now = 0
+    try:
+        for token in tokenize(io.BytesIO(text.encode())):
+            kind = token.kind
+            if kind is TokenKind.TIMESCALE:
+                ts = token.data
+                scale = ts.magnitude.value * _UNITS[ts.unit.value]
+            elif kind is TokenKind.VAR:
+                var = token.data
+                name = var.reference
+                if name in changes and ids.get(var.id_code) != name:
+                    raise WaveformError(f"VCD: two variables are named {name!r}")
+                ids[var.id_code] = name
+                widths[name] = var.size
+                changes.setdefault(name, [])
+            elif kind is TokenKind.CHANGE_TIME:
+                if token.data < now:
+                    raise WaveformError(f"VCD: time goes backwards at byte {token.span[0]}: "
+                                        f"#{token.data} after #{now}")
+                now = token.data
+            elif kind in (TokenKind.CHANGE_SCALAR, TokenKind.CHANGE_VECTOR):
+                name = ids.get(token.data.id_code)
+                if name is None:
+                    raise WaveformError(f"VCD: value change for undeclared id {token.data.id_code!r} "
+                                        f"at byte {token.span[0]}")
+                value = token.data.value
+                if kind is TokenKind.CHANGE_VECTOR:
+                    value = value if isinstance(value, int) else 0
+                level = 1 if str(value).lower() in ("1", "h") else 0
+                changes[name].append((now * scale, level, token.span[0]))
+    except WaveformError:
+        raise
+    except Exception as error:   # the tokenizer's errors for truncated or garbled files
+        raise WaveformError(f"VCD: cannot parse: {error}") from None
+    signals = {}
+    for name, ch in changes.items():
+        if not ch:
+            signals[name] = np.zeros(0)
+            continue
+        signals[name] = _from_levels([c[0] for c in ch], [c[1] for c in ch], name)
+    waveform = Waveform(signals, now * scale)
+    waveform.widths = widths
+    return waveform
+
+
+def read_edges_csv(text):
+    """Read ``time_s,channel,value`` rows (a header row first). Channel names are kept;
+    a bare number ``k`` means ``rxk``."""
+    rows = csv.reader(io.StringIO(text))
+    try:
+        header = [h.strip() for h in next(rows)]
+    except StopIteration:
+        raise WaveformError("edge CSV: the file is empty") from None
+    if header[:3] != ["time_s", "channel", "value"]:
+        raise WaveformError(f"edge CSV: line 1 must be 'time_s,channel,value', not {','.join(header)!r}")
+    per = {}
+    last = -np.inf
+    for line, row in enumerate(rows, start=2):
+        if not row:
+            continue
+        if len(row) < 3:
+            raise WaveformError(f"edge CSV: line {line} has {len(row)} fields, expected 3 (truncated?)")
+        try:
+            t = float(row[0])
+        except ValueError:
+            raise WaveformError(f"edge CSV: line {line}: time {row[0]!r} is not a number") from None
+        if not np.isfinite(t) or t < last:
+            raise WaveformError(f"edge CSV: line {line}: time {row[0]} is not after the previous one ({last})")
+        last = t
+        name = row[1].strip()
+        if re.fullmatch(r"\d+", name):
+            name = f"rx{name}"
+        if row[2].strip() not in ("0", "1"):
+            raise WaveformError(f"edge CSV: line {line}: value {row[2]!r} is not 0 or 1 (one-bit signals only)")
+        per.setdefault(name, []).append((t, int(row[2])))
+    signals = {n: _from_levels([p[0] for p in v], [p[1] for p in v], n) for n, v in per.items()}
+    return Waveform(signals, last if np.isfinite(last) else 0.0)
+
+
+def read_sampled_csv(text):
+    """Read a sampled CSV: a time column (its header contains "time", in seconds) and one
+    0/1 column per signal. Lines starting with ``;`` or ``#`` are comments (sigrok)."""
+    lines = [ln for ln in text.splitlines() if not ln.lstrip().startswith((";", "#"))]
+    rows = csv.reader(lines)
+    try:
+        header = [h.strip().strip('"') for h in next(rows)]
+    except StopIteration:
+        raise WaveformError("sampled CSV: the file is empty") from None
+    if not header or "time" not in header[0].lower():
+        raise WaveformError(f"sampled CSV: the first column must be the time, not {header[0]!r}")
+    names = [re.sub(r"\s+", "_", h) for h in header[1:]]
+    times, levels = [], []
+    last = -np.inf
+    for line, row in enumerate(rows, start=2):
+        if not row:
+            continue
+        if len(row) != len(header):
+            raise WaveformError(f"sampled CSV: line {line} has {len(row)} fields, expected {len(header)} (truncated?)")
+        try:
+            t = float(row[0])
+        except ValueError:
+            raise WaveformError(f"sampled CSV: line {line}: time {row[0]!r} is not a number") from None
+        if not t > last:
+            raise WaveformError(f"sampled CSV: line {line}: time {row[0]} is not after the previous one")
+        last = t
+        values = [cell.strip() for cell in row[1:]]
+        for name, v in zip(names, values):
+            if v not in ("0", "1"):
+                raise WaveformError(f"sampled CSV: line {line}, column {name}: {v!r} is not 0 or 1 "
+                                    f"(one-bit signals only)")
+        times.append(t)
+        levels.append([int(v) for v in values])
+    levels = np.array(levels, dtype=int).reshape(-1, len(names))
+    signals = {n: _from_levels(times, levels[:, k], n) for k, n in enumerate(names)}
+    return Waveform(signals, last if np.isfinite(last) else 0.0)
+
+
+FORMATS = {"vcd": read_vcd, "edges": read_edges_csv, "sampled": read_sampled_csv}
+
+
+def read_waveform(path, fmt=None, mapping=None):
+    """Read a file (format from ``fmt`` or guessed: ``.vcd``; CSV headed ``time_s,channel,value``
+    is edges, other CSV sampled), rename with ``mapping``, keep ``rx0 …`` and ``trig``."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise WaveformError(f"cannot read {path}: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise WaveformError(f"{path} is not a text file (binary sigrok .sr files need `sigrok-cli -O vcd`)") from None
+    if fmt is None:
+        if path.suffix.lower() == ".vcd" or text.lstrip().startswith("$"):
+            fmt = "vcd"
+        elif text.lstrip().lower().startswith("time_s,channel,value"):
+            fmt = "edges"
+        else:
+            fmt = "sampled"
+    if fmt not in FORMATS:
+        raise WaveformError(f"waveform format must be one of {', '.join(FORMATS)}, not {fmt!r}")
+    waveform = FORMATS[fmt](text)
+    widths = getattr(waveform, "widths", {})
+    if mapping:
+        waveform = waveform.renamed(mapping)
+        widths = {mapping.get(k, k): v for k, v in widths.items()}
+    for name in waveform.signals:
+        if (name.startswith("rx") or name == "trig") and widths.get(name, 1) != 1:
+            raise WaveformError(f"signal {name} is {widths[name]} bits wide; comparator inputs are one bit")
+    return waveform.select()
+
+
+def write_vcd(waveform, path, timescale_ns=1):
+    """Write the waveform as VCD (one-bit wires in scope ``top``), for GTKWave or PulseView."""
+    from vcd import VCDWriter
+    with open(path, "w") as f, VCDWriter(f, timescale=f"{timescale_ns} ns", date="today") as w:
+        handles = {name: w.register_var("top", name, "wire", size=1, init=0) for name in waveform.signals}
+        for t, name, value in waveform.edges():
+            w.change(handles[name], int(round(t / (timescale_ns * 1e-9))), value)
+
+
+def write_edges_csv(waveform, path):
+    with open(path, "w") as f:
+        f.write("time_s,channel,value\n")
+        for t, name, value in waveform.edges():
+            f.write(f"{t:.12g},{name},{value}\n")
+
+
+def write_sampled_csv(waveform, path, rate_hz=10e6):
+    """Write samples at ``rate_hz`` (only the samples where something changes, plus the
+    first and last, as sigrok's compressed CSV does)."""
+    names = list(waveform.signals)
+    points = sorted({0.0, waveform.duration_s} | {np.ceil(t * rate_hz) / rate_hz for t, _, _ in waveform.edges()})
+    with open(path, "w") as f:
+        f.write("Time [s]," + ",".join(names) + "\n")
+        for t in points:
+            levels = [int(np.searchsorted(waveform.signals[n], t, side="right") % 2) for n in names]
+            f.write(f"{t:.12g}," + ",".join(map(str, levels)) + "\n")
