@@ -36,7 +36,8 @@ class WishboneMaster:
 
     def __init__(self, ctx, bus, irq=None):
         self.ctx, self.bus, self.irq = ctx, bus, irq
-        self.cycles = 0
+        self.cycles = 0      # cycles spent in bus accesses
+        self.now = 0         # cycles since this master was made (the start of the simulation)
 
     async def _access(self, address, write, value=0):
         if address % 4:
@@ -51,6 +52,7 @@ class WishboneMaster:
         while True:
             await ctx.tick()
             self.cycles += 1
+            self.now += 1
             if ctx.get(bus.ack) or ctx.get(bus.err):
                 break
         error, data = ctx.get(bus.err), ctx.get(bus.dat_r)
@@ -72,13 +74,17 @@ class WishboneMaster:
         """Spend ``cycles`` cycles off the bus (the firmware doing something else)."""
         if cycles > 0:
             await self.ctx.tick().repeat(cycles)
+            self.now += cycles
 
-    async def wait_irq(self):
-        """Wait until the interrupt line is high."""
+    async def wait_irq(self, until=None):
+        """Wait until the interrupt line is high, or until cycle ``until``; return whether
+        the interrupt is high."""
         if self.irq is None:
             raise RuntimeError("this bus master has no interrupt line")
-        if not self.ctx.get(self.irq):
-            await self.ctx.tick().until(self.irq)
+        while not self.ctx.get(self.irq) and (until is None or self.now < until):
+            await self.ctx.tick()
+            self.now += 1
+        return bool(self.ctx.get(self.irq))
 
 
 @dataclass(frozen=True)

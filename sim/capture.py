@@ -1,0 +1,188 @@
+"""Play a waveform through the simulated peripheral and read every record with the soft-CPU
+model, on either backend (Amaranth's simulator or Verilator); both give the same records."""
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hdl.params import ReceiveParams
+from soc.cpu import SoftCPU
+from soc.regmap import RegisterMap
+
+
+__all__ = ["CaptureSettings", "capture", "quantize_edges", "AUTO_CYCLES"]
+
+#: Above this many cycles the automatic choice is Verilator (Amaranth runs ~10^4–10^5 cycles/s).
+AUTO_CYCLES = 200_000
+
+
+@dataclass
+class CaptureSettings:
+    """Run-time settings in physical units; None keeps the peripheral's reset default."""
+    mode: str = "dtoa"
+    window_s: float = None
+    guard_s: float = None
+    pulses: int = None
+
+    def registers(self, params):
+        """Register writes (name -> value in cycles) for ``params``, checked."""
+        if self.mode not in ("dtoa", "toa"):
+            raise ValueError(f"mode must be 'dtoa' or 'toa', not {self.mode!r}")
+        out = {}
+        if self.window_s is not None:
+            out["window"] = params.cycles(self.window_s, "window")
+        if self.guard_s is not None:
+            out["guard"] = params.cycles(self.guard_s, "guard time")
+        if self.pulses is not None:
+            if not isinstance(self.pulses, int) or not 1 <= self.pulses < 1 << params.pulse_width:
+                raise ValueError(f"pulses required must be between 1 and {(1 << params.pulse_width) - 1}, "
+                                 f"not {self.pulses!r}")
+            out["pulses_required"] = self.pulses
+        return out
+
+    def drain_cycles(self, params):
+        """Cycles to keep simulating after the last edge so the last measure is published."""
+        window = params.cycles(self.window_s, "window") if self.window_s is not None else params.default_window_cyc
+        guard = params.cycles(self.guard_s, "guard time") if self.guard_s is not None else params.default_guard_cyc
+        return window + guard + 4 * params.carrier_cyc + 1000
+
+
+def quantize_edges(waveform, channels, clk_freq):
+    """Events ``(cycle, level bitmask)``: an edge at time t is sampled by the first rising
+    clock edge at or after t (rising edges at (k + 0.5) / f, as Amaranth places them);
+    bit k is rx k, bit ``channels`` the trigger. Both backends play these same events."""
+    names = [f"rx{k}" for k in range(channels)] + ["trig"]
+    level = 0
+    cycles, levels = [], []
+    for t, name, value in waveform.edges():
+        if name not in names:
+            continue
+        bit = names.index(name)
+        level = (level | (1 << bit)) if value else (level & ~(1 << bit))
+        k = max(0, math.ceil(t * clk_freq - 0.5))
+        if cycles and cycles[-1] == k:
+            levels[-1] = level
+        else:
+            cycles.append(k)
+            levels.append(level)
+    return np.array(cycles, dtype=np.uint64), np.array(levels, dtype=np.uint32)
+
+
+async def _firmware(bus, regmap, writes, ctrl, end_cycle):
+    cpu = SoftCPU(bus, regmap)
+    await cpu.boot()
+    await cpu.configure(**writes, ctrl=ctrl | 0b100)        # with IRQ_ENABLE
+    status = regmap.address("STATUS")
+    records = []
+    while bus.now < end_cycle:
+        if await bus.wait_irq(until=end_cycle):
+            await bus.write(status, 1 << 24)                # clear IRQ_PENDING, then read
+            records += await cpu.poll()
+    records += await cpu.poll()
+    overflows = await cpu.read_reg("OVERFLOWS")
+    return records, {"bus_cycles": bus.cycles, "records": cpu.records_read, "overflows": overflows}
+
+
+def _drive(coroutine):
+    """Run a coroutine whose awaits all complete at once (the Verilator transport)."""
+    try:
+        coroutine.send(None)
+    except StopIteration as done:
+        return done.value
+    raise RuntimeError("the firmware awaited something the Verilator backend cannot provide")
+
+
+def _run_amaranth(regmap, waveform, writes, ctrl, end_cycle, vcd, timestamp_init):
+    from amaranth.sim import Simulator
+    from soc.cpu import WishboneMaster
+    from soc.peripheral import Peripheral
+
+    p = regmap.params
+    dut = Peripheral(regmap, timestamp_init=timestamp_init)
+    cycles, levels = quantize_edges(waveform, p.channels, p.clk_freq)
+    result = {}
+
+    async def stimulus(ctx):
+        now = 0.0
+        for k, level in zip(cycles.tolist(), levels.tolist()):
+            at = (k + 0.25) / p.clk_freq       # between the rising edges k - 1 and k
+            if at > now:
+                await ctx.delay(at - now)
+                now = at
+            ctx.set(dut.rx, level & ((1 << p.channels) - 1))
+            ctx.set(dut.trigger, level >> p.channels & 1)
+
+    async def firmware(ctx):
+        master = WishboneMaster(ctx, dut.bus, dut.irq)
+        result["out"] = await _firmware(master, regmap, writes, ctrl, end_cycle)
+
+    sim = Simulator(dut)
+    sim.add_clock(1 / p.clk_freq)
+    sim.add_testbench(stimulus, background=True)
+    sim.add_testbench(firmware)
+    if vcd:
+        rp = dut.receive
+        traces = {f"rx{k}": [dut.rx[k], rp.rx_sync[k]] for k in range(p.channels)}
+        traces["capture"] = [rp.open, rp.guarding, rp.measure.done, rp.measure.valid, rp.timestamp]
+        traces["bus"] = [dut.bus.cyc, dut.bus.stb, dut.bus.we, dut.bus.adr, dut.bus.ack, dut.bus.err, dut.irq]
+        gtkw = str(vcd)[:-4] + ".gtkw" if str(vcd).endswith(".vcd") else str(vcd) + ".gtkw"
+        with sim.write_vcd(str(vcd), gtkw, traces=traces):
+            sim.run()
+    else:
+        sim.run()
+    return result["out"]
+
+
+def _run_verilator(regmap, waveform, writes, ctrl, end_cycle, timestamp_init):
+    from .verilator import VerilatedPeripheral, VerilatorBus, build_library
+
+    p = regmap.params
+    model = VerilatedPeripheral(build_library(regmap, timestamp_init=timestamp_init), p.channels)
+    try:
+        model.load(*quantize_edges(waveform, p.channels, p.clk_freq))
+        return _drive(_firmware(VerilatorBus(model), regmap, writes, ctrl, end_cycle))
+    finally:
+        model.close()
+
+
+def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), backend="auto",
+            ring_depth=16, vcd=None, timestamp_init=0):
+    """Play ``waveform`` into the peripheral and return what the firmware read.
+
+    Parameters
+    ----------
+    waveform : Waveform
+        ``rx0 … rxN-1`` (N must equal ``params.channels``) and optionally ``trig``.
+    backend : ``"amaranth"``, ``"verilator"`` or ``"auto"`` (Verilator above
+        :data:`AUTO_CYCLES` cycles)
+    vcd : path or None
+        Write a trace (Amaranth backend only) with a GTKWave save file beside it.
+
+    Returns
+    -------
+    records : list of soc.cpu.Record
+    info : dict: ``backend``, ``cycles`` simulated, ``seconds`` of wall time, bus cycles,
+        records read and the OVERFLOWS count.
+    """
+    if waveform.channels != params.channels:
+        raise ValueError(f"the waveform has {waveform.channels} receiver channels (rx0 … rx{waveform.channels - 1}), "
+                         f"the peripheral {params.channels}")
+    regmap = RegisterMap(params, ring_depth=ring_depth)
+    writes = settings.registers(params)
+    ctrl = 0b001 | (0b010 if settings.mode == "toa" else 0)
+    end_cycle = math.ceil(waveform.duration_s * params.clk_freq) + settings.drain_cycles(params)
+    if backend == "auto":
+        backend = "verilator" if end_cycle > AUTO_CYCLES and vcd is None else "amaranth"
+    if backend not in ("amaranth", "verilator"):
+        raise ValueError(f"backend must be 'amaranth', 'verilator' or 'auto', not {backend!r}")
+    if vcd is not None and backend != "amaranth":
+        raise ValueError("a VCD trace is written by the Amaranth backend only (use --sim amaranth)")
+    start = time.perf_counter()
+    if backend == "amaranth":
+        records, info = _run_amaranth(regmap, waveform, writes, ctrl, end_cycle, vcd, timestamp_init)
+    else:
+        records, info = _run_verilator(regmap, waveform, writes, ctrl, end_cycle, timestamp_init)
+    info.update(backend=backend, cycles=end_cycle, seconds=time.perf_counter() - start)
+    return records, info

@@ -1,0 +1,145 @@
+"""The fast backend: the generated Verilog of the peripheral compiled by Verilator into a
+shared library with a small C harness (``sim/verilator/harness.cpp``), driven by ctypes.
+
+Why not cocotb: here the soft-CPU model's Python code stays in control of one process and
+calls into the model (one call per bus access, one per stretch of idle time), while the
+clock loop and the comparator events run in C++; there is no simulator subprocess and no
+Python wake-up per clock cycle.
+"""
+
+import ctypes
+import hashlib
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, verilator_env
+
+
+__all__ = ["build_library", "VerilatedPeripheral", "VerilatorBus"]
+
+HARNESS = Path(__file__).resolve().parent / "verilator" / "harness.cpp"
+CACHE = Path(__file__).resolve().parent.parent / "build" / "verilator"
+
+
+def build_library(regmap, *, timestamp_init=0, cache=CACHE):
+    """Compile the peripheral for ``regmap`` (cached by the Verilog's hash); return the path
+    of the shared library."""
+    from amaranth.back import verilog
+    from soc.peripheral import Peripheral
+
+    text = verilog.convert(Peripheral(regmap, timestamp_init=timestamp_init), name="peripheral",
+                           emit_src=False)
+    key = hashlib.sha256((text + HARNESS.read_text()).encode()).hexdigest()[:16]
+    out = Path(cache) / key
+    lib = out / "libperipheral.so"
+    if lib.exists():
+        return lib
+    exe, env = verilator_env()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "peripheral.v").write_text(text)
+    obj = out / "obj"
+
+    def run(cmd, **kw):
+        result = subprocess.run(cmd, env=env, capture_output=True, text=True, **kw)
+        if result.returncode:
+            raise RuntimeError(f"{' '.join(map(str, cmd[:2]))} failed:\n{result.stdout[-2000:]}{result.stderr[-2000:]}")
+
+    run([exe, "--cc", str(out / "peripheral.v"), "--top-module", "peripheral", "-O3", "--Mdir", str(obj),
+         "-Wno-fatal", *VERILATOR_GENERATED_STYLE, "-CFLAGS", "-fPIC -O2"])
+    run(["make", "-s", "-C", str(obj), "-f", "Vperipheral.mk", "-j2"])
+    cxx = shutil.which("g++") or shutil.which("c++")
+    if cxx is None:
+        raise ToolNotFound("a C++ compiler (g++) is needed for the Verilator backend")
+    root = Path(env["VERILATOR_ROOT"])
+    run([cxx, "-shared", "-fPIC", "-O2", "-std=c++20", "-I", str(obj), "-I", str(root / "include"),
+         "-I", str(root / "include" / "vltstd"), str(HARNESS), str(obj / "Vperipheral__ALL.a"),
+         str(obj / "libverilated.a"), "-pthread", "-o", str(lib.with_suffix(".tmp"))])
+    lib.with_suffix(".tmp").rename(lib)
+    return lib
+
+
+class VerilatedPeripheral:
+    """One instance of the compiled peripheral."""
+
+    def __init__(self, library, channels):
+        self.lib = ctypes.CDLL(str(library))
+        L = self.lib
+        L.sim_new.restype = ctypes.c_void_p
+        L.sim_new.argtypes = [ctypes.c_uint]
+        L.sim_free.argtypes = [ctypes.c_void_p]
+        L.sim_load.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint64),
+                               ctypes.POINTER(ctypes.c_uint32), ctypes.c_uint64]
+        L.sim_cycle.restype = ctypes.c_uint64
+        L.sim_cycle.argtypes = [ctypes.c_void_p]
+        L.sim_irq.argtypes = [ctypes.c_void_p]
+        L.sim_run.argtypes = [ctypes.c_void_p, ctypes.c_uint64, ctypes.c_int]
+        L.sim_bus.restype = ctypes.c_uint32
+        L.sim_bus.argtypes = [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_int, ctypes.c_uint32,
+                              ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_uint64)]
+        self.handle = L.sim_new(channels)
+        self.channels = channels
+
+    def load(self, cycles, levels):
+        self._cycles = np.ascontiguousarray(cycles, dtype=np.uint64)
+        self._levels = np.ascontiguousarray(levels, dtype=np.uint32)
+        self.lib.sim_load(self.handle, self._cycles.ctypes.data_as(ctypes.POINTER(ctypes.c_uint64)),
+                          self._levels.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32)), len(self._cycles))
+
+    @property
+    def cycle(self):
+        return self.lib.sim_cycle(self.handle)
+
+    def run(self, limit, stop_on_irq=False):
+        return bool(self.lib.sim_run(self.handle, int(limit), int(stop_on_irq)))
+
+    def bus(self, adr, we, value):
+        err, cycles = ctypes.c_int(), ctypes.c_uint64()
+        data = self.lib.sim_bus(self.handle, adr, int(we), value & 0xFFFF_FFFF, ctypes.byref(err), ctypes.byref(cycles))
+        return data, bool(err.value), cycles.value
+
+    def close(self):
+        if self.handle:
+            self.lib.sim_free(self.handle)
+            self.handle = None
+
+    def __del__(self):
+        self.close()
+
+
+class VerilatorBus:
+    """The soft-CPU model's transport over the Verilated peripheral: the same ``read`` /
+    ``write`` / ``idle`` / ``wait_irq`` as :class:`soc.cpu.WishboneMaster`."""
+
+    def __init__(self, model):
+        self.model = model
+        self.cycles = 0
+
+    @property
+    def now(self):
+        return self.model.cycle
+
+    async def _access(self, address, write, value=0):
+        from soc.cpu import BusError
+        if address % 4:
+            raise ValueError(f"bus address must be word-aligned, not {address:#x}")
+        data, err, cycles = self.model.bus(address // 4, write, value)
+        self.cycles += cycles
+        if err:
+            raise BusError(address, write, value if write else None)
+        return data
+
+    async def read(self, address):
+        return await self._access(address, False)
+
+    async def write(self, address, value):
+        await self._access(address, True, value)
+
+    async def idle(self, cycles=1):
+        self.model.run(self.model.cycle + cycles)
+
+    async def wait_irq(self, until=None):
+        limit = until if until is not None else (1 << 63)
+        return self.model.run(limit, stop_on_irq=True)

@@ -1,0 +1,108 @@
+// C interface to the Verilated peripheral, loaded from Python with ctypes (sim/verilator.py).
+// Inputs change only between clock cycles: an event scheduled for cycle n is applied before
+// the rising edge of cycle n, as the Amaranth backend applies it.
+#include <cstdint>
+#include <vector>
+#include "Vperipheral.h"
+#include "verilated.h"
+
+// Verilator escapes the "__" of Amaranth's port names (WB(adr)) as "___05F".
+#define WB(member) bus___05F##member
+
+struct Sim {
+    VerilatedContext ctx;
+    Vperipheral *top;
+    uint64_t cycle = 0;
+    std::vector<uint64_t> ev_cycle;
+    std::vector<uint32_t> ev_level;   // rx bits, trigger in bit `channels`
+    size_t next = 0;
+    unsigned channels = 0;
+};
+
+static void apply_events(Sim *s) {
+    while (s->next < s->ev_cycle.size() && s->ev_cycle[s->next] <= s->cycle) {
+        uint32_t level = s->ev_level[s->next++];
+        s->top->rx = level & ((1u << s->channels) - 1);
+        s->top->trigger = (level >> s->channels) & 1;
+    }
+}
+
+static void tick(Sim *s) {
+    apply_events(s);
+    s->top->clk = 0;
+    s->top->eval();
+    s->top->clk = 1;
+    s->top->eval();
+    s->cycle++;
+}
+
+extern "C" {
+
+void *sim_new(unsigned channels) {
+    Sim *s = new Sim();
+    s->top = new Vperipheral(&s->ctx);
+    s->channels = channels;
+    s->top->clk = 0;
+    s->top->rst = 0;
+    s->top->rx = 0;
+    s->top->trigger = 0;
+    s->top->WB(cyc) = 0;
+    s->top->WB(stb) = 0;
+    s->top->eval();
+    return s;
+}
+
+void sim_free(void *p) {
+    Sim *s = static_cast<Sim *>(p);
+    s->top->final();
+    delete s->top;
+    delete s;
+}
+
+void sim_load(void *p, const uint64_t *cycles, const uint32_t *levels, uint64_t n) {
+    Sim *s = static_cast<Sim *>(p);
+    s->ev_cycle.assign(cycles, cycles + n);
+    s->ev_level.assign(levels, levels + n);
+    s->next = 0;
+}
+
+uint64_t sim_cycle(void *p) { return static_cast<Sim *>(p)->cycle; }
+
+int sim_irq(void *p) { return static_cast<Sim *>(p)->top->irq; }
+
+// Run until `limit` cycles have passed in all, or (if stop_on_irq) the interrupt is high.
+// Returns 1 if it stopped on the interrupt.
+int sim_run(void *p, uint64_t limit, int stop_on_irq) {
+    Sim *s = static_cast<Sim *>(p);
+    while (s->cycle < limit) {
+        if (stop_on_irq && s->top->irq) return 1;
+        tick(s);
+    }
+    return stop_on_irq && s->top->irq;
+}
+
+// One Wishbone access, as soc.cpu.WishboneMaster makes it: strobe, tick until ACK or ERR.
+// Returns the data; *err is set on ERR; *cycles gets the cycles the access took.
+uint32_t sim_bus(void *p, uint32_t adr, int we, uint32_t dat_w, int *err, uint64_t *cycles) {
+    Sim *s = static_cast<Sim *>(p);
+    Vperipheral *t = s->top;
+    t->WB(adr) = adr;
+    t->WB(we) = we;
+    t->WB(dat_w) = dat_w;
+    t->WB(sel) = 0xF;
+    t->WB(cyc) = 1;
+    t->WB(stb) = 1;
+    uint64_t n = 0;
+    do {
+        tick(s);
+        n++;
+    } while (!t->WB(ack) && !t->WB(err));
+    *err = t->WB(err);
+    uint32_t data = t->WB(dat_r);
+    t->WB(cyc) = 0;
+    t->WB(stb) = 0;
+    *cycles = n;
+    return data;
+}
+
+}
