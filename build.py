@@ -97,6 +97,48 @@ def cmd_locate(args):
     sys.stdout.write((loc.format_json if args.json else loc.format_csv)(args.method, fixes))
 
 
+def _mapping(text):
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected NAME=rxK or NAME=trig, not {text!r}")
+    old, new = text.split("=", 1)
+    return old, new
+
+
+def cmd_capture(args):
+    import json
+    from hdl.params import ReceiveParams
+    from sim.capture import CaptureSettings, capture
+    from sim.formats import read_waveform, write_edges_csv, write_sampled_csv, write_vcd
+    from sim.scenarios import load_scenario
+
+    if (args.file is None) == (args.scenario is None):
+        raise ValueError("give a waveform FILE or --scenario NAME, one of them")
+    mode = args.mode
+    if args.scenario is not None:
+        scenario = load_scenario(args.scenario)
+        waveform = scenario.waveform()
+        mode = mode or scenario.mode
+    else:
+        waveform = read_waveform(args.file, args.format, dict(args.map or []))
+    if args.write_waveform:
+        out = Path(args.write_waveform)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        {".vcd": write_vcd, ".csv": write_edges_csv}.get(out.suffix, write_sampled_csv)(waveform, out)
+    params = ReceiveParams(clk_freq=args.clk_freq, channels=waveform.channels)
+    settings = CaptureSettings(mode=mode or "dtoa", window_s=args.window_s, guard_s=args.guard_s,
+                               pulses=args.pulses)
+    if args.vcd:
+        Path(args.vcd).parent.mkdir(parents=True, exist_ok=True)
+    records, info = capture(waveform, params=params, settings=settings, backend=args.sim, vcd=args.vcd)
+    for record in records:
+        print(json.dumps(record.as_dict()))
+    rate = info["cycles"] / info["seconds"] if info["seconds"] else float("inf")
+    print(f"build.py capture: {info['backend']} simulated {info['cycles']} cycles "
+          f"({info['cycles'] / params.clk_freq:.3f} s at {params.clk_freq:g} Hz) in {info['seconds']:.2f} s "
+          f"({rate:.3g} cycles/s); {info['records']} records, {info['overflows']} lost",
+          file=sys.stderr)
+
+
 def _add_hardware_options(p):
     p.add_argument("--channels", type=_positive_int, default=3, metavar="N",
                    help="number of receivers, 2 to 16 (default: 3)")
@@ -139,6 +181,22 @@ def main(argv=None):
                    help="default: the most accurate that applies (exact for alo, least-squares otherwise)")
     p.add_argument("--json", action="store_true", help="print a JSON array instead of CSV")
     p.set_defaults(func=cmd_locate)
+
+    p = sub.add_parser("capture", help="play a waveform (or a scenario) through the simulated peripheral")
+    p.add_argument("file", nargs="?", metavar="FILE", help="VCD, edge CSV or sampled CSV recording")
+    p.add_argument("--scenario", metavar="NAME", help="alo-room, sync-bench, async-bench, stations, or a JSON file")
+    p.add_argument("--format", choices=["vcd", "edges", "sampled"], help="input format (default: guessed)")
+    p.add_argument("--map", type=_mapping, nargs="+", metavar="NAME=rxK", help="rename signals of the file")
+    p.add_argument("--clk-freq", type=_frequency, default=50e6, metavar="HZ", help="clock (default: 50e6)")
+    p.add_argument("--mode", choices=["dtoa", "toa"], help="default: dtoa (a scenario sets its own)")
+    p.add_argument("--window-s", type=float, metavar="S", help="measurement window, seconds (default 5 ms)")
+    p.add_argument("--guard-s", type=float, metavar="S", help="guard time, seconds (default 30 ms)")
+    p.add_argument("--pulses", type=int, metavar="N", help="pulses required (default 3)")
+    p.add_argument("--vcd", metavar="OUT", help="write a VCD trace and a GTKWave save file (Amaranth backend)")
+    p.add_argument("--sim", choices=["amaranth", "verilator", "auto"], default="auto",
+                   help="simulation backend (default: auto, Verilator for long recordings)")
+    p.add_argument("--write-waveform", metavar="OUT", help="also write the input waveform (.vcd, .csv edges, other: sampled)")
+    p.set_defaults(func=cmd_capture)
 
     args = parser.parse_args(argv)
     try:

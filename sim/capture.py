@@ -135,11 +135,11 @@ def _run_amaranth(regmap, waveform, writes, ctrl, end_cycle, vcd, timestamp_init
     return result["out"]
 
 
-def _run_verilator(regmap, waveform, writes, ctrl, end_cycle, timestamp_init):
-    from .verilator import VerilatedPeripheral, VerilatorBus, build_library
+def _run_verilator(regmap, waveform, writes, ctrl, end_cycle, library):
+    from .verilator import VerilatedPeripheral, VerilatorBus
 
     p = regmap.params
-    model = VerilatedPeripheral(build_library(regmap, timestamp_init=timestamp_init), p.channels)
+    model = VerilatedPeripheral(library, p.channels)
     try:
         model.load(*quantize_edges(waveform, p.channels, p.clk_freq))
         return _drive(_firmware(VerilatorBus(model), regmap, writes, ctrl, end_cycle))
@@ -163,8 +163,9 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
     Returns
     -------
     records : list of soc.cpu.Record
-    info : dict: ``backend``, ``cycles`` simulated, ``seconds`` of wall time, bus cycles,
-        records read and the OVERFLOWS count.
+    info : dict: ``backend``, ``cycles`` simulated, ``seconds`` of wall time simulating,
+        ``build_seconds`` compiling (Verilator, 0 when cached), bus cycles, records read and
+        the OVERFLOWS count.
     """
     if waveform.channels != params.channels:
         raise ValueError(f"the waveform has {waveform.channels} receiver channels (rx0 … rx{waveform.channels - 1}), "
@@ -179,10 +180,17 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
         raise ValueError(f"backend must be 'amaranth', 'verilator' or 'auto', not {backend!r}")
     if vcd is not None and backend != "amaranth":
         raise ValueError("a VCD trace is written by the Amaranth backend only (use --sim amaranth)")
+    build_seconds = 0.0
+    if backend == "verilator":
+        from .verilator import build_library
+        start = time.perf_counter()
+        library = build_library(regmap, timestamp_init=timestamp_init)   # cached after the first
+        build_seconds = time.perf_counter() - start
     start = time.perf_counter()
     if backend == "amaranth":
         records, info = _run_amaranth(regmap, waveform, writes, ctrl, end_cycle, vcd, timestamp_init)
     else:
-        records, info = _run_verilator(regmap, waveform, writes, ctrl, end_cycle, timestamp_init)
-    info.update(backend=backend, cycles=end_cycle, seconds=time.perf_counter() - start)
+        records, info = _run_verilator(regmap, waveform, writes, ctrl, end_cycle, library)
+    info.update(backend=backend, cycles=end_cycle, seconds=time.perf_counter() - start,
+                build_seconds=build_seconds)
     return records, info
