@@ -77,10 +77,22 @@ def read_vcd(text):
     return waveform
 
 
+def _csv_rows(lines, what):
+    """csv.reader over ``lines`` whose own errors become WaveformError with the line."""
+    reader = csv.reader(lines)
+    while True:
+        try:
+            yield next(reader)
+        except StopIteration:
+            return
+        except csv.Error as error:
+            raise WaveformError(f"{what}: line {reader.line_num}: {error}") from None
+
+
 def read_edges_csv(text):
     """Read ``time_s,channel,value`` rows (a header row first). Channel names are kept;
     a bare number ``k`` means ``rxk``."""
-    rows = csv.reader(io.StringIO(text))
+    rows = _csv_rows(io.StringIO(text, newline=""), "edge CSV")
     try:
         header = [h.strip() for h in next(rows)]
     except StopIteration:
@@ -115,12 +127,14 @@ def read_sampled_csv(text):
     """Read a sampled CSV: a time column (its header contains "time", in seconds) and one
     0/1 column per signal. Lines starting with ``;`` or ``#`` are comments (sigrok)."""
     lines = [ln for ln in text.splitlines() if not ln.lstrip().startswith((";", "#"))]
-    rows = csv.reader(lines)
+    rows = _csv_rows(lines, "sampled CSV")
     try:
         header = [h.strip().strip('"') for h in next(rows)]
     except StopIteration:
         raise WaveformError("sampled CSV: the file is empty") from None
-    if not header or "time" not in header[0].lower():
+    if not header:
+        raise WaveformError("sampled CSV: line 1 is empty, expected a header with a time column")
+    if "time" not in header[0].lower():
         raise WaveformError(f"sampled CSV: the first column must be the time, not {header[0]!r}")
     names = [re.sub(r"\s+", "_", h) for h in header[1:]]
     times, levels = [], []
@@ -173,12 +187,14 @@ def read_waveform(path, fmt=None, mapping=None):
         raise WaveformError(f"waveform format must be one of {', '.join(FORMATS)}, not {fmt!r}")
     waveform = FORMATS[fmt](text)
     widths = getattr(waveform, "widths", {})
+    mapping = dict(mapping or {})
+    for name, width in widths.items():
+        target = mapping.get(name, name)
+        if (target.startswith("rx") or target == "trig") and width != 1:
+            shown = name if target == name else f"{name} (as {target})"
+            raise WaveformError(f"signal {shown} is {width} bits wide; comparator inputs are one bit")
     if mapping:
         waveform = waveform.renamed(mapping)
-        widths = {mapping.get(k, k): v for k, v in widths.items()}
-    for name in waveform.signals:
-        if (name.startswith("rx") or name == "trig") and widths.get(name, 1) != 1:
-            raise WaveformError(f"signal {name} is {widths[name]} bits wide; comparator inputs are one bit")
     return waveform.select()
 
 

@@ -1,0 +1,238 @@
+"""Waveform physics, logic-analyzer formats, and the capture harness on both backends."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from hdl.params import ReceiveParams
+from sim.capture import CaptureSettings, capture
+from sim.formats import (read_edges_csv, read_sampled_csv, read_vcd, read_waveform, write_edges_csv,
+                         write_sampled_csv, write_vcd)
+from sim.physics import Channel, Emission, Room, synthesize, image_sources
+from sim.playback import Burst
+from sim.scenarios import SCENARIOS
+from sim.waveform import Waveform, WaveformError
+from sw.alo_exact import exact
+from sw.alo import wrap_angle
+
+
+ROOT = Path(__file__).resolve().parent.parent
+TX = (0.0, 0.0, 2.8)
+TRIANGLE = np.array([[1.0, 1.0, 0.0], [1.03, 1.0, 0.0], [1.0, 1.03, 0.0]])
+
+
+# --- Physics ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("gain", [2.0, 8.0])
+def test_arrival_differences_match_geometry_within_a_clock_period(gain):
+    w = synthesize([Emission(0.001, TX, 8)], TRIANGLE, [Channel(gain=gain)] * 3, room=None)
+    arrival = np.array(w.truth["emissions"][0]["arrival_s"])
+    first_edges = np.array([w.signals[f"rx{k}"][0] for k in range(3)])
+    # Matched channels well above threshold cross at the same phase: first-edge differences
+    # are the geometric ones within a 50 MHz period (20 ns). (Just above threshold, the
+    # 0.3 % amplitude difference across 3 cm shifts a crossing by a few tens of ns: a real
+    # property of threshold detection, which the error budget's mismatch term covers.)
+    assert np.abs((first_edges - first_edges[0]) - (arrival - arrival[0])).max() < 20e-9
+
+
+def test_weaker_channels_cross_later_cycle_slips_from_the_physics():
+    slips = []
+    for gain in (1.0, 0.6, 0.35):
+        w = synthesize([Emission(0.001, TX, 12)], TRIANGLE[:1], [Channel(gain=gain)], room=None)
+        onset = w.truth["emissions"][0]["arrival_s"][0]
+        slips.append(int((w.signals["rx0"][0] - onset) // 25e-6))
+    assert slips == sorted(slips) and slips[-1] >= slips[0] + 2
+
+
+def test_slip_rate_rises_as_gain_falls():
+    rng = np.random.default_rng(0)
+    rates = []
+    for gain in (1.0, 0.45):
+        late = 0
+        for _ in range(30):
+            w = synthesize([Emission(0.001, TX, 12)], TRIANGLE[:1], [Channel(gain=gain, noise=0.02)],
+                           room=None, rng=rng)
+            onset = w.truth["emissions"][0]["arrival_s"][0]
+            late += (w.signals["rx0"][0] - onset) > 2 * 25e-6
+        rates.append(late / 30)
+    assert rates[1] > rates[0]
+
+
+def test_echo_arrives_at_the_image_source_delay():
+    room = Room(size=(10.0, 10.0, 3.0), origin=(-5.0, -5.0, 0.0), reflection=0.8, max_order=1)
+    source, receiver = (0.0, 0.0, 1.5), np.array([[0.5, 0.0, 1.5]])
+    images, orders = image_sources(source, room)
+    assert len(images) == 7 and sorted(orders.tolist()) == [0, 1, 1, 1, 1, 1, 1]
+    w = synthesize([Emission(0.001, source, 4)], receiver, room=room, tail_s=2e-3)
+    echoes = w.truth["emissions"][0]["echo_s"][0]
+    floor = min(echoes)                                  # floor and ceiling: 1.5 m away
+    expect = 0.001 + np.hypot(0.5, 3.0) / w.truth["speed_m_s"]
+    assert abs(floor - expect) < 1e-9
+    rises = w.signals["rx0"][::2]
+    direct_end = 0.001 + 0.5 / w.truth["speed_m_s"] + 4 * 25e-6 + 10 * 95e-6
+    later = rises[rises > direct_end]
+    # The comparator fires again within a few carrier periods after the echo's arrival.
+    assert len(later) and floor <= later[0] < floor + 5 * 25e-6
+
+
+# --- Formats ---------------------------------------------------------------------------
+
+def sample_waveform():
+    w = synthesize([Emission(0.001, TX, 8)], TRIANGLE, trigger=True)
+    return w
+
+
+@pytest.mark.parametrize("writer, tolerance", [(write_vcd, 1e-9), (write_edges_csv, 1e-12),
+                                                (lambda w, p: write_sampled_csv(w, p, 20e6), 50e-9)])
+def test_round_trip_of_each_format(tmp_path, writer, tolerance):
+    w = sample_waveform()
+    path = tmp_path / "w.dat"
+    writer(w, path)
+    back = read_waveform(path)
+    assert list(back.signals) == ["rx0", "rx1", "rx2", "trig"]
+    for name, times in w.signals.items():
+        assert len(back.signals[name]) == len(times)
+        # Tolerance: the format's time resolution (1 ns VCD, 12 digits CSV, 50 ns samples).
+        assert np.abs(back.signals[name] - times).max() <= tolerance
+
+
+def test_vcd_written_by_pyvcd_with_other_names_and_a_map(tmp_path):
+    from vcd import VCDWriter
+    path = tmp_path / "la.vcd"
+    with open(path, "w") as f, VCDWriter(f, timescale="10 ns") as vw:
+        a = vw.register_var("la", "CH_A", "wire", size=1, init=0)
+        b = vw.register_var("la", "CH_B", "wire", size=1, init=0)
+        bus = vw.register_var("la", "BUS", "wire", size=4, init=0)
+        vw.change(bus, 10, 5)
+        for k in range(3):
+            vw.change(a, 100 + 2500 * k, 1); vw.change(b, 150 + 2500 * k, 1)
+            vw.change(a, 900 + 2500 * k, 0); vw.change(b, 950 + 2500 * k, 0)
+    w = read_waveform(path, mapping={"CH_A": "rx0", "CH_B": "rx1"})
+    assert list(w.signals) == ["rx0", "rx1"]
+    np.testing.assert_allclose(w.signals["rx1"][:2], [1.5e-6, 9.5e-6])
+    with pytest.raises(WaveformError, match="BUS is 4 bits wide"):
+        read_waveform(path, mapping={"CH_A": "rx0", "BUS": "rx1"})
+    with pytest.raises(WaveformError, match="names signal NOPE that the file does not have"):
+        read_waveform(path, mapping={"NOPE": "rx0"})
+
+
+def test_sigrok_and_saleae_sampled_csv():
+    sigrok = "; CSV, generated by libsigrok\n; Channels (2/8): D0, D1\nTime [s],D0,D1\n0,0,0\n1e-6,1,0\n2e-6,1,1\n3e-6,0,1\n"
+    w = read_sampled_csv(sigrok)
+    np.testing.assert_allclose(w.signals["D0"], [1e-6, 3e-6])
+    saleae = "Time [s],Channel 0,Channel 1\n0.000000000,0,0\n0.000001000,1,1\n"
+    assert list(read_sampled_csv(saleae).signals) == ["Channel_0", "Channel_1"]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("time_s,channel,value\n1e-6,rx0,1\n0.5e-6,rx0,0\n", "line 3: time 0.5e-6 is not after"),
+    ("time_s,channel,value\n1e-6,rx0,1\n2e-6,rx0", "line 3 has 2 fields"),
+    ("time_s,channel,value\n1e-6,rx0,7\n", "line 2: value '7' is not 0 or 1"),
+])
+def test_malformed_edge_csv_names_the_line(text, message):
+    with pytest.raises(WaveformError, match=message):
+        read_edges_csv(text)
+
+
+def test_malformed_vcd():
+    good = "$timescale 1 ns $end\n$scope module top $end\n$var wire 1 ! rx0 $end\n$upscope $end\n$enddefinitions $end\n#0\n0!\n#10\n1!\n"
+    assert read_vcd(good).signals["rx0"].tolist() == [1e-8]
+    with pytest.raises(WaveformError):
+        read_vcd(good[:70])                                # truncated in the header
+    with pytest.raises(WaveformError, match="time goes backwards"):
+        read_vcd(good + "#5\n0!\n")
+
+
+def test_a_missing_channel_between_others_is_named(tmp_path):
+    path = tmp_path / "e.csv"
+    path.write_text("time_s,channel,value\n1e-6,rx0,1\n2e-6,rx2,1\n")
+    with pytest.raises(WaveformError, match="signal rx2 has no rx1 before it"):
+        read_waveform(path)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.text(max_size=300), st.sampled_from(["vcd", "edges", "sampled"]))
+def test_parsers_fail_only_with_the_documented_error(text, fmt):
+    prefix = {"vcd": "$timescale 1 ns $end\n", "edges": "time_s,channel,value\n", "sampled": "Time [s],D0\n"}[fmt]
+    reader = {"vcd": read_vcd, "edges": read_edges_csv, "sampled": read_sampled_csv}[fmt]
+    for candidate in (text, prefix + text):
+        try:
+            reader(candidate)
+        except WaveformError:
+            pass
+
+
+# --- Capture: end to end and the two backends ------------------------------------------
+
+def test_alo_room_end_to_end_within_a_centimetre_and_a_degree():
+    scenario = SCENARIOS["alo-room"]
+    w = scenario.waveform()
+    records, info = capture(w, settings=CaptureSettings(guard_s=0.02), backend="verilator")
+    assert [r.flags for r in records] == [(), ()]
+    dt = np.array([[r.arrivals_s[1], r.arrivals_s[2]] for r in records])[None]
+    tx = np.array([e["position"] for e in scenario.emitters])
+    xy, heading, status = exact(dt, tx, scenario.robot["spacing"], w.truth["speed_m_s"])
+    assert np.linalg.norm(xy[0] - [scenario.robot["x"], scenario.robot["y"]]) < 0.01
+    assert abs(np.degrees(wrap_angle(heading[0] - np.radians(scenario.robot["heading_deg"])))) < 1.0
+
+
+def equivalence_waveform(clk):
+    """Every arrival order, simultaneous arrivals, echoes inside the guard, a glitch, a
+    missing channel (timeout) and a burst one pulse short, in 6 ms slots."""
+    period = 25e-6
+    slots, t = [], 0.0005
+    orders = [(0, 10, 20), (0, 20, 10), (10, 0, 20), (20, 0, 10), (10, 20, 0), (20, 10, 0), (0, 0, 0)]
+    edges = {k: [] for k in range(3)}
+    for offsets in orders:
+        for k, off in enumerate(offsets):
+            edges[k].append(Burst(t + off * 1e-6, 8, period, 8e-6))
+            edges[k].append(Burst(t + off * 1e-6 + 1.5e-3, 8, period, 8e-6))       # echo inside the guard
+        t += 6e-3
+    for k in (0, 2):                                                              # channel 1 missing
+        edges[k].append(Burst(t + 7e-6 * k, 8, period, 8e-6))
+    edges[1].append(Burst(t, 2, period, 8e-6))                                    # one pulse short
+    t += 6e-3
+    signals = {}
+    for k, bursts in edges.items():
+        times = sorted(x for b in bursts for x, _, _ in b.edges(k))
+        if k == 0:
+            times += [t + 1e-4, t + 1e-4 + 0.3e-6]                                # a glitch
+        signals[f"rx{k}"] = np.sort(np.array(times))
+    return Waveform(signals, t + 1e-3)
+
+
+def test_both_backends_give_identical_records():
+    clk = 2e6     # Amaranth's simulator is slow; the logic is the same at any clock
+    params = ReceiveParams(clk_freq=clk, channels=3)
+    w = equivalence_waveform(clk)
+    st_ = CaptureSettings(window_s=1e-3, guard_s=4e-3)
+    fast, info_fast = capture(w, params=params, settings=st_, backend="verilator")
+    slow, info_slow = capture(w, params=params, settings=st_, backend="amaranth")
+    assert [r.as_dict() for r in fast] == [r.as_dict() for r in slow]
+    assert len(fast) == 8 and fast[-1].flags == ("timeout",)
+    assert {r.first for r in fast[:6]} == {0, 1, 2}
+
+
+def test_capture_command_on_the_example_recording_and_a_scenario(tmp_path):
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "capture", str(ROOT / "examples" / "alo-room.vcd"),
+                          "--map", "D0=rx0", "D1=rx1", "D2=rx2", "--sim", "verilator"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    lines = [json.loads(line) for line in run.stdout.splitlines()]
+    assert [d["seq"] for d in lines] == [1, 2] and lines[0]["arrivals_cyc"][0] == 0
+    assert set(lines[0]) >= {"seq", "first", "arrivals_s", "arrivals_cyc", "pulses", "flags", "t_first_s"}
+    assert "verilator simulated" in run.stderr
+    vcd = tmp_path / "trace.vcd"
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "capture", "--scenario", "sync-bench",
+                          "--clk-freq", "2e6", "--guard-s", "0.002", "--window-s", "0.004", "--vcd", str(vcd)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    [record] = [json.loads(line) for line in run.stdout.splitlines()]
+    assert record["mode"] == "toa" and abs(record["arrivals_s"][0] - 0.5831 / 343.2) < 2e-5
+    assert vcd.exists() and (tmp_path / "trace.gtkw").exists()
+    assert "amaranth simulated" in run.stderr
