@@ -115,7 +115,7 @@ def test_vcd_written_by_pyvcd_with_other_names_and_a_map(tmp_path):
     w = read_waveform(path, mapping={"CH_A": "rx0", "CH_B": "rx1"})
     assert list(w.signals) == ["rx0", "rx1"]
     np.testing.assert_allclose(w.signals["rx1"][:2], [1.5e-6, 9.5e-6])
-    with pytest.raises(WaveformError, match="BUS is 4 bits wide"):
+    with pytest.raises(WaveformError, match=r"signal BUS \(as rx1\) is 4 bits wide"):
         read_waveform(path, mapping={"CH_A": "rx0", "BUS": "rx1"})
     with pytest.raises(WaveformError, match="names signal NOPE that the file does not have"):
         read_waveform(path, mapping={"NOPE": "rx0"})
