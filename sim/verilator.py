@@ -9,8 +9,10 @@ Python wake-up per clock cycle.
 
 import ctypes
 import hashlib
+import os
 import shutil
 import subprocess
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -39,15 +41,18 @@ def build_library(regmap, *, timestamp_init=0, cache=CACHE):
         return lib
     exe, env = verilator_env()
     out.mkdir(parents=True, exist_ok=True)
-    (out / "peripheral.v").write_text(text)
-    obj = out / "obj"
+    # Build in a private directory and move the library into place at the end, so that
+    # two processes (pytest-xdist workers) building the same key do not collide.
+    work = Path(tempfile.mkdtemp(prefix="build-", dir=out))
+    (work / "peripheral.v").write_text(text)
+    obj = work / "obj"
 
     def run(cmd, **kw):
         result = subprocess.run(cmd, env=env, capture_output=True, text=True, **kw)
         if result.returncode:
             raise RuntimeError(f"{' '.join(map(str, cmd[:2]))} failed:\n{result.stdout[-2000:]}{result.stderr[-2000:]}")
 
-    run([exe, "--cc", str(out / "peripheral.v"), "--top-module", "peripheral", "-O3", "--Mdir", str(obj),
+    run([exe, "--cc", str(work / "peripheral.v"), "--top-module", "peripheral", "-O3", "--Mdir", str(obj),
          "-Wno-fatal", *VERILATOR_GENERATED_STYLE, "-CFLAGS", "-fPIC -O2"])
     run(["make", "-s", "-C", str(obj), "-f", "Vperipheral.mk", "-j2"])
     cxx = shutil.which("g++") or shutil.which("c++")
@@ -56,8 +61,9 @@ def build_library(regmap, *, timestamp_init=0, cache=CACHE):
     root = Path(env["VERILATOR_ROOT"])
     run([cxx, "-shared", "-fPIC", "-O2", "-std=c++20", "-I", str(obj), "-I", str(root / "include"),
          "-I", str(root / "include" / "vltstd"), str(HARNESS), str(obj / "Vperipheral__ALL.a"),
-         str(obj / "libverilated.a"), "-pthread", "-o", str(lib.with_suffix(".tmp"))])
-    lib.with_suffix(".tmp").rename(lib)
+         str(obj / "libverilated.a"), "-pthread", "-o", str(work / lib.name)])
+    os.replace(work / lib.name, lib)
+    shutil.rmtree(work, ignore_errors=True)
     return lib
 
 
