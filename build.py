@@ -139,6 +139,12 @@ def cmd_capture(args):
           file=sys.stderr)
 
 
+def cmd_analyze(args):
+    from experiment.analyze import DEFAULT_SPACINGS, analyze
+    analyze(args.out, spacings=args.spacings or DEFAULT_SPACINGS, step=args.step,
+            timing_error_s=args.timing_error_s)
+
+
 def _add_hardware_options(p):
     p.add_argument("--channels", type=_positive_int, default=3, metavar="N",
                    help="number of receivers, 2 to 16 (default: 3)")
@@ -197,6 +203,13 @@ def main(argv=None):
                    help="simulation backend (default: auto, Verilator for long recordings)")
     p.add_argument("--write-waveform", metavar="OUT", help="also write the input waveform (.vcd, .csv edges, other: sampled)")
     p.set_defaults(func=cmd_capture)
+
+    p = sub.add_parser("analyze", help="seed 002's error analysis: error maps and mean error against spacing")
+    p.add_argument("--out", default=str(BUILD / "analyze"), metavar="DIR", help="default: build/analyze")
+    p.add_argument("--spacings", type=float, nargs="+", metavar="M", help="receiver spacings, metres")
+    p.add_argument("--timing-error-s", type=float, metavar="S", help="amplification mismatch (default 500e-9)")
+    p.add_argument("--step", type=float, default=0.05, metavar="M", help="grid step, metres (default 0.05)")
+    p.set_defaults(func=cmd_analyze)
 
     args = parser.parse_args(argv)
     try:

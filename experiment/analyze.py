@@ -1,0 +1,98 @@
+"""`build.py analyze`: seed 002 §5's error maps (Figs. 12–17) and mean error against receiver
+spacing (Fig. 18), for the paper's closed form and for the exact solver."""
+
+from pathlib import Path
+
+import numpy as np
+
+from sw.bounds import grid
+from sw.error_analysis import SOURCES, error_map, mean_error_vs_spacing
+from sw.sound import speed_of_sound
+
+
+__all__ = ["TRANSMITTERS", "AREA", "FIGURES", "analyze"]
+
+TRANSMITTERS = np.array([[0.0, 0.0, 2.80], [2.40, 0.0, 2.80]])
+AREA = ((-1.00, 3.40), (-3.00, 3.00))
+#: The paper's maps: (figure, source, spacing in metres).
+FIGURES = [(12, "plane-wave", 0.30), (13, "plane-wave", 0.03), (14, "mismatch", 0.03),
+           (15, "mismatch", 0.01), (16, "tilt", 0.10), (17, "tilt", 0.03)]
+DEFAULT_SPACINGS = (0.005, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05, 0.07, 0.10, 0.15, 0.20, 0.30)
+
+
+def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, temperature_c=20.0, log=print):
+    """Compute the maps and curves, write PNGs and a CSV into ``out``; return the results.
+
+    Parameters
+    ----------
+    out : path
+    spacings : sequence of float, metres (Fig. 18's abscissa)
+    step : float, metres: grid step over the area (the paper's figures: about 5 cm)
+    timing_error_s : float or None: amplification mismatch (default 500 ns, seed 002 §5)
+    """
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from sw import error_analysis
+
+    if timing_error_s is not None:
+        if not timing_error_s > 0:
+            raise ValueError(f"timing error must be a positive number of seconds, not {timing_error_s!r}")
+        error_analysis.MISMATCH_S = timing_error_s
+    spacings = sorted(float(a) for a in spacings)
+    if not spacings or spacings[0] <= 0:
+        raise ValueError(f"spacings must be positive metres, not {spacings!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    c = speed_of_sound(temperature_c)
+    gx, gy, pts = grid(*AREA, step)
+    results = {"maps": {}, "curves": {}, "spacings": spacings, "step": step}
+
+    for solver in ("closed-form", "exact"):
+        fig, axes = plt.subplots(2, 3, figsize=(15, 9))
+        for ax, (number, source, spacing) in zip(axes.ravel(), FIGURES):
+            err = error_map(pts, TRANSMITTERS, spacing, c, source, solver).reshape(gx.shape)
+            results["maps"][solver, number] = float(np.nanmean(err))
+            im = ax.pcolormesh(gx, gy, err * 100, shading="auto", cmap="viridis")
+            ax.plot(TRANSMITTERS[:, 0], TRANSMITTERS[:, 1], "rx", markersize=10, mew=2)
+            ax.set_title(f"Fig. {number}: {source}, {spacing * 100:g} cm (mean {np.nanmean(err) * 100:.2f} cm)")
+            ax.set_aspect("equal")
+            fig.colorbar(im, ax=ax, label="position error, cm")
+        fig.suptitle(f"Position error over the area, {solver} solver")
+        fig.tight_layout()
+        fig.savefig(out / f"error_maps_{solver}.png", dpi=90)
+        plt.close(fig)
+
+        curves = mean_error_vs_spacing(pts, TRANSMITTERS, spacings, c, solver)
+        results["curves"][solver] = curves
+        total = curves["total"]
+        best = int(np.nanargmin(total))
+        results.setdefault("optimum", {})[solver] = spacings[best]
+        log(f"\nMean error over the area (cm), {solver} solver (seed 002 Fig. 18):")
+        log("  spacing  " + "".join(f"{s:>12}" for s in SOURCES))
+        for k, a in enumerate(spacings):
+            log(f"  {a * 100:5.1f} cm" + "".join(f"{curves[s][k] * 100:12.2f}" for s in SOURCES))
+        log(f"  minimum total error {total[best] * 100:.2f} cm at {spacings[best] * 100:g} cm spacing")
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5), sharey=True)
+    for ax, solver in zip(axes, ("closed-form", "exact")):
+        for source in SOURCES:
+            ax.plot(np.array(spacings) * 100, results["curves"][solver][source] * 100, "o-", label=source)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("receiver spacing, cm")
+        ax.set_title(f"{solver}: optimum {results['optimum'][solver] * 100:g} cm")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    axes[0].set_ylabel("mean position error over the area, cm")
+    fig.tight_layout()
+    fig.savefig(out / "mean_error_vs_spacing.png", dpi=90)
+    plt.close(fig)
+
+    with open(out / "mean_error_vs_spacing.csv", "w") as f:
+        f.write("solver,spacing_m," + ",".join(f"{s}_m" for s in SOURCES) + "\n")
+        for solver in ("closed-form", "exact"):
+            for k, a in enumerate(spacings):
+                f.write(f"{solver},{a}," + ",".join(f"{results['curves'][solver][s][k]:.6g}" for s in SOURCES) + "\n")
+    log(f"\nwrote {out}/error_maps_closed-form.png, error_maps_exact.png, mean_error_vs_spacing.png and .csv")
+    return results
