@@ -46,7 +46,9 @@ def atan2_cdeg(y, x):
     if x < 0:                       # rotate by ±180° into the right half-plane
         x, y = -x, -y
         angle = 18000 * 256 if y <= 0 else -18000 * 256
-    x, y = x << 8, y << 8          # headroom for the shifts
+    # Scale to 30 bits so that the shifts keep precision for small and large inputs alike.
+    shift = 30 - max(abs(x), abs(y)).bit_length()
+    x, y = (x << shift, y << shift) if shift >= 0 else (x >> -shift, y >> -shift)
     for i, step in enumerate(_ATAN_TABLE):
         if y > 0:
             x, y = x + (y >> i), y - (x >> i)

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import example, given, strategies as st
 
 from sw.alo import arrival_differences, closed_form, wrap_angle
 from sw.fixed_point import FixedConfig, alo_integer, atan2_cdeg, isqrt
@@ -22,6 +22,8 @@ def test_isqrt_rounds_to_nearest(n):
 
 
 @given(st.integers(-10 ** 9, 10 ** 9), st.integers(-10 ** 9, 10 ** 9))
+@example(0, 1)          # small inputs once lost precision in the shifts
+@example(-1, -1)
 def test_cordic_atan2_within_a_centidegree(y, x):
     if x == 0 and y == 0:
         return
