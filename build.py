@@ -139,6 +139,14 @@ def cmd_capture(args):
           file=sys.stderr)
 
 
+def cmd_demo(args):
+    from experiment.demo import DemoConfig, run_demo
+    if args.measures is not None and args.measures < 1:
+        raise ValueError(f"measures per transmitter must be at least 1, not {args.measures}")
+    measures = 45 if args.full else (args.measures or DemoConfig.measures)
+    run_demo(args.out, DemoConfig(measures=measures, seed=args.seed))
+
+
 def cmd_analyze(args):
     from experiment.analyze import DEFAULT_SPACINGS, analyze
     analyze(args.out, spacings=args.spacings or DEFAULT_SPACINGS, step=args.step,
@@ -203,6 +211,13 @@ def main(argv=None):
                    help="simulation backend (default: auto, Verilator for long recordings)")
     p.add_argument("--write-waveform", metavar="OUT", help="also write the input waveform (.vcd, .csv edges, other: sampled)")
     p.set_defaults(func=cmd_capture)
+
+    p = sub.add_parser("demo", help="the ALO experiment of seed 002 end to end (the main job)")
+    p.add_argument("--out", default=str(BUILD / "demo"), metavar="DIR", help="default: build/demo")
+    p.add_argument("--full", action="store_true", help="the paper's 45 measures per transmitter")
+    p.add_argument("--measures", type=int, metavar="M", help="measures per transmitter (default 5)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("analyze", help="seed 002's error analysis: error maps and mean error against spacing")
     p.add_argument("--out", default=str(BUILD / "analyze"), metavar="DIR", help="default: build/analyze")

@@ -33,12 +33,11 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from sw import error_analysis
+    from sw.error_analysis import MISMATCH_S
 
-    if timing_error_s is not None:
-        if not timing_error_s > 0:
-            raise ValueError(f"timing error must be a positive number of seconds, not {timing_error_s!r}")
-        error_analysis.MISMATCH_S = timing_error_s
+    timing_error_s = MISMATCH_S if timing_error_s is None else timing_error_s
+    if not timing_error_s > 0:
+        raise ValueError(f"timing error must be a positive number of seconds, not {timing_error_s!r}")
     spacings = sorted(float(a) for a in spacings)
     if not spacings or spacings[0] <= 0:
         raise ValueError(f"spacings must be positive metres, not {spacings!r}")
@@ -51,7 +50,8 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
     for solver in ("closed-form", "exact"):
         fig, axes = plt.subplots(2, 3, figsize=(15, 9))
         for ax, (number, source, spacing) in zip(axes.ravel(), FIGURES):
-            err = error_map(pts, TRANSMITTERS, spacing, c, source, solver).reshape(gx.shape)
+            err = error_map(pts, TRANSMITTERS, spacing, c, source, solver,
+                            mismatch_s=timing_error_s).reshape(gx.shape)
             results["maps"][solver, number] = float(np.nanmean(err))
             im = ax.pcolormesh(gx, gy, err * 100, shading="auto", cmap="viridis")
             ax.plot(TRANSMITTERS[:, 0], TRANSMITTERS[:, 1], "rx", markersize=10, mew=2)
@@ -63,7 +63,7 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
         fig.savefig(out / f"error_maps_{solver}.png", dpi=90)
         plt.close(fig)
 
-        curves = mean_error_vs_spacing(pts, TRANSMITTERS, spacings, c, solver)
+        curves = mean_error_vs_spacing(pts, TRANSMITTERS, spacings, c, solver, mismatch_s=timing_error_s)
         results["curves"][solver] = curves
         total = curves["total"]
         best = int(np.nanargmin(total))

@@ -25,23 +25,24 @@ def plane_wave_differences(xy, heading, transmitters, spacing, c):
     return -np.einsum("nkd,ntd->ntk", offsets, u) / c
 
 
-def _measure(xy, heading, transmitters, spacing, c, source, exact_model):
+def _measure(xy, heading, transmitters, spacing, c, source, exact_model, mismatch_s, tilt_m):
     """Arrival differences with one error source alone (or all, ``"total"``)."""
     tx = np.asarray(transmitters, dtype=float)
     true_tx = tx.copy()
     if source in ("tilt", "total"):
-        true_tx[1, 2] -= TILT_M
+        true_tx[1, 2] -= tilt_m
     forward = arrival_differences if (exact_model or source in ("plane-wave", "total")) else plane_wave_differences
     dt = forward(xy, heading, true_tx, spacing, c)
     if source in ("mismatch", "total"):
-        return [dt + MISMATCH_S * np.array([s2, s3]) for s2 in (-1, 1) for s3 in (-1, 1)]
+        return [dt + mismatch_s * np.array([s2, s3]) for s2 in (-1, 1) for s3 in (-1, 1)]
     return [dt]
 
 
 SOURCES = ("plane-wave", "mismatch", "tilt", "total")
 
 
-def error_map(points, transmitters, spacing, c, source, solver="closed-form", heading=0.0):
+def error_map(points, transmitters, spacing, c, source, solver="closed-form", heading=0.0, *,
+              mismatch_s=MISMATCH_S, tilt_m=TILT_M):
     """Position error at each point with one error source (``plane-wave``, ``mismatch``
     — ±500 ns on each arrival difference, averaged over the four sign combinations —,
     ``tilt`` — Tx2 4.2 cm low while the solver believes the ceiling level — or ``total``).
@@ -59,6 +60,7 @@ def error_map(points, transmitters, spacing, c, source, solver="closed-form", he
     source : one of SOURCES
     solver : ``"closed-form"`` or ``"exact"``
     heading : float, radians (the robot faces the system north in the paper's figures)
+    mismatch_s, tilt_m : float: the size of the mismatch (seconds) and of the tilt (metres)
 
     Returns
     -------
@@ -71,7 +73,7 @@ def error_map(points, transmitters, spacing, c, source, solver="closed-form", he
     pts = np.asarray(points, dtype=float)
     hd = np.full(len(pts), heading)
     errors = []
-    for dt in _measure(pts, hd, transmitters, spacing, c, source, solver == "exact"):
+    for dt in _measure(pts, hd, transmitters, spacing, c, source, solver == "exact", mismatch_s, tilt_m):
         if solver == "exact":
             est, _, _ = exact(dt, transmitters, spacing, c)
         else:
@@ -80,13 +82,13 @@ def error_map(points, transmitters, spacing, c, source, solver="closed-form", he
     return np.mean(errors, axis=0)
 
 
-def mean_error_vs_spacing(points, transmitters, spacings, c, solver="closed-form"):
+def mean_error_vs_spacing(points, transmitters, spacings, c, solver="closed-form", **sizes):
     """Mean error over ``points`` for each source and spacing (seed 002 Fig. 18).
 
     Returns
     -------
     dict of source -> ndarray, shape (len(spacings),), metres
     """
-    return {source: np.array([np.nanmean(error_map(points, transmitters, a, c, source, solver))
+    return {source: np.array([np.nanmean(error_map(points, transmitters, a, c, source, solver, **sizes))
                               for a in spacings])
             for source in SOURCES}

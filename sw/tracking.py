@@ -13,14 +13,33 @@ __all__ = ["CARRIER_PERIOD", "correct_cycle_slips", "median_filter", "median_pos
 CARRIER_PERIOD = 25e-6
 
 
+def _slip_patterns(transmitters, max_periods):
+    """Corrections, in periods, for every way the receivers can have triggered late.
+
+    A receiver k late by s_k periods shifts ``dt_k = T(R_k) - T(R1)`` by ``(s_k - s_1)``
+    periods, so the correction is ``-(s_k - s_1)``; only the differences matter, so one
+    receiver of each transmitter is on time (min s = 0). Returns ``(offsets (m, T, 2),
+    slips (m,))`` sorted by the number of late periods, ``sum s``."""
+    per_tx = [(s1, s2, s3) for s1, s2, s3 in itertools.product(range(max_periods + 1), repeat=3)
+              if min(s1, s2, s3) == 0]
+    offsets, slips = [], []
+    for combo in itertools.product(per_tx, repeat=transmitters):
+        offsets.append([[-(s2 - s1), -(s3 - s1)] for s1, s2, s3 in combo])
+        slips.append(sum(map(sum, combo)))
+    order = np.argsort(slips, kind="stable")
+    return np.array(offsets)[order], np.array(slips)[order]
+
+
 def correct_cycle_slips(dt, solve, reference, *, threshold=1.0, period=CARRIER_PERIOD, max_periods=2):
     """Cycle-slip correction against the previous position (seed 002 §5, last part).
 
-    A receiver that crosses its comparator threshold late shifts an arrival difference by
-    a whole number of carrier periods. When a measure's position lies more than
-    ``threshold`` from the previous one, whole periods (up to ``max_periods`` either way) are
-    added to or removed from each of its arrival differences until it agrees; the
-    combination nearest the previous position, then with the fewest periods, is kept.
+    A receiver that crosses its comparator threshold late shifts the arrival differences
+    by a whole number of carrier periods (a late R1 shifts both of its transmitter's). When
+    a measure's position lies more than ``threshold`` from the previous one, whole periods
+    are added to or removed from its differences (each receiver up to ``max_periods`` late)
+    until it agrees: of the corrections that bring it within the threshold, one explaining
+    it with the fewest late periods (the paper applies ±25 µs "until" the position agrees),
+    and of those the nearest to the previous position, is kept.
 
     Parameters
     ----------
@@ -36,16 +55,14 @@ def correct_cycle_slips(dt, solve, reference, *, threshold=1.0, period=CARRIER_P
     Returns
     -------
     corrected : ndarray, shape (n, T, 2), seconds
-    periods : ndarray of int, shape (n, T, 2): the correction applied, in periods
-        (seed 002 Fig. 20)
+    periods : ndarray of int, shape (n, T, 2): the correction applied to each difference,
+        in periods (seed 002 Fig. 20)
     status : ndarray of str: ``"ok"``, ``"corrected"``, or ``"unresolved"`` (no
-        combination comes within the threshold; the measure is left as it was)
+        correction comes within the threshold; the measure is left as it was)
     """
     dt = np.asarray(dt, dtype=float)
     n, t, _ = dt.shape
-    steps = np.array(list(itertools.product(range(-max_periods, max_periods + 1), repeat=2 * t)))
-    steps = steps[np.argsort(np.abs(steps).sum(axis=1), kind="stable")]      # fewest first
-    offsets = steps.reshape(-1, t, 2)
+    offsets, slips = _slip_patterns(t, max_periods)
     previous = np.asarray(reference, dtype=float)
     corrected = dt.copy()
     periods = np.zeros((n, t, 2), dtype=int)
@@ -58,8 +75,10 @@ def correct_cycle_slips(dt, solve, reference, *, threshold=1.0, period=CARRIER_P
         cand_xy, _, cand_st = solve(dt[i] + period * offsets)
         dist = np.linalg.norm(cand_xy - previous, axis=1)
         dist = np.where(cand_st == "ok", dist, np.inf)
-        best = int(np.argmin(dist))     # argmin keeps the first: fewest periods on a tie
-        if dist[best] <= threshold:
+        within = dist <= threshold
+        if within.any():
+            fewest = slips[within].min()
+            best = int(np.argmin(np.where(within & (slips == fewest), dist, np.inf)))
             corrected[i] = dt[i] + period * offsets[best]
             periods[i] = offsets[best]
             status[i] = "corrected"

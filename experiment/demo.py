@@ -1,0 +1,296 @@
+"""`build.py demo`: the ALO experiment of seed 002 §6 end to end.
+
+For each of the paper's three positions and four headings, M measures per transmitter go
+the whole way: comparator waveforms synthesized from physics with the paper's error
+sources on (amplification mismatch, a tilted ceiling, noise, weak channels that slip
+cycles) → the peripheral's gateware simulated → the soft-CPU model reading the records over
+the bus → the localization library. The paper's closed form with its slip correction and
+median filter is reported beside the project's best estimator (the exact solver with the
+same slip correction, outlier rejection and the median).
+"""
+
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hdl.params import ReceiveParams
+from sim.capture import CaptureSettings, capture
+from sim.physics import Channel, Emission, Room, synthesize
+from sw.alo import closed_form, receiver_positions, wrap_angle
+from sw.alo_exact import exact
+from sw.sound import speed_of_sound
+from sw.tracking import correct_cycle_slips, median_position, reject_outliers
+
+
+__all__ = ["DemoConfig", "run_demo", "POSITIONS", "HEADINGS_DEG", "TRANSMITTERS"]
+
+POSITIONS = [(1.00, 1.00), (1.60, 1.00), (1.60, 2.00)]
+HEADINGS_DEG = [0, 90, 180, 270]
+TRANSMITTERS = np.array([[0.0, 0.0, 2.80], [2.40, 0.0, 2.80]])     # what the robot believes
+PULSES = (8, 12)                                                   # per transmitter
+ROOM = Room(size=(5.0, 7.0, 2.81), origin=(-1.3, -3.5, 0.0), reflection=0.4, max_order=1)
+
+
+@dataclass
+class DemoConfig:
+    """The experiment. Defaults: seed 002 §6 with §5's error budget.
+
+    ``schedule_s`` is the time between bursts (Tx1, Tx2, Tx1, ...). The paper fires every
+    100 ms; the simulation compresses that to 50 ms, which still covers the 30 ms guard and
+    the room's echoes: only idle time is left out.
+    """
+    measures: int = 5
+    spacing: float = 0.03
+    temperature_c: float = 20.0
+    mismatch_s: float = 500e-9      # receiver path delays drawn in ±this
+    tilt_m: float = 0.042           # Tx2 this much lower than the robot believes
+    noise: float = 0.01             # comparator-input noise, threshold units
+    gains: tuple = (1.0, 0.75, 1.2) # per receiver; the weak one slips cycles now and then
+    schedule_s: float = 0.05
+    clk_freq: float = 50e6
+    slip_threshold_m: float = 0.3
+    seed: int = 1
+
+    def channels(self):
+        rng = np.random.default_rng(self.seed)
+        delays = rng.uniform(-self.mismatch_s, self.mismatch_s, 3)
+        return [Channel(gain=g, threshold=0.1, delay_s=float(d), noise=self.noise)
+                for g, d in zip(self.gains, delays)]
+
+    def true_transmitters(self):
+        tx = TRANSMITTERS.copy()
+        tx[1, 2] -= self.tilt_m
+        return tx
+
+
+def _emissions(cfg):
+    tx = cfg.true_transmitters()
+    return [Emission(0.0005 + (2 * k + t) * cfg.schedule_s, tuple(tx[t]), PULSES[t])
+            for k in range(cfg.measures) for t in range(2)]
+
+
+def _configuration(args):
+    """Simulate one position and heading; return the per-measure arrival differences."""
+    cfg, index, xy, heading_deg = args
+    rx = receiver_positions(np.array(xy), np.radians(heading_deg), cfg.spacing)
+    rng = np.random.default_rng([cfg.seed, index])
+    emissions = _emissions(cfg)
+    waveform = synthesize(emissions, rx, cfg.channels(), room=ROOM, temperature_c=cfg.temperature_c, rng=rng)
+    params = ReceiveParams(clk_freq=cfg.clk_freq, channels=3)
+    records, info = capture(waveform, params=params, settings=CaptureSettings(), backend="verilator")
+    # Each record belongs to the burst whose arrival it follows (the robot knows the
+    # alternation; the burst length, 8 or 12 pulses, tells the same).
+    dt = np.full((cfg.measures, 2, 2), np.nan)
+    rows = []
+    for r in records:
+        k = int(round((r.t_first_s - 0.0005) / cfg.schedule_s - 0.2))   # flight time < 0.2 slot
+        m, t = divmod(k, 2)
+        if 0 <= m < cfg.measures and not r.flags:
+            dt[m, t] = r.arrivals_s[1:]
+        rows.append({"position": list(xy), "heading_deg": heading_deg, "measure": m, "transmitter": t + 1,
+                     **r.as_dict()})
+    return index, dt, rows, info
+
+
+def _estimate(dt, solver, cfg, c, reference):
+    ok = np.all(np.isfinite(dt.reshape(len(dt), -1)), axis=1)
+    xy = np.full((len(dt), 2), np.nan)
+    heading = np.full(len(dt), np.nan)
+    if not ok.any():
+        return xy, heading, np.zeros(len(dt), int)
+    solve = (lambda d: closed_form(d, TRANSMITTERS, cfg.spacing, c)) if solver == "paper" else \
+            (lambda d: exact(d, TRANSMITTERS, cfg.spacing, c))
+    fixed, periods, status = correct_cycle_slips(dt[ok], solve, reference, threshold=cfg.slip_threshold_m)
+    est_xy, est_h, st = solve(fixed)
+    good = (st == "ok") & (status != "unresolved")
+    idx = np.nonzero(ok)[0]
+    xy[idx[good]] = est_xy[good]
+    heading[idx[good]] = est_h[good]
+    slips = np.zeros(len(dt), int)
+    slips[idx] = np.abs(periods).sum(axis=(1, 2))
+    if solver == "best":
+        inl = reject_outliers(xy)
+        xy[~inl] = np.nan
+        heading[~inl] = np.nan
+    return xy, heading, slips
+
+
+def _summary(xy, heading, truth_xy, truth_heading):
+    errors = np.linalg.norm(xy - truth_xy, axis=1)
+    good = np.isfinite(errors)
+    if not good.any():
+        return dict(median_cm=math.nan, mean_cm=math.nan, std_cm=math.nan, heading_deg=math.nan, used=0)
+    med = median_position(xy[good])
+    h = heading[good]
+    # Circular median: the sample heading closest to the others.
+    spread = np.abs(wrap_angle(h[:, None] - h[None, :])).sum(axis=1)
+    h_med = h[int(np.argmin(spread))]
+    return dict(median_cm=float(np.linalg.norm(med - truth_xy) * 100), mean_cm=float(errors[good].mean() * 100),
+                std_cm=float(errors[good].std() * 100),
+                heading_deg=float(abs(np.degrees(wrap_angle(h_med - truth_heading)))), used=int(good.sum()))
+
+
+def _progress(done, total, start):
+    width = 30
+    filled = int(width * done / total)
+    elapsed = time.perf_counter() - start
+    eta = elapsed / done * (total - done) if done else 0
+    sys.stderr.write(f"\r  [{'#' * filled}{'.' * (width - filled)}] {done}/{total} configurations, "
+                     f"{elapsed:5.1f} s elapsed, ~{eta:4.0f} s left")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def run_demo(out, cfg=DemoConfig(), *, workers=None, trace=True, log=print):
+    """Run the experiment; write the figures, the data and one trace into ``out``; return
+    the table rows."""
+    from sim.verilator import build_library
+    from soc.regmap import RegisterMap
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    c = speed_of_sound(cfg.temperature_c)
+    params = ReceiveParams(clk_freq=cfg.clk_freq, channels=3)
+    build_library(RegisterMap(params))          # compile once, before the workers share it
+    jobs = [(cfg, i, xy, h) for i, (xy, h) in enumerate((p, h) for p in POSITIONS for h in HEADINGS_DEG)]
+    log(f"ALO experiment: {len(jobs)} positions × headings, {cfg.measures} measures per transmitter, "
+        f"{cfg.spacing * 100:g} cm spacing, seed {cfg.seed}")
+    start = time.perf_counter()
+    results = {}
+    cycles = 0
+    workers = workers or min(2, os.cpu_count() or 1)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        trace_job = pool.submit(write_trace, out, cfg) if trace else None
+        for n, (index, dt, rows, info) in enumerate(pool.map(_configuration, jobs), start=1):
+            results[index] = (dt, rows)
+            cycles += info["cycles"]
+            _progress(n, len(jobs), start)
+        if trace_job is not None:
+            trace_job.result()
+    sim_seconds = time.perf_counter() - start
+
+    table, measures = [], []
+    for cfg_, index, xy, heading_deg in jobs:
+        dt, rows = results[index]
+        truth_xy, truth_h = np.array(xy), np.radians(heading_deg)
+        row = {"position": xy, "heading_deg": heading_deg}
+        for solver in ("paper", "best"):
+            est_xy, est_h, slips = _estimate(dt, solver, cfg, c, reference=truth_xy)
+            row[solver] = _summary(est_xy, est_h, truth_xy, truth_h)
+            row[solver]["slip_periods"] = int(slips.sum())
+            for m in range(len(dt)):
+                measures.append({"position": list(xy), "heading_deg": heading_deg, "measure": m, "solver": solver,
+                                 "dt_s": None if not np.all(np.isfinite(dt[m])) else dt[m].tolist(),
+                                 "x_m": _num(est_xy[m, 0]), "y_m": _num(est_xy[m, 1]),
+                                 "heading_est_deg": _num(np.degrees(est_h[m]) % 360), "slip_periods": int(slips[m])})
+        table.append(row)
+        for r in rows:
+            r["position"] = list(xy)
+    _print_table(table, log)
+    log(f"simulated {cycles / 1e6:.0f} M cycles of gateware in {sim_seconds:.1f} s on {workers} workers")
+    _write_outputs(out, cfg, table, measures, [r for i in sorted(results) for r in results[i][1]], params)
+    return table
+
+
+def _num(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _print_table(table, log):
+    log("\nLocalization error (seed 002 Table 2), paper's closed form | exact solver:")
+    log("  position     heading |  median   mean    std  heading |  median   mean    std  heading")
+    for row in table:
+        p, b = row["paper"], row["best"]
+        log(f"  {row['position'][0] * 100:3.0f}-{row['position'][1] * 100:3.0f} cm {row['heading_deg']:5d}° |"
+            f" {p['median_cm']:6.2f} {p['mean_cm']:6.2f} {p['std_cm']:6.2f} {p['heading_deg']:6.2f}° |"
+            f" {b['median_cm']:6.2f} {b['mean_cm']:6.2f} {b['std_cm']:6.2f} {b['heading_deg']:6.2f}°")
+    for solver, name in (("paper", "closed form"), ("best", "exact solver")):
+        med = np.nanmean([r[solver]["median_cm"] for r in table])
+        mean = np.nanmean([r[solver]["mean_cm"] for r in table])
+        log(f"  average over the table, {name}: {med:.2f} cm at the median position, {mean:.2f} cm mean error")
+
+
+def write_trace(out, cfg):
+    """A VCD (and GTKWave save file) of one measure, from the Amaranth simulation: the
+    emission is placed so that the burst arrives 0.3 ms into the trace."""
+    rx = receiver_positions(np.array(POSITIONS[0]), 0.0, cfg.spacing)
+    tx = cfg.true_transmitters()[0]
+    c = speed_of_sound(cfg.temperature_c)
+    flight = np.linalg.norm(tx - rx[0]) / c
+    w = synthesize([Emission(3e-4 - flight, tuple(tx), PULSES[0])], rx, cfg.channels(), room=None,
+                   temperature_c=cfg.temperature_c, rng=np.random.default_rng(cfg.seed))
+    params = ReceiveParams(clk_freq=cfg.clk_freq, channels=3)
+    capture(w, params=params, settings=CaptureSettings(window_s=3e-4, guard_s=3e-4), backend="amaranth",
+            vcd=Path(out) / "measure.vcd")
+
+
+def _write_outputs(out, cfg, table, measures, records, params):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from amaranth.back import verilog
+    from soc.peripheral import Peripheral
+    from soc.regmap import RegisterMap
+
+    (out / "table.json").write_text(json.dumps(table, indent=1))
+    (out / "measures.json").write_text(json.dumps(measures, indent=1))
+    (out / "records.json").write_text(json.dumps(records, indent=1))
+    with open(out / "measures.csv", "w") as f:
+        f.write("x_true_m,y_true_m,heading_true_deg,measure,solver,x_m,y_m,heading_deg,slip_periods\n")
+        for m in measures:
+            f.write(",".join("" if v is None else str(v) for v in (
+                m["position"][0], m["position"][1], m["heading_deg"], m["measure"], m["solver"],
+                m["x_m"], m["y_m"], m["heading_est_deg"], m["slip_periods"])) + "\n")
+    vdir = out / "verilog"
+    vdir.mkdir(exist_ok=True)
+    (vdir / "peripheral.v").write_text(verilog.convert(Peripheral(RegisterMap(params)), name="peripheral"))
+
+    fig, ax = plt.subplots(figsize=(9, 9))
+    tx = TRANSMITTERS
+    ax.plot(tx[:, 0], tx[:, 1], "rx", ms=12, mew=3, label="transmitters")
+    colors = plt.cm.tab10(np.arange(4))
+    for row_i, row in enumerate(table):
+        p, h = np.array(row["position"]), np.radians(row["heading_deg"])
+        ax.plot(*p, "ko", ms=6)
+        ax.arrow(*p, 0.15 * np.cos(h), 0.15 * np.sin(h), color="k", width=0.005)
+    for m in measures:
+        if m["x_m"] is None:
+            continue
+        color = colors[HEADINGS_DEG.index(m["heading_deg"])]
+        ax.plot(m["x_m"], m["y_m"], "." if m["solver"] == "best" else "+", color=color, alpha=0.6, ms=6)
+    for i, hd in enumerate(HEADINGS_DEG):
+        ax.plot([], [], "s", color=colors[i], label=f"heading {hd}°")
+    ax.plot([], [], "k+", label="closed form (paper)")
+    ax.plot([], [], "k.", label="exact solver")
+    ax.set_xlim(-0.3, 2.7)
+    ax.set_ylim(-0.3, 2.7)
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x, m")
+    ax.set_ylabel("y, m")
+    ax.set_title("ALO room: true positions and headings (black), estimates")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.savefig(out / "map.png", dpi=90)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for solver, style in (("paper", "tab:red"), ("best", "tab:blue")):
+        err = [math.hypot(m["x_m"] - m["position"][0], m["y_m"] - m["position"][1]) * 100
+               for m in measures if m["solver"] == solver and m["x_m"] is not None]
+        ax.hist(err, bins=30, alpha=0.6, color=style, label=f"{'closed form' if solver == 'paper' else 'exact solver'} "
+                f"(median {np.median(err):.1f} cm)")
+    ax.set_xlabel("position error of each measure, cm")
+    ax.set_ylabel("measures")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "errors.png", dpi=90)
+    plt.close(fig)

@@ -1,0 +1,67 @@
+"""`build.py demo` and `build.py analyze`: a small run of each, checked against the math."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiment.analyze import AREA, TRANSMITTERS, analyze
+from experiment.demo import DemoConfig, run_demo
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_small_demo_reproduces_the_experiment(tmp_path):
+    table = run_demo(tmp_path, DemoConfig(measures=2), trace=False, log=lambda *a: None)
+    assert len(table) == 12
+    for row in table:
+        for solver in ("paper", "best"):
+            assert row[solver]["used"] >= 1
+        # The paper reports 3–31 cm at the median position with this error budget; the
+        # exact solver removes the plane-wave part, which at 3 cm is about 2.6 cm on average.
+        assert row["best"]["median_cm"] < 35 and row["paper"]["median_cm"] < 60
+    paper = np.mean([r["paper"]["mean_cm"] for r in table])
+    best = np.mean([r["best"]["mean_cm"] for r in table])
+    assert best < paper
+    for name in ("map.png", "errors.png", "measures.csv", "measures.json", "records.json", "table.json",
+                 "verilog/peripheral.v"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert len(json.loads((tmp_path / "records.json").read_text())) >= 12 * 2 * 2 - 4
+
+
+def test_demo_without_error_sources_is_exact(tmp_path):
+    """With mismatch, tilt and noise off and matched gains, the whole chain (physics →
+    gateware → CPU model → exact solver) lands within a centimetre and a degree."""
+    cfg = DemoConfig(measures=1, mismatch_s=0.0, tilt_m=0.0, noise=0.0, gains=(1.0, 1.0, 1.0))
+    table = run_demo(tmp_path, cfg, trace=False, log=lambda *a: None)
+    for row in table:
+        assert row["best"]["median_cm"] < 1.0 and row["best"]["heading_deg"] < 1.0
+
+
+def test_coarse_analysis_matches_seed_002(tmp_path):
+    res = analyze(tmp_path, spacings=(0.01, 0.03, 0.10, 0.30), step=0.2, log=lambda *a: None)
+    curves = res["curves"]["closed-form"]
+    sp = res["spacings"]
+    pw, mm, tilt = curves["plane-wave"], curves["mismatch"], curves["tilt"]
+    # Seed 002 §5: the plane-wave error at 30 cm is about ten times that at 3 cm ...
+    assert 8 < pw[sp.index(0.30)] / pw[sp.index(0.03)] < 12
+    # ... the mismatch error at 1 cm about three times that at 3 cm ...
+    assert 2.5 < mm[sp.index(0.01)] / mm[sp.index(0.03)] < 3.5
+    # ... the tilt error hardly depends on the spacing, and the total has a minimum inside.
+    assert np.ptp(tilt) < 0.05 * tilt.mean()
+    assert 0 < int(np.argmin(curves["total"])) < len(sp) - 1
+    # The exact solver has no plane-wave error, so its optimum moves to larger spacing.
+    assert np.all(res["curves"]["exact"]["plane-wave"] < 1e-6)
+    assert res["optimum"]["exact"] > res["optimum"]["closed-form"]
+    for name in ("error_maps_closed-form.png", "error_maps_exact.png", "mean_error_vs_spacing.png"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_demo_refuses_bad_options():
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "demo", "--measures", "0"],
+                         capture_output=True, text=True)
+    assert run.returncode == 2 and "measures per transmitter must be at least 1, not 0" in run.stderr
