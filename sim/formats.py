@@ -137,6 +137,8 @@ def read_sampled_csv(text):
     if "time" not in header[0].lower():
         raise WaveformError(f"sampled CSV: the first column must be the time, not {header[0]!r}")
     names = [re.sub(r"\s+", "_", h) for h in header[1:]]
+    if not names:
+        raise WaveformError("sampled CSV: line 1 has a time column but no signal columns")
     times, levels = [], []
     last = -np.inf
     for line, row in enumerate(rows, start=2):

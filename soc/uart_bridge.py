@@ -1,0 +1,204 @@
+"""A UART-to-Wishbone bridge, so that a host computer plays the soft CPU on a real board,
+and the host-side transport that lets the same soft-CPU model code use it.
+
+Framing (8N1 bytes; multi-byte fields big-endian):
+
+========================  ==============================================  =====================
+request                   bytes                                           response
+========================  ==============================================  =====================
+read                      ``'R'`` (0x52), address (2 bytes, byte address)  status, data (4 bytes)
+write                     ``'W'`` (0x57), address (2), data (4)            status
+anything else             one byte                                        status 0x02
+========================  ==============================================  =====================
+
+Status: 0x00 ACK, 0x01 ERR (the bus access ended in error), 0x02 unknown command,
+0x03 framing error (a byte with a bad stop bit; the request is dropped), 0x04 bus timeout
+(no ACK or ERR within 255 cycles). A read that fails still sends 4 data bytes (zeros).
+"""
+
+from amaranth import Cat, Module, Mux, Signal
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from hdl.uart import UartRx, UartTx
+from .wishbone import WishboneSignature
+
+
+__all__ = ["CMD_READ", "CMD_WRITE", "STATUS", "UartBridge", "UartBus", "BridgeError"]
+
+CMD_READ = 0x52
+CMD_WRITE = 0x57
+STATUS = {0x00: "ack", 0x01: "bus error", 0x02: "unknown command", 0x03: "framing error", 0x04: "bus timeout"}
+TIMEOUT_CYC = 255
+
+
+class UartBridge(wiring.Component):
+    """Wishbone B4 classic master driven by framed UART requests (see the module docstring).
+
+    Parameters
+    ----------
+    divisor : int
+        Cycles per UART bit (clock / baud).
+    addr_width : int
+        Word-address width of the bus it masters.
+
+    Members
+    -------
+    rx : In(1), tx : Out(1)
+        UART pins (rx asynchronous).
+    bus : Out(WishboneSignature(addr_width))
+    """
+
+    def __init__(self, *, divisor, addr_width):
+        self.divisor = divisor
+        super().__init__({
+            "rx":  In(1, init=1),
+            "tx":  Out(1, init=1),
+            "bus": Out(WishboneSignature(addr_width)),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.urx = urx = UartRx(self.divisor)
+        m.submodules.utx = utx = UartTx(self.divisor)
+        m.d.comb += [urx.rx.eq(self.rx), self.tx.eq(utx.tx)]
+
+        command = Signal(8)
+        address = Signal(16)
+        data = Signal(32)
+        status = Signal(8)
+        count = Signal(range(5))
+        timer = Signal(range(TIMEOUT_CYC + 1))
+        out_bytes = Signal(range(6))    # bytes left to send
+        out_shift = Signal(40)          # status then data, most significant byte first
+        bus = self.bus
+        m.d.comb += [bus.adr.eq(address[2:]), bus.dat_w.eq(data), bus.sel.eq(0b1111)]
+
+        def respond(code, read):
+            """A status (and, for a read, 4 zero data bytes) without a bus access."""
+            m.d.sync += [out_shift.eq(code << 32), out_bytes.eq(Mux(read, 5, 1))]
+            m.next = "SEND"
+
+        with m.FSM():
+            with m.State("COMMAND"):
+                with m.If(urx.valid):
+                    m.d.sync += [command.eq(urx.data), count.eq(2), data.eq(0)]
+                    with m.If((urx.data == CMD_READ) | (urx.data == CMD_WRITE)):
+                        m.next = "ADDRESS"
+                    with m.Else():
+                        respond(0x02, False)
+            with m.State("ADDRESS"):
+                with m.If(urx.error):
+                    respond(0x03, command == CMD_READ)
+                with m.Elif(urx.valid):
+                    m.d.sync += [address.eq(Cat(urx.data, address[:8])), count.eq(count - 1)]
+                    with m.If(count == 1):
+                        with m.If(command == CMD_WRITE):
+                            m.d.sync += count.eq(4)
+                            m.next = "DATA"
+                        with m.Else():
+                            m.d.sync += timer.eq(0)
+                            m.next = "BUS"
+            with m.State("DATA"):
+                with m.If(urx.error):
+                    respond(0x03, False)
+                with m.Elif(urx.valid):
+                    m.d.sync += [data.eq(Cat(urx.data, data[:24])), count.eq(count - 1)]
+                    with m.If(count == 1):
+                        m.d.sync += timer.eq(0)
+                        m.next = "BUS"
+            with m.State("BUS"):
+                m.d.comb += [bus.cyc.eq(1), bus.stb.eq(1), bus.we.eq(command == CMD_WRITE)]
+                m.d.sync += timer.eq(timer + 1)
+                with m.If(bus.ack | bus.err | (timer == TIMEOUT_CYC)):
+                    code = Signal(8)
+                    m.d.comb += code.eq(0x00)
+                    with m.If(bus.err):
+                        m.d.comb += code.eq(0x01)
+                    with m.Elif(~bus.ack):
+                        m.d.comb += code.eq(0x04)
+                    read = command == CMD_READ
+                    with m.If(read):
+                        m.d.sync += [out_shift.eq(Cat(bus.dat_r & ((code == 0).replicate(32)), code)),
+                                     out_bytes.eq(5)]
+                    with m.Else():
+                        m.d.sync += [out_shift.eq(code << 32), out_bytes.eq(1)]
+                    m.next = "SEND"
+            with m.State("SEND"):
+                with m.If(out_bytes == 0):
+                    m.next = "COMMAND"
+                with m.Elif(utx.ready):
+                    m.d.comb += [utx.data.eq(out_shift[32:40]), utx.start.eq(1)]
+                    m.d.sync += [out_shift.eq(out_shift << 8), out_bytes.eq(out_bytes - 1)]
+        return m
+
+
+class BridgeError(RuntimeError):
+    """The bridge answered with a status other than ACK or ERR."""
+
+
+class UartBus:
+    """The soft-CPU model's transport over the UART bridge: ``read``/``write`` like
+    :class:`soc.cpu.WishboneMaster`, raising :class:`soc.cpu.BusError` on ERR.
+
+    ``link`` carries bytes: ``async send(data)``, ``async recv(n)`` and ``async idle(n)``
+    — a pyserial port (:class:`SerialLink`) on a board, a UART model in simulation.
+    ``cycles`` counts UART bit times (10 per byte), what the accesses cost on the wire.
+    There is no interrupt line: the firmware polls.
+    """
+
+    def __init__(self, link):
+        self.link = link
+        self.cycles = 0
+        self.now = 0
+
+    async def _exchange(self, request, reply_len):
+        await self.link.send(bytes(request))
+        reply = await self.link.recv(reply_len)
+        self.cycles += 10 * (len(request) + reply_len)
+        return reply
+
+    async def read(self, address):
+        from .cpu import BusError
+        reply = await self._exchange([CMD_READ, address >> 8 & 0xFF, address & 0xFF], 5)
+        if reply[0] == 0x01:
+            raise BusError(address, False)
+        if reply[0] != 0x00:
+            raise BridgeError(f"bridge answered {STATUS.get(reply[0], hex(reply[0]))} to a read of {address:#06x}")
+        return int.from_bytes(reply[1:5], "big")
+
+    async def write(self, address, value):
+        from .cpu import BusError
+        value &= 0xFFFF_FFFF
+        reply = await self._exchange([CMD_WRITE, address >> 8 & 0xFF, address & 0xFF, *value.to_bytes(4, "big")], 1)
+        if reply[0] == 0x01:
+            raise BusError(address, True, value)
+        if reply[0] != 0x00:
+            raise BridgeError(f"bridge answered {STATUS.get(reply[0], hex(reply[0]))} to a write of {address:#06x}")
+
+    async def idle(self, cycles=1):
+        await self.link.idle(cycles)
+
+    async def wait_irq(self, until=None):
+        return False
+
+
+class SerialLink:
+    """Bytes over a serial port (pyserial), for a real board."""
+
+    def __init__(self, port, baud=115200, timeout=1.0):
+        import serial
+        self.port = serial.Serial(port, baud, timeout=timeout)
+
+    async def send(self, data):
+        self.port.write(data)
+
+    async def recv(self, n):
+        data = self.port.read(n)
+        if len(data) != n:
+            raise BridgeError(f"the board sent {len(data)} of {n} bytes before the timeout")
+        return data
+
+    async def idle(self, cycles=1):
+        import time
+        time.sleep(cycles * 1e-6)
