@@ -139,6 +139,34 @@ def cmd_capture(args):
           file=sys.stderr)
 
 
+def cmd_board(args):
+    from boards import build_tree
+    out = Path(args.output or BUILD / "boards" / args.name)
+    report = build_tree(args.name, out, build=args.build)
+    for kind, entry in report.items():
+        line = f"{kind}: build tree in {entry['dir']}"
+        if "fmax_mhz" in entry:
+            line += f"; bitstream {entry['bitstream']}; nextpnr fmax {entry['fmax_mhz']:.2f} MHz"
+        if "build" in entry:
+            line += f"; {entry['build']}"
+        print(line)
+
+
+def cmd_synth(args):
+    import json
+    from boards import synthesize
+    result = synthesize(args.family, args.top)
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return
+    share = result["share_percent"]
+    print(f"{result['top']} on {result['device']} ({result['clk_freq'] / 1e6:g} MHz design), Yosys:")
+    print(f"  LUTs        {result['luts']:6d}  ({share['luts']}% of {result['capacity']['luts']})")
+    print(f"  flip-flops  {result['ffs']:6d}  ({share['ffs']}% of {result['capacity']['ffs']})")
+    print(f"  carry cells {result['carry']:6d}")
+    print(f"  block RAM   {result['bram']:6d}  ({share['bram']}% of {result['capacity']['bram']})")
+
+
 def cmd_demo(args):
     from experiment.demo import DemoConfig, run_demo
     if args.measures is not None and args.measures < 1:
@@ -211,6 +239,21 @@ def main(argv=None):
                    help="simulation backend (default: auto, Verilator for long recordings)")
     p.add_argument("--write-waveform", metavar="OUT", help="also write the input waveform (.vcd, .csv edges, other: sampled)")
     p.set_defaults(func=cmd_capture)
+
+    p = sub.add_parser("board", help="write a board's receiver and beacon build trees (and build them)")
+    p.add_argument("name", nargs="?", default="mercury",
+                   choices=["mercury", "mimas", "sk_xc6slx9", "atlys", "icebreaker"],
+                   help="default: mercury (Spartan-3A xc3s200a, as the paper)")
+    p.add_argument("-o", "--output", metavar="DIR", help="default: build/boards/NAME")
+    p.add_argument("--build", action="store_true",
+                   help="run the build: YoWASP for icebreaker (bitstream and fmax), ISE for the others")
+    p.set_defaults(func=cmd_board)
+
+    p = sub.add_parser("synth", help="resource report from Yosys")
+    p.add_argument("--family", choices=["xc3sa", "xc6s", "ice40"], default="xc3sa")
+    p.add_argument("--top", choices=["receiver", "beacon", "peripheral"], default="receiver")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("demo", help="the ALO experiment of seed 002 end to end (the main job)")
     p.add_argument("--out", default=str(BUILD / "demo"), metavar="DIR", help="default: build/demo")

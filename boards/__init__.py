@@ -11,6 +11,7 @@ from pathlib import Path
 
 from amaranth import ClockDomain, Elaboratable, Instance, Module, Signal
 from amaranth.build import Attrs, Pins, Resource
+from amaranth.lib import io
 
 from hdl.beacon import BeaconSequencer
 from hdl.params import CARRIER_HZ, ReceiveParams
@@ -101,10 +102,13 @@ class _ClockFromPLL(Elaboratable):
     """iCE40: the 12 MHz pad straight into SB_PLL40_PAD, out at 52.5 MHz (DIVR 0, DIVF 69,
     DIVQ 4: a 840 MHz VCO), held in reset until the PLL locks."""
 
+    def __init__(self, domain):
+        self.domain = domain
+
     def elaborate(self, platform):
         m = Module()
         pad = platform.request(platform.default_clk, dir="-")
-        m.domains.sync = sync = ClockDomain("sync")
+        sync = self.domain
         lock = Signal()
         m.submodules.pll = Instance("SB_PLL40_PAD", p_FEEDBACK_PATH="SIMPLE", p_DIVR=0, p_DIVF=69, p_DIVQ=4,
                                     p_FILTER_RANGE=1, i_PACKAGEPIN=pad.io, i_RESETB=1, i_BYPASS=0,
@@ -112,6 +116,18 @@ class _ClockFromPLL(Elaboratable):
         m.d.comb += sync.rst.eq(~lock)
         platform.add_clock_constraint(sync.clk, 52.5e6)
         return m
+
+
+def _input(m, platform, name, number):
+    buf = io.Buffer("i", platform.request(name, number, dir="-"))
+    m.submodules[f"{name}_{number}"] = buf
+    return buf.i
+
+
+def _output(m, platform, name, number, value):
+    buf = io.Buffer("o", platform.request(name, number, dir="-"))
+    m.submodules[f"{name}_{number}"] = buf
+    m.d.comb += buf.o.eq(value)
 
 
 class ReceiverTop(Elaboratable):
@@ -124,23 +140,26 @@ class ReceiverTop(Elaboratable):
     def elaborate(self, platform):
         m = Module()
         if self.board.pll:
-            m.submodules.clocking = _ClockFromPLL()
+            m.domains.sync = sync = ClockDomain("sync")
+            m.submodules.clocking = _ClockFromPLL(sync)
         m.submodules.core = core = self.core
         for k in range(len(self.board.comparators)):
-            m.d.comb += core.rx[k].eq(platform.request("comparator", k).i)
-        m.d.comb += core.trigger.eq(platform.request("rf_trigger", 0).i)
+            m.d.comb += core.rx[k].eq(_input(m, platform, "comparator", k))
+        m.d.comb += core.trigger.eq(_input(m, platform, "rf_trigger", 0))
         if self.board.uart is None:
-            uart = platform.request("uart", 0)
-            m.d.comb += [uart.tx.o.eq(core.uart_tx), core.uart_rx.eq(uart.rx.i)]
+            uart = platform.request("uart", 0, dir={"tx": "-", "rx": "-"})
+            m.submodules.uart_tx = tx = io.Buffer("o", uart.tx)
+            m.submodules.uart_rx = rx = io.Buffer("i", uart.rx)
+            m.d.comb += [tx.o.eq(core.uart_tx), core.uart_rx.eq(rx.i)]
         else:
-            m.d.comb += [platform.request("host_uart", 0).o.eq(core.uart_tx),
-                         core.uart_rx.eq(platform.request("host_uart", 1).i)]
+            _output(m, platform, "host_uart", 0, core.uart_tx)
+            m.d.comb += core.uart_rx.eq(_input(m, platform, "host_uart", 1))
         if self.board.leds is None:
-            leds = [platform.request("led", k) for k in range(min(4, len([r for r in platform.resources if r[0] == "led"])))]
+            names = [("led", k) for k in range(min(4, len([r for r in platform.resources if r[0] == "led"])))]
         else:
-            leds = [platform.request("status_led", k) for k in range(len(self.board.leds))]
-        for k, led in enumerate(leds):
-            m.d.comb += led.o.eq(core.leds[k])
+            names = [("status_led", k) for k in range(len(self.board.leds))]
+        for k, (name, number) in enumerate(names):
+            _output(m, platform, name, number, core.leds[k])
         return m
 
 
@@ -156,11 +175,12 @@ class BeaconTop(Elaboratable):
     def elaborate(self, platform):
         m = Module()
         if self.board.pll:
-            m.submodules.clocking = _ClockFromPLL()
+            m.domains.sync = sync = ClockDomain("sync")
+            m.submodules.clocking = _ClockFromPLL(sync)
         m.submodules.sequencer = seq = self.sequencer
         for k in range(seq.transmitters):
-            m.d.comb += platform.request("transmitter", k).o.eq(seq.tx[k])
-        m.d.comb += platform.request("transmitter", seq.transmitters).o.eq(seq.driver_en)
+            _output(m, platform, "transmitter", k, seq.tx[k])
+        _output(m, platform, "transmitter", seq.transmitters, seq.driver_en)
         return m
 
 
@@ -197,7 +217,9 @@ def build_tree(name, out, *, build=False):
             old = dict(os.environ)
             os.environ.update(env)
             try:
-                platform.build(top, name=kind, build_dir=str(directory), do_program=False)
+                # The bitstream is made even if timing fails; the fmax reported says so.
+                platform.build(top, name=kind, build_dir=str(directory), do_program=False,
+                               nextpnr_opts="--timing-allow-fail")
             finally:
                 os.environ.clear()
                 os.environ.update(old)
@@ -216,9 +238,9 @@ def build_tree(name, out, *, build=False):
 def _nextpnr_fmax(directory):
     """Highest achieved frequency of the `sync` clock in nextpnr's log, MHz."""
     best = None
-    for log in Path(directory).glob("*.log"):
+    for log in Path(directory).glob("*.tim"):
         for match in re.finditer(r"Max frequency for clock\s+'([^']+)':\s+([\d.]+) MHz", log.read_text()):
-            best = float(match.group(2)) if best is None else min(best, float(match.group(2)))
+            best = float(match.group(2))      # the last report is the final one
     return best
 
 

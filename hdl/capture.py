@@ -186,24 +186,72 @@ class Capture(wiring.Component):
         saturated = Signal()
         elapsed = Signal(ww)    # cycles since the measure opened, saturating
         guard_cnt = Signal(ww)  # cycles since the measure closed, saturating
+        # The counters' compares, a cycle ahead (the counters step by one), for timing:
+        # window_ok = elapsed <= window, window_over = elapsed >= window, guard_over =
+        # guard_cnt >= guard.
+        window_ok, window_over, guard_over = Signal(), Signal(), Signal()
         armed = Signal(n)       # channel quiet at least once since the last close or reset
 
         abort = ~self.enable | self.clear
 
-        def offset(k):
-            """Arrival of channel k relative to the anchor, modulo the timestamp range."""
-            return (self.rx[k].arrival - anchor)[:self.timestamp_width].as_signed()
+        tw = self.timestamp_width
+
+        # Front end, pipelined for timing. Stage A registers each acceptance and its
+        # arrival; stage B computes one waiting channel's offset from the anchor per cycle;
+        # stage C checks its range; stage D registers the channel (or flags it rejected).
+        # Every channel goes through the same stages, so the extra cycles change no
+        # difference.
+        acc_q = Signal(n)
+        arr_q = Array(Signal(tw, name=f"arr_q{k}") for k in range(n))
+        m.d.sync += acc_q.eq(accept & armed & ~abort.replicate(n))
+        for k in range(n):
+            with m.If(accept[k]):
+                m.d.sync += arr_q[k].eq(self.rx[k].arrival)
+        pend = Signal(n)                   # waiting for stage B
+        arrv = Array(Signal(tw, name=f"arrv{k}") for k in range(n))
+        diff_q = Signal(tw)                # stage B -> C
+        sel_q = Signal(range(n))
+        diff_valid = Signal()
+        ok_c = Signal()                    # stage C -> D: the range check, registered
+        sel_c = Signal(range(n))
+        rel_c = Signal(signed(rw))
+        valid_c = Signal()
+        in_flight = Signal()
+        m.d.comb += in_flight.eq(pend.any() | diff_valid | valid_c)
+
+        # The bounds of the range check, registered (a setting change takes effect a cycle
+        # later) so that no negation sits in the compare's path.
+        lowest = Signal(signed(rw + 1))
+        highest = Signal(ww)
+        m.d.sync += [highest.eq(self.window),
+                     lowest.eq(Mux(mode, 0, -Cat(self.window, Const(0, 1)).as_signed()))]
 
         def in_range(value, toa):
-            """``value`` in [-window, window], or [0, window] in TOA mode."""
-            lowest = Mux(toa, 0, -Cat(self.window, Const(0, 1)).as_signed())
-            return (value >= lowest) & (value <= self.window)
+            """``value`` (a modular difference) in [-window, window], or [0, window] in TOA
+            mode: its high bits must be a sign extension, then a narrow compare decides."""
+            top = value[rw - 1:]
+            fits = (top == 0) | (top == (1 << len(top)) - 1)
+            low = value[:rw].as_signed()
+            return fits & (low >= lowest) & (low <= highest)
 
-        def register(k, off, toa):
-            with m.If(in_range(off, toa)):
-                m.d.sync += [registered[k].eq(1), rel[k].eq(off)]
-            with m.Else():
-                m.d.sync += rejected.eq(1)
+        def stage_bcd():
+            """Stage B for the lowest-index waiting channel, stages C and D; returns the
+            channels registered including this cycle's."""
+            now = Signal(n, name="now_registered")
+            m.d.comb += now.eq(registered)
+            m.d.sync += [diff_valid.eq(0), valid_c.eq(diff_valid), ok_c.eq(in_range(diff_q, mode)),
+                         sel_c.eq(sel_q), rel_c.eq(diff_q[:rw].as_signed())]
+            for k in reversed(range(n)):
+                with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
+                    m.d.sync += [diff_q.eq(arrv[k] - anchor), sel_q.eq(k), diff_valid.eq(1),
+                                 pend.bit_select(k, 1).eq(0)]
+            with m.If(valid_c):
+                with m.If(ok_c):
+                    m.d.sync += [registered.bit_select(sel_c, 1).eq(1), rel[sel_c].eq(rel_c)]
+                    m.d.comb += now.bit_select(sel_c, 1).eq(1)
+                with m.Else():
+                    m.d.sync += rejected.eq(1)
+            return now
 
         def track_burst_ends():
             for k in range(n):
@@ -214,14 +262,16 @@ class Capture(wiring.Component):
 
         def open_measure():
             m.d.sync += [registered.eq(0), drained.eq(0), rejected.eq(0), incomplete.eq(0),
-                         saturated.eq(0), elapsed.eq(1), guard_cnt.eq(0)]
+                         saturated.eq(0), elapsed.eq(1), guard_cnt.eq(0), pend.eq(0), diff_valid.eq(0),
+                         window_ok.eq(self.window >= 1), window_over.eq(self.window <= 1),
+                         valid_c.eq(0)]
             m.d.sync += [r.eq(0) for r in rel]
             m.d.sync += [c.eq(0) for c in counts]
             m.next = "OPEN"
 
         def count_guard():
             with m.If(guard_cnt != (1 << ww) - 1):
-                m.d.sync += guard_cnt.eq(guard_cnt + 1)
+                m.d.sync += [guard_cnt.eq(guard_cnt + 1), guard_over.eq(guard_cnt + 1 >= self.guard)]
 
         # Record being assembled, and the scan that finds the first channel.
         scan = Signal(range(n + 1))
@@ -239,37 +289,36 @@ class Capture(wiring.Component):
                         with m.If(trigger_rise):
                             open_measure()
                             m.d.sync += [mode.eq(1), anchor.eq(self.timestamp)]
-                    with m.Elif((accept & armed).any()):
+                    with m.Elif(acc_q.any()):
                         open_measure()
                         m.d.sync += mode.eq(0)
                         # The lowest-index accepting channel is the anchor.
-                        opener = Signal(self.timestamp_width)
+                        opener = Signal(tw)
                         for k in reversed(range(n)):
-                            with m.If(accept[k] & armed[k]):
-                                m.d.comb += opener.eq(self.rx[k].arrival)
-                        m.d.sync += anchor.eq(opener)
+                            with m.If(acc_q[k]):
+                                m.d.comb += opener.eq(arr_q[k])
+                        m.d.sync += [anchor.eq(opener), pend.eq(acc_q)]
                         for k in range(n):
-                            with m.If(accept[k] & armed[k]):
-                                off = (self.rx[k].arrival - opener)[:self.timestamp_width].as_signed()
-                                register(k, off, Const(0))
+                            m.d.sync += arrv[k].eq(arr_q[k])
 
             with m.State("OPEN"):
                 m.d.sync += armed.eq(armed | quiet)
                 with m.If(elapsed != (1 << ww) - 1):
                     m.d.sync += elapsed.eq(elapsed + 1)
-                now_registered = Signal(n)
-                m.d.comb += now_registered.eq(registered)
-                with m.If(elapsed <= self.window):
+                incoming = Signal(n)
+                m.d.sync += [window_ok.eq(elapsed + 1 <= self.window), window_over.eq(elapsed + 1 >= self.window)]
+                with m.If(window_ok):
                     for k in range(n):
-                        with m.If(accept[k] & armed[k] & ~registered[k]):
-                            register(k, offset(k), mode)
-                            with m.If(in_range(offset(k), mode)):
-                                m.d.comb += now_registered[k].eq(1)
+                        busy_k = (diff_valid & (sel_q == k)) | (valid_c & (sel_c == k))
+                        with m.If(acc_q[k] & ~registered[k] & ~pend[k] & ~busy_k):
+                            m.d.sync += [pend.bit_select(k, 1).eq(1), arrv[k].eq(arr_q[k])]
+                            m.d.comb += incoming[k].eq(1)
+                now_registered = stage_bcd()
                 track_burst_ends()
                 with m.If(abort):
                     m.next = "GUARD"
-                with m.Elif(now_registered.all() | (elapsed >= self.window)):
-                    m.d.sync += [armed.eq(0), guard_cnt.eq(0)]
+                with m.Elif(now_registered.all() | (window_over & ~in_flight & ~incoming.any())):
+                    m.d.sync += [armed.eq(0), guard_cnt.eq(0), guard_over.eq(self.guard == 0)]
                     m.next = "DRAIN"
 
             with m.State("DRAIN"):
@@ -277,7 +326,7 @@ class Capture(wiring.Component):
                 track_burst_ends()
                 with m.If(abort):
                     m.next = "GUARD"
-                with m.Elif((drained == registered) | (guard_cnt >= self.guard)):
+                with m.Elif((drained == registered) | guard_over):
                     for k in range(n):
                         with m.If(registered[k] & ~drained[k]):
                             m.d.sync += [counts[k].eq(self.rx[k].pulses), incomplete.eq(1)]
@@ -327,7 +376,7 @@ class Capture(wiring.Component):
 
             with m.State("GUARD"):
                 count_guard()
-                with m.If(~abort & (guard_cnt >= self.guard)):
+                with m.If(~abort & guard_over):
                     m.next = "IDLE"
 
         with m.If(self.measure.done):
@@ -335,7 +384,7 @@ class Capture(wiring.Component):
         # Abandoning a measure (or disabling) also runs a guard time, counted from the
         # release of clear / enable, so the rest of the burst cannot make a half measure.
         with m.If(abort):
-            m.d.sync += [armed.eq(0), guard_cnt.eq(0)]
+            m.d.sync += [armed.eq(0), guard_cnt.eq(0), guard_over.eq(self.guard == 0)]
 
         m.d.comb += [
             self.open.eq(~(phase.ongoing("IDLE") | phase.ongoing("GUARD"))),

@@ -62,8 +62,9 @@ class USChecker(wiring.Component):
     train ends, ``train.ended`` is strobed with its pulse count, so that transmitters can be
     told apart by burst length.
 
-    Timing: ``accept`` is strobed in the cycle in which the high run of the accepting pulse
-    reaches ``min_high`` cycles; ``ended`` in the cycle after the silence limit is passed.
+    Timing: ``accept`` is strobed in the cycle after the one in which the high run of the
+    accepting pulse reaches ``min_high`` cycles; ``ended`` in the cycle after the silence
+    limit is passed (or, on a restart, with the new train's first pulse).
 
     Parameters
     ----------
@@ -125,8 +126,16 @@ class USChecker(wiring.Component):
                                         Mux(high_run == period_top, period_top, high_run + 1))))
         m.d.sync += high_run.eq(high_run_next)
 
-        min_high = Signal(pw)
-        m.d.comb += min_high.eq(Mux(self.min_high == 0, 1, self.min_high))
+        # Local copies of the settings (a change takes effect one cycle later): they keep
+        # the register file's wiring out of the timing paths.
+        # (After reset they start at the most conservative values: nothing is quiet yet.)
+        min_high = Signal(pw, init=1)
+        period_min = Signal(pw)
+        period_max = Signal(pw, init=(1 << pw) - 2)
+        required = Signal(cw, init=1)
+        m.d.sync += [min_high.eq(Mux(self.min_high == 0, 1, self.min_high)),
+                     period_min.eq(self.period_min), period_max.eq(self.period_max),
+                     required.eq(Mux(self.pulses_required == 0, 1, self.pulses_required))]
         # The high run becomes a pulse in the cycle in which it reaches the minimum high time.
         pulse = Signal()
         m.d.comb += pulse.eq(self.rx & (high_run_next == min_high))
@@ -141,21 +150,28 @@ class USChecker(wiring.Component):
         cand_ts = Signal(self.timestamp_width)
         with m.If(rise):
             m.d.sync += [cand_period.eq(since_pulse), cand_ts.eq(self.timestamp)]
-        period = Mux(rise, since_pulse, cand_period)
-        edge_ts = Mux(rise, self.timestamp, cand_ts)
+        # The train logic works on the pulse one cycle later (a pipeline stage for timing):
+        # by then the candidate's period and timestamp are in their registers, and no new
+        # rising edge can have come (the input was high).
+        pulse_q = Signal()
+        m.d.sync += pulse_q.eq(pulse)
+        period, edge_ts = cand_period, cand_ts
 
         count = Signal(cw)
         accepted = Signal()
         saturated = Signal()
         arrival = Signal(self.timestamp_width)
-        required = Mux(self.pulses_required == 0, 1, self.pulses_required)
-
-        silent = (since_pulse > self.period_max) & ~pending
-        in_window = (period >= self.period_min) & (period <= self.period_max)
+        # since_pulse > period_max, computed a cycle ahead: since_pulse grows by one a cycle
+        # (or saturates), so it exceeds period_max next cycle if it reaches it now, unless a
+        # pulse restarts it.
+        beyond = Signal()
+        m.d.sync += beyond.eq(~pulse & (since_pulse >= period_max))
+        silent = beyond & ~pending & ~pulse
+        in_window = (period >= period_min) & (period <= period_max)
 
         # A pulse that does not extend the current train starts a new one.
         start = Signal()
-        m.d.comb += start.eq(pulse & ~((count != 0) & in_window))
+        m.d.comb += start.eq(pulse_q & ~((count != 0) & in_window))
 
         m.d.comb += [
             self.train.busy.eq(count != 0),
@@ -180,7 +196,7 @@ class USChecker(wiring.Component):
         def end_train():
             m.d.comb += self.train.ended.eq(accepted)
 
-        with m.If(pulse):
+        with m.If(pulse_q):
             with m.If(~start):
                 with m.If(count == count_top):
                     m.d.sync += saturated.eq(1)

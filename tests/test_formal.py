@@ -53,7 +53,11 @@ class CaptureSpec(Elaboratable):
             for port in (ch.accept, ch.arrival, ch.busy, ch.quiet, ch.ended, ch.pulses, ch.saturated):
                 m.d.comb += port.eq(AnySeq(len(port)))
 
-        accept = Cat(ch.accept for ch in dut.rx)
+        # The capture's front end registers acceptances (a pipeline stage): it acts on the
+        # acceptances of the cycle before.
+        accept_now = Cat(ch.accept for ch in dut.rx)
+        accept = Signal(CHANNELS)
+        m.d.sync += accept.eq(accept_now)
         trigger_prev = Signal()
         m.d.sync += trigger_prev.eq(dut.trigger)
         go = dut.enable & ~dut.clear

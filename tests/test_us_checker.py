@@ -55,19 +55,19 @@ def accepts(events):
 
 def test_two_pulses_are_not_a_burst_three_are():
     assert accepts(run_checker(train(10, 2))) == []
-    # Accepted when the third pulse has been high for min_high = 2 cycles: cycle 60 + 1.
-    assert accepts(run_checker(train(10, 3))) == [("accept", 61, 10)]
+    # Accepted the cycle after the third pulse has been high for min_high = 2 cycles: 60 + 2.
+    assert accepts(run_checker(train(10, 3))) == [("accept", 62, 10)]
 
 
 @pytest.mark.parametrize("required", [1, 2, 5])
 def test_pulses_required_is_settable(required):
     events = run_checker(train(10, 6), pulses_required=required)
     last_rise = 10 + (required - 1) * 25
-    assert accepts(events) == [("accept", last_rise + 1, 10)]
+    assert accepts(events) == [("accept", last_rise + 2, 10)]
 
 
 def test_required_zero_acts_as_one():
-    assert accepts(run_checker(train(10, 2), pulses_required=0)) == [("accept", 11, 10)]
+    assert accepts(run_checker(train(10, 2), pulses_required=0)) == [("accept", 12, 10)]
 
 
 @pytest.mark.parametrize("period, accepted", [(20, False), (21, True), (29, True), (30, False)])
@@ -78,18 +78,18 @@ def test_period_window_edges(period, accepted):
 
 def test_out_of_window_period_restarts_the_count():
     runs = [(10, 8), (35, 8), (50, 8), (75, 8), (100, 8)]  # 15-cycle period at the third pulse
-    assert accepts(run_checker(runs)) == [("accept", 101, 50)]
+    assert accepts(run_checker(runs)) == [("accept", 102, 50)]
 
 
 def test_glitch_between_pulses_is_ignored():
     runs = train(10, 3)
     runs.insert(1, (22, 1))  # a one-cycle spike, shorter than min_high = 2
-    assert accepts(run_checker(runs)) == [("accept", 61, 10)]
+    assert accepts(run_checker(runs)) == [("accept", 62, 10)]
 
 
 def test_glitch_before_the_train_is_not_its_first_edge():
     runs = [(3, 1)] + train(10, 3)
-    assert accepts(run_checker(runs)) == [("accept", 61, 10)]
+    assert accepts(run_checker(runs)) == [("accept", 62, 10)]
 
 
 def test_min_high_boundary():
@@ -110,7 +110,7 @@ def test_unaccepted_train_ends_silently():
 def test_restart_ends_an_accepted_train():
     runs = train(10, 4) + train(10 + 3 * 25 + 10, 4)  # the fifth pulse comes 10 cycles early
     events = run_checker(runs)
-    assert events[:3] == [("accept", 61, 10), ("ended", 96, 4, 0), ("accept", 146, 95)]
+    assert events[:3] == [("accept", 62, 10), ("ended", 97, 4, 0), ("accept", 147, 95)]
 
 
 def test_pulse_count_saturates_and_is_flagged():
@@ -153,7 +153,7 @@ def reference(runs, period_min=21, period_max=29, min_high=2, pulses_required=3)
         last_rise, glitches = rise, []
         if not accepted and count >= max(pulses_required, 1):
             accepted = True
-            events.append(("accept", rise + min_high - 1, first))
+            events.append(("accept", rise + min_high, first))
     return events
 
 

@@ -1,0 +1,59 @@
+"""Board build trees, Yosys resource reports, and the iCEBreaker bitstream."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from boards import BOARDS, build_tree, synthesize
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("name", sorted(BOARDS))
+def test_every_board_tree_is_written(tmp_path, name):
+    report = build_tree(name, tmp_path)
+    for kind in ("receiver", "beacon"):
+        tree = Path(report[kind]["dir"])
+        assert (tree / f"build_{kind}.sh").exists()
+        if name == "icebreaker":
+            pcf = (tree / f"{kind}.pcf").read_text()
+            assert "set_io" in pcf
+        else:
+            ucf = (tree / f"{kind}.ucf").read_text()
+            # The clock constraint and every comparator (or transmitter) pin are there.
+            assert "PERIOD" in ucf
+            pins = "comparator" if kind == "receiver" else "transmitter"
+            assert ucf.count(f'NET "{pins}_') >= 2 * 3
+            assert (tree / f"{kind}.v").exists()
+
+
+def test_xilinx_build_says_when_ise_is_missing(tmp_path):
+    report = build_tree("mercury", tmp_path, build=True)
+    assert "ISE" in report["receiver"]["build"]
+
+
+@pytest.mark.parametrize("family", ["xc3sa", "xc6s", "ice40"])
+def test_receiver_fits_every_family(family):
+    r = synthesize(family, "receiver")
+    assert r["luts"] > 500 and r["ffs"] > 500             # the design is really there
+    assert r["bram"] >= 1                                 # the measure ring is in block RAM
+    assert all(share < 100 for share in r["share_percent"].values())
+
+
+def test_synth_command_json():
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "synth", "--family", "ice40", "--top", "beacon",
+                          "--json"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    data = json.loads(run.stdout)
+    assert data["top"] == "beacon" and 0 < data["luts"] < 300
+
+
+def test_icebreaker_bitstream_and_fmax(tmp_path):
+    report = build_tree("icebreaker", tmp_path, build=True)
+    for kind in ("receiver", "beacon"):
+        assert Path(report[kind]["bitstream"]).stat().st_size > 100_000   # a UP5K image is 104 kB
+        assert report[kind]["fmax_mhz"] > 0
