@@ -1,6 +1,6 @@
 """The receive path: synchronizers, one US checker per receiver, the timestamp counter and the capture unit."""
 
-from amaranth import Cat, Module, Signal
+from amaranth import Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out

@@ -3,7 +3,7 @@ model, on either backend (Amaranth's simulator or Verilator); both give the same
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

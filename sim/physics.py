@@ -10,7 +10,7 @@ Because the envelope rises over several periods, a weak channel first crosses th
 threshold one or more periods late: cycle slips come out of the physics.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

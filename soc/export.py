@@ -3,7 +3,7 @@
 import json
 import xml.etree.ElementTree as ET
 
-from .regmap import ID_WORD, VERSION, RegisterMap
+from .regmap import ID_WORD, VERSION
 
 
 __all__ = ["FORMATS", "export", "to_markdown", "to_json", "to_c_header", "to_svd"]
@@ -100,7 +100,7 @@ def to_c_header(rm):
         out.append(f"#define {PREFIX}_FLAG_{name}_SHIFT {offset}u")
         out.append(f"#define {PREFIX}_FLAG_{name}_MASK 0x{mask:08X}u")
     out += ["",
-            f"/* Byte address of word `word` of the record with sequence number `seq`. */",
+            "/* Byte address of word `word` of the record with sequence number `seq`. */",
             f"static inline uint32_t {PREFIX.lower()}_record_address(uint32_t seq, uint32_t word)",
             "{",
             f"    return {PREFIX}_CFG_RING_BASE + (seq % {PREFIX}_CFG_RING_DEPTH) * {PREFIX}_CFG_RECORD_STRIDE + 4u * word;",

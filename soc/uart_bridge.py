@@ -66,7 +66,6 @@ class UartBridge(wiring.Component):
         command = Signal(8)
         address = Signal(16)
         data = Signal(32)
-        status = Signal(8)
         count = Signal(range(5))
         timer = Signal(range(TIMEOUT_CYC + 1))
         out_bytes = Signal(range(6))    # bytes left to send

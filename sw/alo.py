@@ -75,9 +75,9 @@ def arrival_differences(xy, heading, transmitters, spacing, c):
     return (dist[..., 1:] - dist[..., :1]) / c
 
 
-def _path_advantages(dt, spacing, c):
-    d = -c * np.asarray(dt, dtype=float)
-    return d
+def _path_advantages(dt, c):
+    """Seed 002's d = -c dt: how much nearer the transmitter a receiver is than R1, metres."""
+    return -c * np.asarray(dt, dtype=float)
 
 
 def angle_1d(dt, spacing, c):
@@ -96,7 +96,7 @@ def angle_1d(dt, spacing, c):
     beta : ndarray, radians in [0, pi]; NaN where ``|c dt| > a`` (non-physical).
     """
     _check_spacing(spacing)
-    ratio = _path_advantages(dt, spacing, c) / spacing
+    ratio = _path_advantages(dt, c) / spacing
     with np.errstate(invalid="ignore"):
         return np.where(np.abs(ratio) <= 1, np.arccos(np.clip(ratio, -1, 1)), np.nan)
 
@@ -113,7 +113,7 @@ def position_1d(dt, spacing, height, c):
     x : ndarray, metres; NaN where ``|c dt| >= a``.
     """
     _check_spacing(spacing)
-    d = _path_advantages(dt, spacing, c)
+    d = _path_advantages(dt, c)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(np.abs(d) < spacing, height * d / np.sqrt(spacing**2 - d**2), np.nan)
 
@@ -134,8 +134,8 @@ def reception_angles(dt2, dt3, spacing, c):
     beta : ndarray, radians in [0, pi/2]; NaN where ``sqrt(d1² + d2²) > a``.
     """
     _check_spacing(spacing)
-    d1 = _path_advantages(dt2, spacing, c)
-    d2 = _path_advantages(dt3, spacing, c)
+    d1 = _path_advantages(dt2, c)
+    d2 = _path_advantages(dt3, c)
     s = np.hypot(d1, d2)
     alpha = np.arctan2(d2, d1)
     with np.errstate(invalid="ignore"):
@@ -153,7 +153,7 @@ def horizontal_distance(dt2, dt3, spacing, height, c):
     floor or below).
     """
     _check_spacing(spacing)
-    s = np.hypot(_path_advantages(dt2, spacing, c), _path_advantages(dt3, spacing, c))
+    s = np.hypot(_path_advantages(dt2, c), _path_advantages(dt3, c))
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(s < spacing, height * s / np.sqrt(spacing**2 - s**2), np.nan)
 

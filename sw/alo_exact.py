@@ -3,7 +3,7 @@ model (no plane-wave approximation), started from the paper's closed form."""
 
 import numpy as np
 
-from .alo import OK, arrival_differences, closed_form, receiver_positions, wrap_angle
+from .alo import OK, closed_form, receiver_positions, wrap_angle
 
 
 __all__ = ["exact", "alo_jacobian"]

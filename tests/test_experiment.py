@@ -6,9 +6,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
-from experiment.analyze import AREA, TRANSMITTERS, analyze
+from experiment.analyze import analyze
 from experiment.demo import DemoConfig, run_demo
 
 

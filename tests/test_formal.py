@@ -2,8 +2,7 @@
 
 import textwrap
 
-import pytest
-from amaranth import Cat, Elaboratable, Module, Mux, Signal, signed
+from amaranth import Cat, Elaboratable, Module, Mux, Signal
 from amaranth.back import rtlil
 from amaranth.hdl import Assert, Assume
 from amaranth.hdl._ast import AnyConst, AnySeq

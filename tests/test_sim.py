@@ -185,7 +185,7 @@ def equivalence_waveform(clk):
     """Every arrival order, simultaneous arrivals, echoes inside the guard, a glitch, a
     missing channel (timeout) and a burst one pulse short, in 6 ms slots."""
     period = 25e-6
-    slots, t = [], 0.0005
+    t = 0.0005
     orders = [(0, 10, 20), (0, 20, 10), (10, 0, 20), (20, 0, 10), (10, 20, 0), (20, 10, 0), (0, 0, 0)]
     edges = {k: [] for k in range(3)}
     for offsets in orders:

@@ -10,7 +10,7 @@ from sim.uart_model import SimUartLink
 from soc.cpu import BusError, SoftCPU
 from soc.receiver import ReceiverCore
 from soc.regmap import RegisterMap
-from soc.uart_bridge import BridgeError, UartBus
+from soc.uart_bridge import UartBus
 from rxsim import TEST_SETTINGS, burst
 
 
