@@ -253,6 +253,8 @@ def _write_outputs(out, cfg, table, measures, records, params):
     vdir = out / "verilog"
     vdir.mkdir(exist_ok=True)
     (vdir / "peripheral.v").write_text(verilog.convert(Peripheral(RegisterMap(params)), name="peripheral"))
+    from boards import build_tree
+    build_tree("mercury", out / "board")      # the default board's receiver and beacon trees
 
     fig, ax = plt.subplots(figsize=(9, 9))
     tx = TRANSMITTERS

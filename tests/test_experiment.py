@@ -27,7 +27,7 @@ def test_small_demo_reproduces_the_experiment(tmp_path):
     best = np.mean([r["best"]["mean_cm"] for r in table])
     assert best < paper
     for name in ("map.png", "errors.png", "measures.csv", "measures.json", "records.json", "table.json",
-                 "verilog/peripheral.v"):
+                 "verilog/peripheral.v", "board/receiver/receiver.v"):
         assert (tmp_path / name).stat().st_size > 0
     assert len(json.loads((tmp_path / "records.json").read_text())) >= 12 * 2 * 2 - 4
 
