@@ -167,6 +167,16 @@ def cmd_synth(args):
     print(f"  block RAM   {result['bram']:6d}  ({share['bram']}% of {result['capacity']['bram']})")
 
 
+def cmd_bench(args):
+    import json
+    from experiment.bench import run_bench
+    figures = run_bench(quick=args.quick)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(figures, indent=1) + "\n")
+        print(f"wrote {args.json}")
+
+
 def cmd_demo(args):
     from experiment.demo import DemoConfig, run_demo
     if args.measures is not None and args.measures < 1:
@@ -254,6 +264,11 @@ def main(argv=None):
     p.add_argument("--top", choices=["receiver", "beacon", "peripheral"], default="receiver")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("bench", help="speed, cost and accuracy figures")
+    p.add_argument("--quick", action="store_true", help="a smoke run of every figure (under two minutes)")
+    p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("demo", help="the ALO experiment of seed 002 end to end (the main job)")
     p.add_argument("--out", default=str(BUILD / "demo"), metavar="DIR", help="default: build/demo")

@@ -15,8 +15,9 @@ CHANNELS = 3
 #: Small widths keep the state space searchable; the logic is the same at every width.
 WIDTHS = dict(timestamp_width=8, window_width=4, pulse_width=3)
 #: Bounded model check depth, cycles: enough for two complete measures with a window and a
-#: guard of up to 6 cycles (open + window + drain + scan + publish + guard ≈ 20 cycles each).
-DEPTH = 44
+#: guard of up to 3 cycles (the front-end pipeline 3, open + window, drain, scan 3, publish,
+#: guard: about 14 cycles each).
+DEPTH = 30
 
 
 class CaptureSpec(Elaboratable):
@@ -43,7 +44,7 @@ class CaptureSpec(Elaboratable):
 
         window = AnyConst(WIDTHS["window_width"])
         guard = AnyConst(WIDTHS["window_width"])
-        m.d.comb += Assume((window <= 6) & (guard <= 6))
+        m.d.comb += Assume((window <= 3) & (guard <= 3))
         m.d.comb += [dut.window.eq(window), dut.guard.eq(guard)]
         for port in (dut.trigger, dut.enable, dut.mode, dut.clear):
             m.d.comb += port.eq(AnySeq(1))

@@ -1,0 +1,165 @@
+"""`build.py bench`: speed, cost and accuracy figures, measured in one run.
+
+Timings are wall-clock minimum and median of repeated runs; comparisons are ratios taken
+within the same run, so a busy machine shifts both sides alike.
+"""
+
+import math
+import platform
+import statistics
+import time
+
+import numpy as np
+
+from hdl.params import ReceiveParams
+from sim.capture import CaptureSettings, capture
+from sim.scenarios import SCENARIOS
+from sw.alo import arrival_differences, closed_form
+from sw.alo_exact import exact
+from sw.bounds import alo_crlb, tdoa_crlb, toa_crlb
+from sw.error_analysis import error_map
+from sw.multilateration import tdoa_least_squares, toa_least_squares
+from sw.sound import speed_of_sound
+
+
+__all__ = ["run_bench"]
+
+TX = np.array([[0.0, 0.0, 2.80], [2.40, 0.0, 2.80]])
+
+
+def _timed(fn, repeat):
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times), statistics.median(times)
+
+
+def _simulation(quick, log):
+    out = {}
+    w = SCENARIOS["async-bench"].waveform()
+    params = ReceiveParams(clk_freq=2e6, channels=3)    # Amaranth is slow: a 2 MHz clock
+    settings = CaptureSettings(guard_s=0.002, window_s=0.002)
+    rates = {}
+    for backend in ("amaranth", "verilator"):
+        records, info = capture(w, params=params, settings=settings, backend=backend)
+        rates[backend] = info["cycles"] / info["seconds"]
+        out[f"sim_{backend}_cycles_per_s"] = rates[backend]
+        out["bus_cycles_per_measure"] = info["bus_cycles"] / max(1, info["records"])
+    out["sim_verilator_over_amaranth"] = rates["verilator"] / rates["amaranth"]
+    # Seconds per simulated ALO measure at 50 MHz (a Tx1 + Tx2 pair, 200 ms of signal).
+    scenario = SCENARIOS["alo-room"]
+    wave = scenario.waveform()
+    best, median = _timed(lambda: capture(wave, settings=CaptureSettings(), backend="verilator"), 1 if quick else 3)
+    out["seconds_per_alo_measure_pair_verilator"] = median
+    log(f"  simulation: Amaranth {rates['amaranth']:.3g} cycles/s, Verilator {rates['verilator']:.3g} cycles/s "
+        f"(× {out['sim_verilator_over_amaranth']:.0f}); an ALO measure pair {median:.2f} s; "
+        f"{out['bus_cycles_per_measure']:.0f} bus cycles per record")
+    return out
+
+
+def _math(quick, log):
+    out = {}
+    c = speed_of_sound(20.0)
+    rng = np.random.default_rng(0)
+    sizes = (10**3, 10**4) if quick else (10**3, 10**6)
+    for n in sizes:
+        xy = np.stack([rng.uniform(-1, 3.4, n), rng.uniform(-3, 3, n)], axis=1)
+        heading = rng.uniform(-np.pi, np.pi, n)
+        dt = arrival_differences(xy, heading, TX, 0.03, c)
+        rx = np.array([[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]])
+        pts = np.stack([rng.uniform(-0.1, 0.7, n), rng.uniform(0.2, 0.8, n)], axis=1)
+        t = np.linalg.norm(pts[:, None] - rx[None], axis=-1) / c
+        repeat = 3 if n <= 10**4 else 1
+        for name, fn in (("closed_form", lambda: closed_form(dt, TX, 0.03, c)),
+                         ("exact", lambda: exact(dt, TX, 0.03, c)),
+                         ("toa_ls", lambda: toa_least_squares(t, rx, c)),
+                         ("tdoa_ls", lambda: tdoa_least_squares(t + 0.1, rx, c))):
+            best, _ = _timed(fn, repeat)
+            out[f"fixes_per_s_{name}_{n}"] = n / best
+        out[f"exact_over_closed_form_cost_{n}"] = out[f"fixes_per_s_closed_form_{n}"] / out[f"fixes_per_s_exact_{n}"]
+        log(f"  math, {n} fixes: " + ", ".join(f"{k} {out[f'fixes_per_s_{k}_{n}']:.3g}/s"
+                                               for k in ("closed_form", "exact", "toa_ls", "tdoa_ls"))
+            + f"; exact costs × {out[f'exact_over_closed_form_cost_{n}']:.1f}")
+    return out
+
+
+def _accuracy(quick, log):
+    out = {}
+    c = speed_of_sound(20.0)
+    rng = np.random.default_rng(1)
+    trials = 300 if quick else 3000
+    for sigma in (20e-9, 100e-9, 500e-9):
+        tag = f"{round(sigma * 1e9)}ns"
+        # ALO room at (1.0, 1.0), heading 0.3 rad, 3 cm.
+        p, psi = np.array([1.0, 1.0]), 0.3
+        dt = arrival_differences(np.tile(p, (trials, 1)), np.full(trials, psi), TX, 0.03, c)
+        noise = rng.normal(0, sigma, (trials, 2, 3))
+        noisy = dt + noise[..., 1:] - noise[..., :1]
+        bound = alo_crlb(p, psi, TX, 0.03, sigma, c)[0][0]
+        for name, fn in (("closed_form", closed_form), ("exact", exact)):
+            xy, _, _ = fn(noisy, TX, 0.03, c)
+            rmse = math.sqrt(np.nanmean(np.sum((xy - p) ** 2, axis=1)))
+            out[f"alo_{name}_rmse_over_crlb_{tag}"] = rmse / bound
+        # Seed 000 benches.
+        q = np.array([0.3, 0.5])
+        for bench, rx, fn, crlb in (
+                ("toa", np.array([[0.0, 0.0], [0.6, 0.0], [0.3, -0.1]]), toa_least_squares, toa_crlb),
+                ("tdoa", np.array([[0.0, 0.0], [0.3, 0.0], [0.6, 0.0], [0.3, -0.2]]), tdoa_least_squares, tdoa_crlb)):
+            t = np.linalg.norm(q - rx, axis=1) / c + rng.normal(0, sigma, (trials, len(rx)))
+            xy = fn(t, rx, c)[0]
+            rmse = math.sqrt(np.nanmean(np.sum((xy - q) ** 2, axis=1)))
+            out[f"{bench}_ls_rmse_over_crlb_{tag}"] = rmse / crlb(q, rx, sigma, c)
+        log(f"  accuracy at {tag}: ALO closed form {out[f'alo_closed_form_rmse_over_crlb_{tag}']:.2f}× CRLB, "
+            f"exact {out[f'alo_exact_rmse_over_crlb_{tag}']:.2f}×; TOA LS {out[f'toa_ls_rmse_over_crlb_{tag}']:.2f}×, "
+            f"TDOA LS {out[f'tdoa_ls_rmse_over_crlb_{tag}']:.2f}×")
+    # The paper's error budget (mismatch ±500 ns, 4.2 cm tilt, spherical waves) over the area.
+    from sw.bounds import grid
+    _, _, pts = grid((-1.0, 3.4), (-3.0, 3.0), 0.4 if quick else 0.1)
+    paper = float(np.nanmean(error_map(pts, TX, 0.03, c, "total", "closed-form")))
+    best = float(np.nanmean(error_map(pts, TX, 0.03, c, "total", "exact")))
+    out.update(budget_mean_error_closed_form_m=paper, budget_mean_error_exact_m=best,
+               budget_closed_form_over_exact=paper / best)
+    log(f"  error budget at 3 cm: closed form {paper * 100:.2f} cm mean, exact {best * 100:.2f} cm "
+        f"(× {paper / best:.2f})")
+    return out
+
+
+def _hardware(quick, log):
+    from boards import build_tree, synthesize
+    import tempfile
+    out = {}
+    for family in ("xc3sa", "xc6s", "ice40"):
+        r = synthesize(family, "receiver")
+        out[f"receiver_{family}_luts"] = r["luts"]
+        out[f"receiver_{family}_ffs"] = r["ffs"]
+    with tempfile.TemporaryDirectory() as tmp:
+        report = build_tree("icebreaker", tmp, build=True)
+    out["receiver_ice40_fmax_mhz"] = report["receiver"]["fmax_mhz"]
+    out["beacon_ice40_fmax_mhz"] = report["beacon"]["fmax_mhz"]
+    log("  hardware: receiver " + ", ".join(f"{f} {out[f'receiver_{f}_luts']} LUTs / {out[f'receiver_{f}_ffs']} FFs"
+                                          for f in ("xc3sa", "xc6s", "ice40"))
+        + f"; iCE40 fmax {out['receiver_ice40_fmax_mhz']:.1f} MHz")
+    return out
+
+
+def run_bench(*, quick=False, log=print):
+    """Measure everything; return a flat dict of figures."""
+    log(f"bench on {platform.node()} ({platform.machine()}, {platform.python_version()}), "
+        f"{'quick' if quick else 'full'} mode")
+    start = time.perf_counter()
+    figures = {}
+    for part in (_simulation, _math, _accuracy, _hardware):
+        figures.update(part(quick, log))
+    if not quick:
+        from experiment.demo import DemoConfig, run_demo
+        import tempfile
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            run_demo(tmp, DemoConfig(), log=lambda *a: None)
+            figures["demo_seconds"] = time.perf_counter() - t0
+        log(f"  demo: {figures['demo_seconds']:.1f} s")
+    figures["bench_seconds"] = time.perf_counter() - start
+    log(f"done in {figures['bench_seconds']:.1f} s")
+    return figures
