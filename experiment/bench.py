@@ -18,7 +18,7 @@ from sw.alo import arrival_differences, closed_form
 from sw.alo_exact import exact
 from sw.bounds import alo_crlb, tdoa_crlb, toa_crlb
 from sw.error_analysis import error_map
-from sw.multilateration import tdoa_least_squares, toa_least_squares
+from sw.multilateration import tdoa_least_squares, tdoa_three_collinear, toa_least_squares, toa_two_sensors
 from sw.sound import speed_of_sound
 
 
@@ -102,18 +102,24 @@ def _accuracy(quick, log):
             xy, _, _ = fn(noisy, TX, 0.03, c)
             rmse = math.sqrt(np.nanmean(np.sum((xy - p) ** 2, axis=1)))
             out[f"alo_{name}_rmse_over_crlb_{tag}"] = rmse / bound
-        # Seed 000 benches.
+        # Seed 000 benches (SYSTEM.md §2), the object at (0.30, 0.50) m.
         q = np.array([0.3, 0.5])
-        for bench, rx, fn, crlb in (
-                ("toa", np.array([[0.0, 0.0], [0.6, 0.0], [0.3, -0.1]]), toa_least_squares, toa_crlb),
-                ("tdoa", np.array([[0.0, 0.0], [0.3, 0.0], [0.6, 0.0], [0.3, -0.2]]), tdoa_least_squares, tdoa_crlb)):
-            t = np.linalg.norm(q - rx, axis=1) / c + rng.normal(0, sigma, (trials, len(rx)))
-            xy = fn(t, rx, c)[0]
+        sync = np.array([[0.0, 0.0], [0.60, 0.0]])
+        asyn = np.array([[0.0, 0.0], [0.30, 0.0], [0.60, 0.0]])
+        t_sync = np.linalg.norm(q - sync, axis=1) / c + rng.normal(0, sigma, (trials, 2))
+        t_async = np.linalg.norm(q - asyn, axis=1) / c + 0.01 + rng.normal(0, sigma, (trials, 3))
+        for name, xy, bound in (
+                ("toa_closed_form", toa_two_sensors(t_sync, sync, c)[0], toa_crlb(q, sync, sigma, c)),
+                ("toa_ls", toa_least_squares(t_sync, sync, c)[0], toa_crlb(q, sync, sigma, c)),
+                ("tdoa_closed_form", tdoa_three_collinear(t_async, asyn, c)[0], tdoa_crlb(q, asyn, sigma, c)),
+                ("tdoa_ls", tdoa_least_squares(t_async, asyn, c)[0], tdoa_crlb(q, asyn, sigma, c))):
             rmse = math.sqrt(np.nanmean(np.sum((xy - q) ** 2, axis=1)))
-            out[f"{bench}_ls_rmse_over_crlb_{tag}"] = rmse / crlb(q, rx, sigma, c)
+            out[f"{name}_rmse_over_crlb_{tag}"] = rmse / bound
         log(f"  accuracy at {tag}: ALO closed form {out[f'alo_closed_form_rmse_over_crlb_{tag}']:.2f}× CRLB, "
-            f"exact {out[f'alo_exact_rmse_over_crlb_{tag}']:.2f}×; TOA LS {out[f'toa_ls_rmse_over_crlb_{tag}']:.2f}×, "
-            f"TDOA LS {out[f'tdoa_ls_rmse_over_crlb_{tag}']:.2f}×")
+            f"exact {out[f'alo_exact_rmse_over_crlb_{tag}']:.2f}×; TOA closed form / LS "
+            f"{out[f'toa_closed_form_rmse_over_crlb_{tag}']:.2f}× / {out[f'toa_ls_rmse_over_crlb_{tag}']:.2f}×, "
+            f"TDOA closed form / LS {out[f'tdoa_closed_form_rmse_over_crlb_{tag}']:.2f}× / "
+            f"{out[f'tdoa_ls_rmse_over_crlb_{tag}']:.2f}×")
     # The paper's error budget (mismatch ±500 ns, 4.2 cm tilt, spherical waves) over the area.
     from sw.bounds import grid
     _, _, pts = grid((-1.0, 3.4), (-3.0, 3.0), 0.4 if quick else 0.1)

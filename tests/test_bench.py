@@ -1,0 +1,27 @@
+"""`build.py bench --quick`: a smoke test that every figure is produced and finite."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_quick_bench_produces_every_figure(tmp_path):
+    out = tmp_path / "bench.json"
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "bench", "--quick", "--json", str(out)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-3000:]
+    figures = json.loads(out.read_text())
+    expected = ["sim_amaranth_cycles_per_s", "sim_verilator_cycles_per_s", "sim_verilator_over_amaranth",
+                "seconds_per_alo_measure_pair_verilator", "bus_cycles_per_measure",
+                "fixes_per_s_exact_1000", "exact_over_closed_form_cost_1000",
+                "alo_exact_rmse_over_crlb_100ns", "toa_ls_rmse_over_crlb_500ns", "tdoa_ls_rmse_over_crlb_20ns",
+                "budget_closed_form_over_exact", "receiver_xc3sa_luts", "receiver_xc6s_ffs",
+                "receiver_ice40_luts", "receiver_ice40_fmax_mhz"]
+    for name in expected:
+        assert name in figures, name
+    assert all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in figures.values()), figures
