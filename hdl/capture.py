@@ -101,6 +101,12 @@ class Capture(wiring.Component):
     Timestamps are compared modulo ``2**timestamp_width``, which is exact while a measure
     spans less than half the counter range (guaranteed by the window width).
 
+    For timing, acceptances go through a pipelined front end: they are registered (the
+    measure opens the cycle after the opening acceptance), then one waiting channel per
+    cycle gets its offset from the anchor (one shared subtractor), its range checked, and
+    is registered. The window and guard compares are computed a cycle ahead. Every channel
+    sees the same latency, so no difference changes.
+
     ``enable`` low, or a ``clear`` strobe, abandons the measure in progress without a record
     and runs a guard time from the cycle enable returns (or clear falls). After reset the
     unit is idle with every channel disarmed until it has been quiet for ``period_max``.
