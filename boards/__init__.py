@@ -118,6 +118,13 @@ class _ClockFromPLL(Elaboratable):
         return m
 
 
+def _clocking(m, board):
+    """The sync domain from the PLL where the board needs one (else the platform's clock)."""
+    if board.pll:
+        m.domains.sync = sync = ClockDomain("sync")
+        m.submodules.clocking = _ClockFromPLL(sync)
+
+
 def _input(m, platform, name, number):
     buf = io.Buffer("i", platform.request(name, number, dir="-"))
     m.submodules[f"{name}_{number}"] = buf
@@ -139,9 +146,7 @@ class ReceiverTop(Elaboratable):
 
     def elaborate(self, platform):
         m = Module()
-        if self.board.pll:
-            m.domains.sync = sync = ClockDomain("sync")
-            m.submodules.clocking = _ClockFromPLL(sync)
+        _clocking(m, self.board)
         m.submodules.core = core = self.core
         for k in range(len(self.board.comparators)):
             m.d.comb += core.rx[k].eq(_input(m, platform, "comparator", k))
@@ -174,9 +179,7 @@ class BeaconTop(Elaboratable):
 
     def elaborate(self, platform):
         m = Module()
-        if self.board.pll:
-            m.domains.sync = sync = ClockDomain("sync")
-            m.submodules.clocking = _ClockFromPLL(sync)
+        _clocking(m, self.board)
         m.submodules.sequencer = seq = self.sequencer
         for k in range(seq.transmitters):
             _output(m, platform, "transmitter", k, seq.tx[k])
