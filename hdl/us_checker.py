@@ -137,10 +137,16 @@ class USChecker(wiring.Component):
                      period_min.eq(self.period_min), period_max.eq(self.period_max),
                      required.eq(Mux(self.pulses_required == 0, 1, self.pulses_required))]
         # The high run becomes a pulse in the cycle in which it reaches the minimum high time.
+        # pulse: high_run_next == min_high; pending (a high run that may still become a
+        # pulse): high_run_next < min_high. For timing, the compares are made a cycle ahead on
+        # high_run (which high_run_next becomes), against min_high - 1; on a rising edge the
+        # run is 1 long.
+        one_short, under = Signal(), Signal()
+        m.d.sync += [one_short.eq(high_run_next == min_high - 1), under.eq(high_run_next < min_high - 1)]
         pulse = Signal()
-        m.d.comb += pulse.eq(self.rx & (high_run_next == min_high))
-        pending = Signal()  # a high run that may still become a pulse
-        m.d.comb += pending.eq(self.rx & (high_run_next < min_high))
+        m.d.comb += pulse.eq(self.rx & Mux(rise, min_high == 1, one_short))
+        pending = Signal()
+        m.d.comb += pending.eq(self.rx & Mux(rise, min_high > 1, under))
 
         # Cycles since the rising edge of the last pulse (saturating). It starts from 0 at
         # reset so that a receiver is not taken as quiet until it has been silent.
