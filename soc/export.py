@@ -108,6 +108,14 @@ def to_c_header(rm):
     return "\n".join(out)
 
 
+def _children(parent, tag, **texts):
+    """A child element ``tag`` of ``parent`` with one text sub-element per keyword."""
+    node = ET.SubElement(parent, tag)
+    for name, text in texts.items():
+        ET.SubElement(node, name).text = str(text)
+    return node
+
+
 def to_svd(rm):
     access = {"r": "read-only", "rw": "read-write", "rw1c": "read-write", "w": "write-only"}
     dev = ET.Element("device", {"schemaVersion": "1.3"})
@@ -127,41 +135,24 @@ def to_svd(rm):
     ET.SubElement(block, "usage").text = "registers"
     regs = ET.SubElement(per, "registers")
     for reg in rm.registers:
-        r = ET.SubElement(regs, "register")
-        ET.SubElement(r, "name").text = reg.name
-        ET.SubElement(r, "description").text = reg.doc
-        ET.SubElement(r, "addressOffset").text = hex(reg.address)
-        ET.SubElement(r, "resetValue").text = hex(reg.reset)
+        r = _children(regs, "register", name=reg.name, description=reg.doc,
+                      addressOffset=hex(reg.address), resetValue=hex(reg.reset))
         fields = ET.SubElement(r, "fields")
         for f in reg.fields:
-            fe = ET.SubElement(fields, "field")
-            ET.SubElement(fe, "name").text = f.name
-            ET.SubElement(fe, "description").text = f.doc
-            ET.SubElement(fe, "bitOffset").text = str(f.offset)
-            ET.SubElement(fe, "bitWidth").text = str(f.width)
-            ET.SubElement(fe, "access").text = access[f.access.value]
+            fe = _children(fields, "field", name=f.name, description=f.doc, bitOffset=f.offset,
+                           bitWidth=f.width, access=access[f.access.value])
             if f.access.value == "rw1c":
                 ET.SubElement(fe, "modifiedWriteValues").text = "oneToClear"
-    cluster = ET.SubElement(regs, "cluster")
-    ET.SubElement(cluster, "dim").text = str(rm.ring_depth)
-    ET.SubElement(cluster, "dimIncrement").text = hex(rm.record.stride * 4)
-    ET.SubElement(cluster, "name").text = "RECORD[%s]"
-    ET.SubElement(cluster, "description").text = "measure ring; record with sequence s in slot s % depth"
-    ET.SubElement(cluster, "addressOffset").text = hex(rm.RING_BASE)
+    cluster = _children(regs, "cluster", dim=rm.ring_depth, dimIncrement=hex(rm.record.stride * 4),
+                        name="RECORD[%s]", description="measure ring; record with sequence s in slot s % depth",
+                        addressOffset=hex(rm.RING_BASE))
     for name, offset in _ring_registers(rm):
-        r = ET.SubElement(cluster, "register")
-        ET.SubElement(r, "name").text = name
-        ET.SubElement(r, "description").text = f"record word {name}"
-        ET.SubElement(r, "addressOffset").text = hex(offset)
-        ET.SubElement(r, "access").text = "read-only"
+        r = _children(cluster, "register", name=name, description=f"record word {name}",
+                      addressOffset=hex(offset), access="read-only")
         if name == "FLAGS":
             fields = ET.SubElement(r, "fields")
             for fname, (o, w, d) in rm.record.FLAG_FIELDS.items():
-                fe = ET.SubElement(fields, "field")
-                ET.SubElement(fe, "name").text = fname
-                ET.SubElement(fe, "description").text = d
-                ET.SubElement(fe, "bitOffset").text = str(o)
-                ET.SubElement(fe, "bitWidth").text = str(w)
+                _children(fields, "field", name=fname, description=d, bitOffset=o, bitWidth=w)
     ET.indent(dev)
     return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(dev, encoding="unicode") + "\n"
 

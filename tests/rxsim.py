@@ -4,7 +4,7 @@ from amaranth.sim import Simulator
 
 from hdl.params import ReceiveParams
 from hdl.receive_path import ReceivePath
-from sim.playback import Burst, burst_edges, play_edges
+from sim.playback import Burst, burst_edges, merge_edges, play_edges
 
 
 # A 1 MHz clock keeps simulations short: the 40 kHz carrier period is 25 cycles.
@@ -27,12 +27,6 @@ def cyc(cycles, clk=TEST_CLK):
 def burst(start_cyc, pulses=8, period_cyc=25, high_cyc=8, clk=TEST_CLK):
     """A Burst whose times are given in cycles of the test clock."""
     return Burst(cyc(start_cyc, clk), pulses, period_cyc / clk, high_cyc / clk)
-
-
-def sampled_cycle(time_s, clk=TEST_CLK):
-    """Index of the first rising clock edge at or after ``time_s``."""
-    import math
-    return math.ceil(time_s * clk - 0.5)
 
 
 def read_measure(ctx, measure, channels):
@@ -68,7 +62,6 @@ def run(bursts=None, *, edges=(), params=TEST_PARAMS, settings=None, duration_s=
     actions : iterable of (time_s, name, value)
         Other inputs set at given times (``clear``, ``enable``, ``mode``...).
     """
-    from sim.playback import merge_edges
     dut = ReceivePath(params, timestamp_init=timestamp_init)
     settings = dict(TEST_SETTINGS if settings is None else settings)
     all_edges = merge_edges(burst_edges(bursts or {}), list(edges),
