@@ -1,5 +1,8 @@
 """The register file: Wishbone slave, control and setting registers, and the RAM ring of measures."""
 
+import operator
+from functools import reduce
+
 from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
@@ -32,18 +35,22 @@ def pack(parts):
 class RegisterFile(wiring.Component):
     """Registers and measure ring of the peripheral, behind a Wishbone B4 classic slave.
 
-    Bus timing: every access ends on the cycle after the one in which ``cyc & stb`` is first
-    seen, with ``ack`` (or ``err``) high for exactly one cycle and ``dat_r`` valid with it; a
-    master can start the next access on the cycle after ``ack``, so back-to-back accesses
-    take two cycles each. ``err`` ends an access to an unmapped address (``dat_r`` reads 0),
-    a write to a read-only register or to the ring, a write with ``sel`` other than
-    ``0b1111``, a write of a value a setting cannot hold (the register keeps its value and
-    ``STATUS.WRITE_ERROR`` is set), and an ``ACK`` commit of a record that is gone.
+    Bus timing: an access is pipelined through three stages (request and address decode;
+    read value, write checks and commit compares; answer), so it ends on the third cycle
+    after the one in which ``cyc & stb`` is first seen, with ``ack`` (or ``err``) high for
+    exactly one cycle and ``dat_r`` valid with it; a master can start the next access on the
+    cycle after ``ack``, so back-to-back accesses take four cycles each. ``err`` ends an
+    access to an unmapped address (``dat_r`` reads 0), a write to a read-only register or
+    to the ring, a write with ``sel`` other than ``0b1111``, a write of a value a setting
+    cannot hold (the register keeps its value and ``STATUS.WRITE_ERROR`` is set), and an
+    ``ACK`` commit of a record that is gone. ``STATUS.FILL`` may be two cycles old.
 
     Ring: when ``measure.done`` is strobed the record is latched and written to its slot
     over ``record.words`` cycles, the sequence word last; ``SEQ`` changes when the whole
-    record is in RAM. A measure that arrives while the previous one is still being written
-    is dropped and counted, as is a record that overwrites one not yet acknowledged.
+    record is in RAM. A record does not start while an ``ACK`` commit is in the bus pipeline
+    or in the two cycles after it (at most four cycles; the measure waits in the staging
+    registers). A measure that arrives while the previous one is still waiting or being
+    written is dropped and counted, as is a record that overwrites one not yet acknowledged.
     A reader reads the record, then writes its sequence number to ``ACK``: the write ends
     with ``ack`` if the record was still in the ring (so the words read before it are
     intact) and with ``err`` if it has been overwritten since — it is then already counted
@@ -110,12 +117,13 @@ class RegisterFile(wiring.Component):
 
         seq = Signal(32)        # newest complete record
         wseq = Signal(32)       # newest record whose writing has started
+        wseq_low = Signal(32, init=(1 - depth) % (1 << 32))   # wseq - (depth - 1), kept with it
         acked = store["ACK", "SEQ"]
         overflows = Signal(32)
+        # STATUS.FILL = min(seq - acked, depth), pipelined (a status read may be 2 cycles old).
         fill = Signal(16)
         unread = Signal(32)
-        m.d.comb += [unread.eq(seq - acked),
-                     fill.eq(Mux(unread >= depth, depth, unread))]
+        m.d.sync += [unread.eq(seq - acked), fill.eq(Mux(unread >= depth, depth, unread))]
 
         live = {
             ("STATUS", "FILL"): fill,
@@ -162,7 +170,6 @@ class RegisterFile(wiring.Component):
             wr.en.eq(busy),
         ]
 
-        lost = Signal()        # a record lost this cycle (dropped or overwritten unread)
         complete = Signal()    # the sequence word of a record is written this cycle
         with m.If(busy):
             with m.If(index == 0):
@@ -171,79 +178,124 @@ class RegisterFile(wiring.Component):
             with m.Else():
                 m.d.sync += index.eq(index - 1)
 
-        new_seq = Signal(32)
+        # A record about to be written overwrites one not yet acknowledged, pipelined: wseq
+        # and ACK are steady for more than two cycles before any record starts (see `hold`).
+        behind = Signal(32)
         overwrite = Signal()
-        m.d.comb += [new_seq.eq(wseq + 1), overwrite.eq((wseq - acked) >= depth)]
+        m.d.sync += [behind.eq(wseq - acked), overwrite.eq(behind >= depth)]
+        # An ACK commit compares its value with wseq while it goes through the bus pipeline,
+        # and its result must agree with the `overwrite` decision of the next record: no
+        # record starts while a commit is in the pipeline or in the two cycles after it. The
+        # measure is latched meanwhile (`deferred`) and its record starts after.
+        commit = [Signal(name=f"commit_{i}") for i in range(4)]
+        hold = Cat(*commit).any()
+        deferred = Signal()
+
+        new_seq = Signal(32)
+        m.d.comb += new_seq.eq(wseq + 1)
+        lost = Signal()        # a record lost this cycle (dropped or overwritten unread)
         meas = self.measure
         with m.If(meas.done):
-            with m.If(busy):
+            with m.If(busy | deferred):
                 m.d.comb += lost.eq(1)
             with m.Else():
-                m.d.comb += lost.eq(overwrite)
                 flags = {
                     "VALID": meas.valid, "FIRST": meas.first, "TIMEOUT": meas.timeout,
                     "REJECTED": meas.rejected, "INCOMPLETE": meas.incomplete,
-                    "SATURATED": meas.saturated, "MODE": meas.mode, "OVERFLOW": overwrite,
+                    "SATURATED": meas.saturated, "MODE": meas.mode, "OVERFLOW": Const(0),
                 }
                 flag_word = pack([(offset, width, flags[name])
                                   for name, (offset, width, _) in layout.FLAG_FIELDS.items()])
                 m.d.sync += [
-                    staged[layout.SEQ].eq(new_seq),
                     staged[layout.FLAGS].eq(flag_word),
                     staged[layout.T_FIRST].eq(meas.t_first),
+                    deferred.eq(1),
                 ]
                 for k in range(p.channels):
                     m.d.sync += staged[layout.DELAY0 + k].eq(meas.delay[k].as_signed())
                 for w in range((p.channels + 3) // 4):
                     counts = [meas.pulses[k] for k in range(4 * w, min(4 * w + 4, p.channels))]
                     m.d.sync += staged[layout.pulses0 + w].eq(Cat(*(c[:8] for c in counts)))
-                m.d.sync += [wseq.eq(new_seq), slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
-                             busy.eq(1), index.eq(layout.words - 1)]
-        with m.If(lost):
-            with m.If(overflows != 0xFFFF_FFFF):
-                m.d.sync += overflows.eq(overflows + 1)
+        with m.Elif(deferred & ~hold):
+            overflow_bit = layout.FLAG_FIELDS["OVERFLOW"][0]
+            m.d.comb += lost.eq(overwrite)
+            m.d.sync += [deferred.eq(0), staged[layout.SEQ].eq(new_seq),
+                         staged[layout.FLAGS][overflow_bit].eq(overwrite),
+                         wseq.eq(new_seq), wseq_low.eq(wseq_low + 1),
+                         slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
+                         busy.eq(1), index.eq(layout.words - 1)]
+        lost_q = Signal()
+        m.d.sync += lost_q.eq(lost)
+        with m.If(lost_q & (overflows != 0xFFFF_FFFF)):
+            m.d.sync += overflows.eq(overflows + 1)
 
         # --- Bus -----------------------------------------------------------------------------
-        request = bus.cyc & bus.stb & ~bus.ack & ~bus.err
-        reply_ack = Signal()
-        reply_err = Signal()
-        read_data = Signal(32)
-        ring_read = Signal()
-        m.d.sync += [bus.ack.eq(reply_ack), bus.err.eq(reply_err), ring_read.eq(0)]
-        m.d.comb += bus.dat_r.eq(Mux(ring_read, rd.data, read_data))
-
+        # Three stages: A registers the request and its address decode; B computes the read
+        # value, the write checks and the ACK commit's compares; C answers and writes.
+        regs = rm.registers
         ring_base = rm.RING_BASE // 4
         ring_words = depth * layout.stride
-        m.d.comb += rd.addr.eq(bus.adr - ring_base)
+        a_valid, b_valid = Signal(), Signal()
+        a_adr = Signal.like(bus.adr)
+        a_we, b_we, a_whole, b_whole = Signal(), Signal(), Signal(), Signal()
+        a_dat, b_dat = Signal(32), Signal(32)
+        a_hit = Signal(len(regs))
+        b_hit = Signal(len(regs))
+        a_ring, b_ring = Signal(), Signal()
+        b_rdata = Signal(32)
+        b_ok = Signal(len(regs))
+        b_ahead, b_gone = Signal(), Signal()
 
-        write_error = Signal()
-        value = bus.dat_w
-        whole = bus.sel == 0b1111
-
+        request = bus.cyc & bus.stb & ~a_valid & ~b_valid & ~bus.ack & ~bus.err
+        m.d.sync += a_valid.eq(request)
         with m.If(request):
-            with m.Switch(bus.adr):
-                for reg in rm.registers:
-                    with m.Case(reg.address // 4):
-                        with m.If(~bus.we):
-                            m.d.sync += read_data.eq(read_value(reg))
-                            m.d.comb += reply_ack.eq(1)
-                        if not reg.writable:
-                            with m.Else():
-                                m.d.comb += reply_err.eq(1)
-                        else:
-                            with m.Elif(~whole):
-                                m.d.comb += reply_err.eq(1)
-                            with m.Else():
-                                self._write(m, reg, value, store, reply_ack, reply_err, write_error,
-                                            seq=seq, wseq=wseq, depth=depth)
-                with m.Default():
-                    in_ring = (bus.adr >= ring_base) & (bus.adr < ring_base + ring_words)
-                    with m.If(in_ring & ~bus.we):
-                        m.d.sync += ring_read.eq(1)
+            m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w),
+                         a_whole.eq(bus.sel == 0b1111),
+                         a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
+                         a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words))]
+        m.d.sync += [commit[0].eq(request & (bus.adr == rm.address("ACK") // 4) & bus.we)]
+        m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
+
+        m.d.comb += rd.addr.eq(a_adr - ring_base)
+        readable = [Mux(a_hit[i], read_value(reg), 0) for i, reg in enumerate(regs)]
+        m.d.sync += [
+            b_valid.eq(a_valid), b_we.eq(a_we), b_whole.eq(a_whole), b_dat.eq(a_dat),
+            b_hit.eq(a_hit), b_ring.eq(a_ring),
+            b_rdata.eq(Mux(a_we, 0, reduce(operator.or_, readable))),
+            b_ok.eq(Cat(self._write_ok(reg, a_dat) for reg in regs)),
+            # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
+            # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten).
+            b_ahead.eq((seq - a_dat)[31]),
+            b_gone.eq((a_dat - wseq_low)[31]),
+        ]
+
+        reply_ack = Signal()
+        reply_err = Signal()
+        write_error = Signal()
+        m.d.sync += [bus.ack.eq(reply_ack), bus.err.eq(reply_err)]
+        for reg in regs:
+            for f in reg.fields:
+                if f.access is Access.W:
+                    m.d.sync += store[reg.name, f.name].eq(0)    # strobes last one cycle
+        with m.If(b_valid):
+            m.d.sync += bus.dat_r.eq(Mux(b_ring & ~b_we, rd.data, b_rdata))
+            with m.If(b_ring):
+                m.d.comb += [reply_ack.eq(~b_we), reply_err.eq(b_we)]
+            with m.Elif(~b_hit.any()):
+                m.d.comb += reply_err.eq(1)
+            for i, reg in enumerate(regs):
+                with m.If(b_hit[i]):
+                    with m.If(~b_we):
                         m.d.comb += reply_ack.eq(1)
-                    with m.Else():
-                        m.d.sync += read_data.eq(0)
-                        m.d.comb += reply_err.eq(1)
+                    if not reg.writable:
+                        with m.Else():
+                            m.d.comb += reply_err.eq(1)
+                    else:
+                        with m.Elif(~b_whole):
+                            m.d.comb += reply_err.eq(1)
+                        with m.Else():
+                            self._write(m, reg, b_dat, b_ok[i], store, reply_ack, reply_err, write_error,
+                                        ahead=b_ahead, gone=b_gone)
 
         # Sticky status bits: hardware events win over a clear in the same cycle.
         with m.If(complete):
@@ -254,39 +306,36 @@ class RegisterFile(wiring.Component):
             m.d.sync += store["STATUS", "WRITE_ERROR"].eq(1)
         return m
 
-    def _write(self, m, reg, value, store, reply_ack, reply_err, write_error, *, seq, wseq, depth):
-        """Statements for a whole-word write to ``reg`` (inside the bus request)."""
-        fields = reg.fields
-        if reg.name == "ACK":
-            # Commit of the read of record `value`: refused if ahead of SEQ; ERR (but taken)
-            # if that record has been overwritten since.
-            ahead = Signal(32, name="ack_ahead")
-            behind = Signal(32, name="ack_behind")
-            m.d.comb += [ahead.eq(value - seq), behind.eq(wseq - value)]
-            with m.If((ahead != 0) & ~ahead[31]):
-                m.d.comb += [reply_err.eq(1), write_error.eq(1)]
-            with m.Else():
-                m.d.sync += store["ACK", "SEQ"].eq(value)
-                with m.If(behind >= depth):
-                    m.d.comb += reply_err.eq(1)
-                with m.Else():
-                    m.d.comb += reply_ack.eq(1)
-            return
+    @staticmethod
+    def _write_ok(reg, value):
+        """Whether a whole-word write of ``value`` fits every setting of ``reg``."""
         # A register made of one value field takes the whole word as the value; in a
         # register of several fields, reserved bits are ignored.
+        fields = reg.fields
         single = len(fields) == 1 and fields[0].offset == 0
         checks = []
         for f in fields:
-            if f.access is Access.RW and (single or f.width > 1):
+            if f.access is Access.RW and reg.name != "ACK" and (single or f.width > 1):
                 v = value if single else value[f.offset:f.offset + f.width]
                 checks.append(v <= f.maximum)
                 if f.minimum > 0:
                     checks.append(v >= f.minimum)
-        ok = Signal(name=f"{reg.name.lower()}_ok")
-        m.d.comb += ok.eq(Cat(*checks).all() if checks else 1)
+        return Cat(*checks).all() if checks else Const(1)
+
+    def _write(self, m, reg, value, ok, store, reply_ack, reply_err, write_error, *, ahead, gone):
+        """Statements for a whole-word write of ``value`` to ``reg``, in the answer stage."""
+        if reg.name == "ACK":
+            # Commit of the read of record `value`: refused if ahead of SEQ; ERR (but taken)
+            # if that record has been overwritten since.
+            with m.If(ahead):
+                m.d.comb += [reply_err.eq(1), write_error.eq(1)]
+            with m.Else():
+                m.d.sync += store["ACK", "SEQ"].eq(value)
+                m.d.comb += [reply_err.eq(gone), reply_ack.eq(~gone)]
+            return
         with m.If(ok):
             m.d.comb += reply_ack.eq(1)
-            for f in fields:
+            for f in reg.fields:
                 if f.access is Access.R:
                     continue
                 bits = value[f.offset:f.offset + f.width]
@@ -297,6 +346,6 @@ class RegisterFile(wiring.Component):
                     with m.If(bits.any()):
                         m.d.sync += target.eq(target & ~bits)
                 elif f.access is Access.W:
-                    m.d.comb += target.eq(bits)
+                    m.d.sync += target.eq(bits)
         with m.Else():
             m.d.comb += [reply_err.eq(1), write_error.eq(1)]

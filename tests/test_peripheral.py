@@ -59,7 +59,7 @@ def test_records_reach_the_firmware_in_seconds():
     assert first.flags == () and first.mode == "dtoa"
     assert first.t_first_cyc == 400 - 12 + 2
     # Polling SEQ while waiting dominates; the record itself is 7 reads and an ACK write.
-    assert info["cycles_per_record"] >= 2 * (REGMAP.record.words + 1)
+    assert info["cycles_per_record"] >= 4 * (REGMAP.record.words + 1)
 
 
 def test_interrupt_driven_firmware_and_missing_channel():
@@ -70,8 +70,8 @@ def test_interrupt_driven_firmware_and_missing_channel():
     assert math.isnan(r.arrivals_s[1])
     # Waiting on the interrupt costs no polling. Accesses: CTRL read and write (enable the
     # interrupt), the IRQ clear, one SEQ read, the record's words, the ACK commit; each takes
-    # two cycles but the first (the bus was idle before it).
-    assert info["cycles_per_record"] == 2 * (REGMAP.record.words + 5) - 1
+    # four cycles but the first (the bus was idle before it).
+    assert info["cycles_per_record"] == 4 * (REGMAP.record.words + 5) - 1
 
 
 def test_toa_mode_through_ctrl():

@@ -142,8 +142,9 @@ def test_bus_protocol_timing_unmapped_and_partial_writes():
         before = master.cycles
         for _ in range(10):
             await master.read(REGMAP.address("ID"))
-        # ACK on the cycle after STB; the previous ACK cycle in between: 2 cycles per access.
-        assert master.cycles - before == 19
+        # ACK on the third cycle after STB, and the ACK cycle before the next access:
+        # 4 cycles per access but the first (the bus was idle before it).
+        assert master.cycles - before == 4 * 10 - 1
         for address in (0x01C, 0x038, 0x0FC):   # gaps in the map
             with pytest.raises(BusError):
                 await master.read(address)
@@ -209,6 +210,43 @@ def test_fill_ack_and_overflow_accounting():
         assert (await master.read(REGMAP.address("STATUS"))) & 0xFFFF == 1
 
     simulate(body)
+
+
+@pytest.mark.parametrize("delay", range(-3, 9))
+def test_commit_racing_the_overwrite_agrees_with_the_overflow_count(delay):
+    """The ACK commit of the oldest record of a full ring, with the record that overwrites it
+    arriving `delay` cycles after the commit starts: the commit succeeds exactly when the
+    record is not counted lost."""
+    outcome = {}
+    go = []
+
+    def source(dut):
+        async def bench(ctx):
+            while not go:
+                await ctx.tick()
+            for _ in range(delay + 3):              # delay counted from the write's first cycle
+                await ctx.tick()
+            await inject(ctx, dut, 9)
+        return bench
+
+    async def body(ctx, dut, master):
+        for ident in range(1, 9):                   # a full 8-record ring, none acknowledged
+            await inject(ctx, dut, ident)
+            await ctx.tick().repeat(10)
+        go.append(True)
+        await ctx.tick().repeat(3)
+        try:
+            await master.write(REGMAP.address("ACK"), 1)
+            outcome["ack"] = True
+        except BusError:
+            outcome["ack"] = False
+        await ctx.tick().repeat(20)
+        outcome["overflows"] = await master.read(REGMAP.address("OVERFLOWS"))
+        flags = await master.read(REGMAP.record_address(9, REGMAP.record.FLAGS))
+        outcome["flag"] = flags >> REGMAP.record.FLAG_FIELDS["OVERFLOW"][0] & 1
+
+    simulate(body, background=[source])
+    assert outcome["overflows"] == outcome["flag"] == (0 if outcome["ack"] else 1), outcome
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
