@@ -107,7 +107,7 @@ class Capture(wiring.Component):
     is registered. The window and guard compares are computed a cycle ahead. Every channel
     sees the same latency, so no difference changes.
 
-    ``enable`` low, or a ``clear`` strobe, abandons the measure in progress without a record
+    ``enable`` low, or a ``clear`` strobe, abandons (a cycle later) the measure in progress without a record
     and runs a guard time from the cycle enable returns (or clear falls). After reset the
     unit is idle with every channel disarmed until it has been quiet for ``period_max``.
 
@@ -176,9 +176,13 @@ class Capture(wiring.Component):
         quiet = Cat(ch.quiet for ch in self.rx)
         ended = Cat(ch.ended for ch in self.rx)
 
+        # The trigger's rising edge and its timestamp, registered: the checkers' acceptances
+        # come through registered outputs too, so the trigger keeps its place among them.
         trigger_prev = Signal()
-        m.d.sync += trigger_prev.eq(self.trigger)
-        trigger_rise = self.trigger & ~trigger_prev
+        trigger_rise = Signal()
+        trigger_ts = Signal(self.timestamp_width)
+        m.d.sync += [trigger_prev.eq(self.trigger), trigger_rise.eq(self.trigger & ~trigger_prev),
+                     trigger_ts.eq(self.timestamp)]
 
         # Per-measure state.
         mode = Signal()
@@ -198,32 +202,41 @@ class Capture(wiring.Component):
         window_ok, window_over, guard_over = Signal(), Signal(), Signal()
         armed = Signal(n)       # channel quiet at least once since the last close or reset
 
-        abort = ~self.enable | self.clear
+        # enable low or clear, registered: it fans out to most of the unit.
+        abort = Signal()
+        m.d.sync += abort.eq(~self.enable | self.clear)
 
         tw = self.timestamp_width
 
+        # Derived settings for the counters' compares, registered: window_ok_next =
+        # elapsed + 1 <= window = elapsed < window; window_over_next = elapsed + 1 >= window
+        # = elapsed >= window - 1; the same for the guard.
+        window_m1, guard_m1 = Signal(ww), Signal(ww)
+        window_zero, guard_zero = Signal(), Signal()
+        m.d.sync += [window_m1.eq(self.window - 1), window_zero.eq(self.window == 0),
+                     guard_m1.eq(self.guard - 1), guard_zero.eq(self.guard == 0)]
+
         # Front end, pipelined for timing. Stage A registers each acceptance and its
-        # arrival; stage B computes one waiting channel's offset from the anchor per cycle;
-        # stage C checks its range; stage D registers the channel (or flags it rejected).
-        # Every channel goes through the same stages, so the extra cycles change no
-        # difference.
+        # arrival; a channel accepted while the window is open is *taken* (once per measure)
+        # and waits; stage B selects the lowest-index waiting channel, one per cycle; stage
+        # C subtracts the anchor (one shared subtractor); stage D checks the range; stage E
+        # registers the channel, or flags it rejected. Every channel goes through the same
+        # stages, so the extra cycles change no difference.
         acc_q = Signal(n)
         arr_q = Array(Signal(tw, name=f"arr_q{k}") for k in range(n))
         m.d.sync += acc_q.eq(accept & armed & ~abort.replicate(n))
         for k in range(n):
             with m.If(accept[k]):
                 m.d.sync += arr_q[k].eq(self.rx[k].arrival)
-        pend = Signal(n)                   # waiting for stage B
+        taken = Signal(n)
+        pend = Signal(n)
         arrv = Array(Signal(tw, name=f"arrv{k}") for k in range(n))
-        diff_q = Signal(tw)                # stage B -> C
-        sel_q = Signal(range(n))
-        diff_valid = Signal()
-        ok_c = Signal()                    # stage C -> D: the range check, registered
-        sel_c = Signal(range(n))
-        rel_c = Signal(signed(rw))
-        valid_c = Signal()
+        valid_b, sel_b, arr_b = Signal(), Signal(range(n)), Signal(tw)
+        valid_c, sel_c, diff_c = Signal(), Signal(range(n)), Signal(tw)
+        valid_d, sel_d, rel_d = Signal(), Signal(range(n)), Signal(signed(rw))
+        fits_d, above_d, below_d = Signal(), Signal(), Signal()
         in_flight = Signal()
-        m.d.comb += in_flight.eq(pend.any() | diff_valid | valid_c)
+        m.d.comb += in_flight.eq(pend.any() | valid_b | valid_c | valid_d)
 
         # The bounds of the range check, registered (a setting change takes effect a cycle
         # later) so that no negation sits in the compare's path.
@@ -232,32 +245,26 @@ class Capture(wiring.Component):
         m.d.sync += [highest.eq(self.window),
                      lowest.eq(Mux(mode, 0, -Cat(self.window, Const(0, 1)).as_signed()))]
 
-        def in_range(value, toa):
-            """``value`` (a modular difference) in [-window, window], or [0, window] in TOA
-            mode: its high bits must be a sign extension, then a narrow compare decides."""
-            top = value[rw - 1:]
-            fits = (top == 0) | (top == (1 << len(top)) - 1)
-            low = value[:rw].as_signed()
-            return fits & (low >= lowest) & (low <= highest)
-
-        def stage_bcd():
-            """Stage B for the lowest-index waiting channel, stages C and D; returns the
-            channels registered including this cycle's."""
-            now = Signal(n, name="now_registered")
-            m.d.comb += now.eq(registered)
-            m.d.sync += [diff_valid.eq(0), valid_c.eq(diff_valid), ok_c.eq(in_range(diff_q, mode)),
-                         sel_c.eq(sel_q), rel_c.eq(diff_q[:rw].as_signed())]
+        def front_end():
+            """Stages B to E; the channels waiting in `pend` are fed in by the caller."""
+            m.d.sync += valid_b.eq(0)
             for k in reversed(range(n)):
                 with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
-                    m.d.sync += [diff_q.eq(arrv[k] - anchor), sel_q.eq(k), diff_valid.eq(1),
+                    m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b.eq(arrv[k]),
                                  pend.bit_select(k, 1).eq(0)]
-            with m.If(valid_c):
-                with m.If(ok_c):
-                    m.d.sync += [registered.bit_select(sel_c, 1).eq(1), rel[sel_c].eq(rel_c)]
-                    m.d.comb += now.bit_select(sel_c, 1).eq(1)
+            m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(arr_b - anchor)]
+            # The difference is modular: it is in [-window, window] (or [0, window] in TOA
+            # mode) if its high bits are a sign extension and a narrow compare says so.
+            top = diff_c[rw - 1:]
+            low = diff_c[:rw].as_signed()
+            m.d.sync += [valid_d.eq(valid_c), sel_d.eq(sel_c), rel_d.eq(low),
+                         fits_d.eq((top == 0) | (top == (1 << len(top)) - 1)),
+                         above_d.eq(low >= lowest), below_d.eq(low <= highest)]
+            with m.If(valid_d):
+                with m.If(fits_d & above_d & below_d):
+                    m.d.sync += [registered.bit_select(sel_d, 1).eq(1), rel[sel_d].eq(rel_d)]
                 with m.Else():
                     m.d.sync += rejected.eq(1)
-            return now
 
         def track_burst_ends():
             for k in range(n):
@@ -266,102 +273,105 @@ class Capture(wiring.Component):
                     with m.If(self.rx[k].saturated):
                         m.d.sync += saturated.eq(1)
 
-        def open_measure():
-            m.d.sync += [registered.eq(0), drained.eq(0), rejected.eq(0), incomplete.eq(0),
-                         saturated.eq(0), elapsed.eq(1), guard_cnt.eq(0), pend.eq(0), diff_valid.eq(0),
-                         window_ok.eq(self.window >= 1), window_over.eq(self.window <= 1),
-                         valid_c.eq(0)]
-            m.d.sync += [r.eq(0) for r in rel]
-            m.d.sync += [c.eq(0) for c in counts]
-            m.next = "OPEN"
 
-        def count_guard():
-            with m.If(guard_cnt != (1 << ww) - 1):
-                m.d.sync += [guard_cnt.eq(guard_cnt + 1), guard_over.eq(guard_cnt + 1 >= self.guard)]
+        # drained == registered, a cycle late (drained only grows while a measure drains).
+        all_drained = Signal()
+        m.d.sync += all_drained.eq(drained == registered)
 
-        # Record being assembled, and the scan that finds the first channel.
+        # The scan that finds the first channel (pipelined: a candidate, then its compare),
+        # and the record's reference offsets.
         scan = Signal(range(n + 1))
+        cand_ok, cand_k, cand_rel = Signal(), Signal(range(n)), Signal(signed(rw))
         found = Signal()
         best = Signal(range(n))
         best_rel = Signal(signed(rw))
+        reference = Signal(signed(rw))
+        first_offset = Signal(signed(rw))
+
+        # The close condition, a cycle late: when it holds, nothing can come in any more (the
+        # window is over, or every channel is registered).
+        incoming = Signal(n)
+        close = Signal()
 
         with m.FSM(name="phase") as phase:
             with m.State("IDLE"):
-                m.d.sync += armed.eq(armed | quiet)
+                # The per-measure state is cleared while idle.
+                m.d.sync += [registered.eq(0), drained.eq(0), rejected.eq(0), incomplete.eq(0),
+                             saturated.eq(0), taken.eq(0), pend.eq(0),
+                             valid_b.eq(0), valid_c.eq(0), valid_d.eq(0)]
+                m.d.sync += [r.eq(0) for r in rel]
+                m.d.sync += [c.eq(0) for c in counts]
                 with m.If(abort):
                     m.next = "GUARD"
                 with m.Else():
                     with m.If(self.mode == 1):
                         with m.If(trigger_rise):
-                            open_measure()
-                            m.d.sync += [mode.eq(1), anchor.eq(self.timestamp)]
+                            m.next = "OPEN"
+                            m.d.sync += [mode.eq(1), anchor.eq(trigger_ts)]
                     with m.Elif(acc_q.any()):
-                        open_measure()
+                        m.next = "OPEN"
                         m.d.sync += mode.eq(0)
                         # The lowest-index accepting channel is the anchor.
                         opener = Signal(tw)
                         for k in reversed(range(n)):
                             with m.If(acc_q[k]):
                                 m.d.comb += opener.eq(arr_q[k])
-                        m.d.sync += [anchor.eq(opener), pend.eq(acc_q)]
+                        m.d.sync += [anchor.eq(opener), pend.eq(acc_q), taken.eq(acc_q)]
                         for k in range(n):
                             m.d.sync += arrv[k].eq(arr_q[k])
 
             with m.State("OPEN"):
-                m.d.sync += armed.eq(armed | quiet)
-                with m.If(elapsed != (1 << ww) - 1):
-                    m.d.sync += elapsed.eq(elapsed + 1)
-                incoming = Signal(n)
-                m.d.sync += [window_ok.eq(elapsed + 1 <= self.window), window_over.eq(elapsed + 1 >= self.window)]
-                with m.If(window_ok):
-                    for k in range(n):
-                        busy_k = (diff_valid & (sel_q == k)) | (valid_c & (sel_c == k))
-                        with m.If(acc_q[k] & ~registered[k] & ~pend[k] & ~busy_k):
-                            m.d.sync += [pend.bit_select(k, 1).eq(1), arrv[k].eq(arr_q[k])]
-                            m.d.comb += incoming[k].eq(1)
-                now_registered = stage_bcd()
+                m.d.comb += incoming.eq(acc_q & ~taken & window_ok.replicate(n))
+                for k in range(n):
+                    with m.If(incoming[k]):
+                        m.d.sync += [pend.bit_select(k, 1).eq(1), taken.bit_select(k, 1).eq(1),
+                                     arrv[k].eq(arr_q[k])]
+                front_end()
                 track_burst_ends()
                 with m.If(abort):
                     m.next = "GUARD"
-                with m.Elif(now_registered.all() | (window_over & ~in_flight & ~incoming.any())):
-                    m.d.sync += [armed.eq(0), guard_cnt.eq(0), guard_over.eq(self.guard == 0)]
+                with m.Elif(close):
                     m.next = "DRAIN"
 
             with m.State("DRAIN"):
-                count_guard()
                 track_burst_ends()
                 with m.If(abort):
                     m.next = "GUARD"
-                with m.Elif((drained == registered) | guard_over):
+                with m.Elif(all_drained | guard_over):
                     for k in range(n):
                         with m.If(registered[k] & ~drained[k]):
                             m.d.sync += [counts[k].eq(self.rx[k].pulses), incomplete.eq(1)]
                             with m.If(self.rx[k].saturated):
                                 m.d.sync += saturated.eq(1)
-                    m.d.sync += [scan.eq(0), found.eq(0), best.eq(0), best_rel.eq(0)]
+                    m.d.sync += [scan.eq(0), cand_ok.eq(0), found.eq(0), best.eq(0), best_rel.eq(0)]
                     m.next = "SCAN"
 
             with m.State("SCAN"):
                 # One channel per cycle: keep the registered channel with the smallest offset.
-                count_guard()
                 k = scan[:max(1, (n - 1).bit_length())]
-                with m.If(registered.bit_select(k, 1) & (~found | (rel[k] < best_rel))):
-                    m.d.sync += [found.eq(1), best.eq(k), best_rel.eq(rel[k])]
-                m.d.sync += scan.eq(scan + 1)
+                m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel.eq(rel[k]),
+                             scan.eq(scan + 1)]
+                with m.If(cand_ok & (~found | (cand_rel < best_rel))):
+                    m.d.sync += [found.eq(1), best.eq(cand_k), best_rel.eq(cand_rel)]
                 with m.If(abort):
                     m.next = "GUARD"
-                with m.Elif(scan == n - 1):
+                with m.Elif(scan == n):
+                    m.next = "REFER"
+
+            with m.State("REFER"):
+                with m.If(mode == 1):
+                    m.d.sync += reference.eq(0)
+                with m.Elif(registered[0]):
+                    m.d.sync += reference.eq(rel[0])
+                with m.Else():
+                    m.d.sync += reference.eq(best_rel)
+                m.d.sync += first_offset.eq(Mux(registered.any(), best_rel, 0))
+                with m.If(abort):
+                    m.next = "GUARD"
+                with m.Else():
                     m.next = "PUBLISH"
 
             with m.State("PUBLISH"):
-                count_guard()
-                reference = Signal(signed(rw))
-                with m.If(mode == 1):
-                    m.d.comb += reference.eq(0)
-                with m.Elif(registered[0]):
-                    m.d.comb += reference.eq(rel[0])
-                with m.Else():
-                    m.d.comb += reference.eq(best_rel)
                 for k in range(n):
                     m.d.sync += [
                         self.measure.delay[k].eq(Mux(registered[k], rel[k] - reference, 0)),
@@ -372,7 +382,7 @@ class Capture(wiring.Component):
                     self.measure.mode.eq(mode),
                     self.measure.valid.eq(registered),
                     self.measure.first.eq(best),
-                    self.measure.t_first.eq(anchor + Mux(registered.any(), best_rel, 0)),
+                    self.measure.t_first.eq(anchor + first_offset),
                     self.measure.timeout.eq(~registered.all()),
                     self.measure.rejected.eq(rejected),
                     self.measure.incomplete.eq(incomplete),
@@ -381,16 +391,34 @@ class Capture(wiring.Component):
                 m.next = "GUARD"
 
             with m.State("GUARD"):
-                count_guard()
                 with m.If(~abort & guard_over):
                     m.next = "IDLE"
 
         with m.If(self.measure.done):
             m.d.sync += self.measure.done.eq(0)
-        # Abandoning a measure (or disabling) also runs a guard time, counted from the
-        # release of clear / enable, so the rest of the burst cannot make a half measure.
-        with m.If(abort):
-            m.d.sync += [armed.eq(0), guard_cnt.eq(0), guard_over.eq(self.guard == 0)]
+        # The counters run by state, so that no transition has to set them: elapsed counts
+        # the cycles of OPEN from 1; guard_cnt the cycles since the close, or since the
+        # release of an abort (abandoning a measure, or disabling, also runs a guard time,
+        # so the rest of the burst cannot make a half measure). armed is cleared from the
+        # close until IDLE.
+        idle_or_open = Signal()
+        m.d.comb += idle_or_open.eq(phase.ongoing("IDLE") | phase.ongoing("OPEN"))
+        with m.If(~phase.ongoing("OPEN")):
+            m.d.sync += [elapsed.eq(1), window_ok.eq(self.window >= 1), window_over.eq(self.window <= 1)]
+        with m.Elif(elapsed != (1 << ww) - 1):
+            m.d.sync += [elapsed.eq(elapsed + 1), window_ok.eq(elapsed < self.window),
+                         window_over.eq(window_zero | (elapsed >= window_m1))]
+        with m.If(abort | idle_or_open):
+            m.d.sync += [guard_cnt.eq(0), guard_over.eq(guard_zero)]
+        with m.Elif(guard_cnt != (1 << ww) - 1):
+            m.d.sync += [guard_cnt.eq(guard_cnt + 1), guard_over.eq(guard_zero | (guard_cnt >= guard_m1))]
+        with m.If(abort | ~idle_or_open):
+            m.d.sync += armed.eq(0)
+        with m.Else():
+            m.d.sync += armed.eq(armed | quiet)
+
+        m.d.sync += close.eq(phase.ongoing("OPEN") &
+                             (registered.all() | (window_over & ~in_flight & ~incoming.any())))
 
         m.d.comb += [
             self.open.eq(~(phase.ongoing("IDLE") | phase.ongoing("GUARD"))),

@@ -27,7 +27,7 @@ class TrainSignature(wiring.Signature):
         Strobe, one cycle: an accepted train has ended (silence, or an out-of-window period).
     pulses : Out(pulse_width)
         Pulse count of the train: the final count in the cycle of ``ended``, the running count
-        otherwise. Saturates at ``2**pulse_width - 1``.
+        (a cycle late) otherwise. Saturates at ``2**pulse_width - 1``.
     saturated : Out(1)
         The pulse count of the current (or just ended) train has saturated.
     """
@@ -62,9 +62,10 @@ class USChecker(wiring.Component):
     train ends, ``train.ended`` is strobed with its pulse count, so that transmitters can be
     told apart by burst length.
 
-    Timing: ``accept`` is strobed in the cycle after the one in which the high run of the
-    accepting pulse reaches ``min_high`` cycles; ``ended`` in the cycle after the silence
-    limit is passed (or, on a restart, with the new train's first pulse).
+    Timing: ``accept`` is strobed two cycles after the one in which the high run of the
+    accepting pulse reaches ``min_high`` cycles; ``ended`` two cycles after the silence
+    limit is passed (or, on a restart, after the new train's first pulse). The outputs are
+    registered, and the train logic works on a registered pulse, for timing.
 
     Parameters
     ----------
@@ -119,104 +120,117 @@ class USChecker(wiring.Component):
         m.d.sync += rx_prev.eq(self.rx)
         rise = self.rx & ~rx_prev
 
-        # Length of the current high run, counting this cycle (saturating).
-        high_run = Signal(pw)
-        high_run_next = Signal(pw)
-        m.d.comb += high_run_next.eq(Mux(~self.rx, 0, Mux(rise, 1,
-                                        Mux(high_run == period_top, period_top, high_run + 1))))
-        m.d.sync += high_run.eq(high_run_next)
-
-        # Local copies of the settings (a change takes effect one cycle later): they keep
-        # the register file's wiring out of the timing paths.
-        # (After reset they start at the most conservative values: nothing is quiet yet.)
+        # Local copies of the settings (a change takes effect one cycle later), and values
+        # derived from them: they keep the register file's wiring and the arithmetic on
+        # settings out of the timing paths. After reset they start at the most conservative
+        # values: nothing is quiet yet.
         min_high = Signal(pw, init=1)
         period_min = Signal(pw)
         period_max = Signal(pw, init=(1 << pw) - 2)
         required = Signal(cw, init=1)
+        mh_is1, mh_is2, mh_over2 = Signal(init=1), Signal(), Signal()
+        mh_minus2 = Signal(pw)
+        required_is1 = Signal(init=1)
         m.d.sync += [min_high.eq(Mux(self.min_high == 0, 1, self.min_high)),
                      period_min.eq(self.period_min), period_max.eq(self.period_max),
-                     required.eq(Mux(self.pulses_required == 0, 1, self.pulses_required))]
-        # The high run becomes a pulse in the cycle in which it reaches the minimum high time.
-        # pulse: high_run_next == min_high; pending (a high run that may still become a
-        # pulse): high_run_next < min_high. For timing, the compares are made a cycle ahead on
-        # high_run (which high_run_next becomes), against min_high - 1; on a rising edge the
-        # run is 1 long.
+                     required.eq(Mux(self.pulses_required == 0, 1, self.pulses_required)),
+                     mh_is1.eq(min_high == 1), mh_is2.eq(min_high == 2), mh_over2.eq(min_high > 2),
+                     mh_minus2.eq(min_high - 2), required_is1.eq(required == 1)]
+
+        # Length of the current high run, counting this cycle; it stops growing once it has
+        # passed min_high (a run becomes a pulse once). The high run becomes a pulse in the
+        # cycle in which it reaches min_high; it is pending (may still become one) while it
+        # is shorter. For timing, both compares are made a cycle ahead: one_short is "the run
+        # is min_high - 1 long", under is "shorter than that"; on a rising edge it is 1 long.
+        high_run = Signal(pw)
         one_short, under = Signal(), Signal()
-        m.d.sync += [one_short.eq(high_run_next == min_high - 1), under.eq(high_run_next < min_high - 1)]
+        growing = one_short | under
+        with m.If(~self.rx):
+            m.d.sync += [high_run.eq(0), one_short.eq(mh_is1), under.eq(~mh_is1)]
+        with m.Elif(rise):
+            m.d.sync += [high_run.eq(1), one_short.eq(mh_is2), under.eq(mh_over2)]
+        with m.Elif(growing):
+            m.d.sync += [high_run.eq(high_run + 1),
+                         one_short.eq(~mh_is1 & (high_run == mh_minus2)),
+                         under.eq(mh_over2 & (high_run < mh_minus2))]
+        with m.Else():
+            m.d.sync += [one_short.eq(0), under.eq(0)]
         pulse = Signal()
-        m.d.comb += pulse.eq(self.rx & Mux(rise, min_high == 1, one_short))
+        m.d.comb += pulse.eq(self.rx & Mux(rise, mh_is1, one_short))
         pending = Signal()
-        m.d.comb += pending.eq(self.rx & Mux(rise, min_high > 1, under))
+        m.d.comb += pending.eq(self.rx & Mux(rise, ~mh_is1, under))
 
         # Cycles since the rising edge of the last pulse (saturating). It starts from 0 at
         # reset so that a receiver is not taken as quiet until it has been silent.
         since_pulse = Signal(pw)
-        # Period and timestamp of the rising edge of the current candidate pulse.
-        cand_period = Signal(pw)
+        # Whether the period of the current candidate pulse (cycles from the last pulse's
+        # rising edge to its own) is in the window, and the timestamp of its rising edge.
+        cand_in_window = Signal()
         cand_ts = Signal(self.timestamp_width)
         with m.If(rise):
-            m.d.sync += [cand_period.eq(since_pulse), cand_ts.eq(self.timestamp)]
+            m.d.sync += [cand_in_window.eq((since_pulse >= period_min) & (since_pulse <= period_max)),
+                         cand_ts.eq(self.timestamp)]
         # The train logic works on the pulse one cycle later (a pipeline stage for timing):
-        # by then the candidate's period and timestamp are in their registers, and no new
-        # rising edge can have come (the input was high).
+        # by then the candidate's registers are set, and no new rising edge can have come
+        # (the input was high).
         pulse_q = Signal()
         m.d.sync += pulse_q.eq(pulse)
-        period, edge_ts = cand_period, cand_ts
 
         count = Signal(cw)
+        active = Signal()       # count != 0
         accepted = Signal()
         saturated = Signal()
         arrival = Signal(self.timestamp_width)
+        # Compares on the count, a cycle ahead: two pulses are at least two cycles apart.
+        reaches, full = Signal(), Signal()
+        m.d.sync += [reaches.eq(count + 1 >= required), full.eq(count == count_top)]
         # since_pulse > period_max, computed a cycle ahead: since_pulse grows by one a cycle
         # (or saturates), so it exceeds period_max next cycle if it reaches it now, unless a
         # pulse restarts it.
         beyond = Signal()
         m.d.sync += beyond.eq(~pulse & (since_pulse >= period_max))
         silent = beyond & ~pending & ~pulse
-        in_window = (period >= period_min) & (period <= period_max)
 
         # A pulse that does not extend the current train starts a new one.
         start = Signal()
-        m.d.comb += start.eq(pulse_q & ~((count != 0) & in_window))
-
-        m.d.comb += [
-            self.train.busy.eq(count != 0),
-            self.train.quiet.eq(silent),
-            # The new train's arrival is visible in the cycle it starts (and may accept in).
-            self.train.arrival.eq(Mux(start, edge_ts, arrival)),
-            self.train.pulses.eq(count),
-            self.train.saturated.eq(saturated),
-        ]
+        m.d.comb += start.eq(pulse_q & ~(active & cand_in_window))
 
         with m.If(pulse):
             # since_pulse counts from this pulse's rising edge, min_high cycles ago.
-            m.d.sync += since_pulse.eq(high_run_next)
+            m.d.sync += since_pulse.eq(min_high)
         with m.Elif(since_pulse != period_top):
             m.d.sync += since_pulse.eq(since_pulse + 1)
 
-        def start_train():
-            m.d.sync += [count.eq(1), arrival.eq(edge_ts), saturated.eq(0),
-                         accepted.eq(required <= 1)]
-            m.d.comb += self.train.accept.eq(required <= 1)
-
-        def end_train():
-            m.d.comb += self.train.ended.eq(accepted)
+        # The outputs are registered: accept and ended come a cycle after the event, with
+        # the arrival, final pulse count and saturation of the train they are about.
+        accept, ended = Signal(), Signal()
+        m.d.sync += [
+            self.train.accept.eq(accept),
+            self.train.ended.eq(ended),
+            self.train.pulses.eq(count),
+            self.train.saturated.eq(saturated),
+            self.train.busy.eq(active),
+        ]
+        m.d.comb += [
+            self.train.quiet.eq(silent),
+            self.train.arrival.eq(arrival),
+        ]
 
         with m.If(pulse_q):
             with m.If(~start):
-                with m.If(count == count_top):
+                with m.If(full):
                     m.d.sync += saturated.eq(1)
                 with m.Else():
                     m.d.sync += count.eq(count + 1)
-                with m.If(~accepted & (count + 1 >= required)):
+                with m.If(~accepted & reaches):
                     m.d.sync += accepted.eq(1)
-                    m.d.comb += self.train.accept.eq(1)
+                    m.d.comb += accept.eq(1)
             with m.Else():
-                with m.If(count != 0):
-                    end_train()
-                start_train()
-        with m.Elif(silent & (count != 0)):
-            end_train()
-            m.d.sync += [count.eq(0), accepted.eq(0)]
+                m.d.comb += [ended.eq(active & accepted), accept.eq(required_is1)]
+                m.d.sync += [count.eq(1), active.eq(1), arrival.eq(cand_ts), saturated.eq(0),
+                             accepted.eq(required_is1)]
+        with m.Elif(silent & active):
+            m.d.comb += ended.eq(accepted)
+            m.d.sync += [count.eq(0), active.eq(0), accepted.eq(0)]
 
         return m

@@ -237,7 +237,7 @@ class RegisterFile(wiring.Component):
         ring_words = depth * layout.stride
         a_valid, b_valid = Signal(), Signal()
         a_adr = Signal.like(bus.adr)
-        a_we, b_we, a_whole, b_whole = Signal(), Signal(), Signal(), Signal()
+        a_we, b_we, a_whole = Signal(), Signal(), Signal()
         a_dat, b_dat = Signal(32), Signal(32)
         a_hit = Signal(len(regs))
         b_hit = Signal(len(regs))
@@ -258,9 +258,17 @@ class RegisterFile(wiring.Component):
 
         m.d.comb += rd.addr.eq(a_adr - ring_base)
         readable = [Mux(a_hit[i], read_value(reg), 0) for i, reg in enumerate(regs)]
+        index_of = {reg.name: i for i, reg in enumerate(regs)}
+        settings = [index_of[reg.name] for reg in regs if reg.writable and reg.name != "ACK"]
+        writable_hit = Cat(a_hit[i] for i, reg in enumerate(regs) if reg.writable).any()
+        # What the access is, decided in stage B from the decode alone.
+        b_read, b_refused, b_setting, b_commit = Signal(), Signal(), Signal(), Signal()
         m.d.sync += [
-            b_valid.eq(a_valid), b_we.eq(a_we), b_whole.eq(a_whole), b_dat.eq(a_dat),
-            b_hit.eq(a_hit), b_ring.eq(a_ring),
+            b_valid.eq(a_valid), b_we.eq(a_we), b_dat.eq(a_dat), b_hit.eq(a_hit), b_ring.eq(a_ring),
+            b_read.eq(a_valid & ~a_we & (a_ring | a_hit.any())),
+            b_refused.eq(a_valid & Mux(a_we, a_ring | ~writable_hit | ~a_whole, ~a_ring & ~a_hit.any())),
+            b_setting.eq(a_valid & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
+            b_commit.eq(a_valid & a_we & a_whole & a_hit[index_of["ACK"]]),
             b_rdata.eq(Mux(a_we, 0, reduce(operator.or_, readable))),
             b_ok.eq(Cat(self._write_ok(reg, a_dat) for reg in regs)),
             # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
@@ -269,33 +277,25 @@ class RegisterFile(wiring.Component):
             b_gone.eq((a_dat - wseq_low)[31]),
         ]
 
-        reply_ack = Signal()
-        reply_err = Signal()
-        write_error = Signal()
-        m.d.sync += [bus.ack.eq(reply_ack), bus.err.eq(reply_err)]
+        # Stage C: the answer, and the write.
+        fits = Signal()
+        m.d.comb += fits.eq(Cat(b_hit[i] & b_ok[i] for i in settings).any())
+        setting_ok, setting_bad = b_setting & fits, b_setting & ~fits
+        commit_taken = b_commit & ~b_ahead
+        write_error = setting_bad | (b_commit & b_ahead)
+        m.d.sync += [bus.ack.eq(b_read | setting_ok | (commit_taken & ~b_gone)),
+                     bus.err.eq(b_refused | write_error | (commit_taken & b_gone))]
+        with m.If(b_valid):
+            m.d.sync += bus.dat_r.eq(Mux(b_ring & ~b_we, rd.data, b_rdata))
         for reg in regs:
             for f in reg.fields:
                 if f.access is Access.W:
                     m.d.sync += store[reg.name, f.name].eq(0)    # strobes last one cycle
-        with m.If(b_valid):
-            m.d.sync += bus.dat_r.eq(Mux(b_ring & ~b_we, rd.data, b_rdata))
-            with m.If(b_ring):
-                m.d.comb += [reply_ack.eq(~b_we), reply_err.eq(b_we)]
-            with m.Elif(~b_hit.any()):
-                m.d.comb += reply_err.eq(1)
-            for i, reg in enumerate(regs):
-                with m.If(b_hit[i]):
-                    with m.If(~b_we):
-                        m.d.comb += reply_ack.eq(1)
-                    if not reg.writable:
-                        with m.Else():
-                            m.d.comb += reply_err.eq(1)
-                    else:
-                        with m.Elif(~b_whole):
-                            m.d.comb += reply_err.eq(1)
-                        with m.Else():
-                            self._write(m, reg, b_dat, b_ok[i], store, reply_ack, reply_err, write_error,
-                                        ahead=b_ahead, gone=b_gone)
+        with m.If(commit_taken):
+            m.d.sync += acked.eq(b_dat)
+        for i in settings:
+            with m.If(setting_ok & b_hit[i]):
+                self._write(m, regs[i], b_dat, store)
 
         # Sticky status bits: hardware events win over a clear in the same cycle.
         with m.If(complete):
@@ -322,30 +322,16 @@ class RegisterFile(wiring.Component):
                     checks.append(v >= f.minimum)
         return Cat(*checks).all() if checks else Const(1)
 
-    def _write(self, m, reg, value, ok, store, reply_ack, reply_err, write_error, *, ahead, gone):
-        """Statements for a whole-word write of ``value`` to ``reg``, in the answer stage."""
-        if reg.name == "ACK":
-            # Commit of the read of record `value`: refused if ahead of SEQ; ERR (but taken)
-            # if that record has been overwritten since.
-            with m.If(ahead):
-                m.d.comb += [reply_err.eq(1), write_error.eq(1)]
-            with m.Else():
-                m.d.sync += store["ACK", "SEQ"].eq(value)
-                m.d.comb += [reply_err.eq(gone), reply_ack.eq(~gone)]
-            return
-        with m.If(ok):
-            m.d.comb += reply_ack.eq(1)
-            for f in reg.fields:
-                if f.access is Access.R:
-                    continue
-                bits = value[f.offset:f.offset + f.width]
-                target = store[reg.name, f.name]
-                if f.access is Access.RW:
-                    m.d.sync += target.eq(bits)
-                elif f.access is Access.RW1C:
-                    with m.If(bits.any()):
-                        m.d.sync += target.eq(target & ~bits)
-                elif f.access is Access.W:
-                    m.d.sync += target.eq(bits)
-        with m.Else():
-            m.d.comb += [reply_err.eq(1), write_error.eq(1)]
+    @staticmethod
+    def _write(m, reg, value, store):
+        """Statements for an accepted whole-word write of ``value`` to setting ``reg``."""
+        for f in reg.fields:
+            if f.access is Access.R:
+                continue
+            bits = value[f.offset:f.offset + f.width]
+            target = store[reg.name, f.name]
+            if f.access is Access.RW1C:
+                with m.If(bits.any()):
+                    m.d.sync += target.eq(target & ~bits)
+            else:
+                m.d.sync += target.eq(bits)

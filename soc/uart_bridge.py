@@ -16,7 +16,7 @@ Status: 0x00 ACK, 0x01 ERR (the bus access ended in error), 0x02 unknown command
 (no ACK or ERR within 255 cycles). A read that fails still sends 4 data bytes (zeros).
 """
 
-from amaranth import Cat, Module, Mux, Signal
+from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -68,6 +68,7 @@ class UartBridge(wiring.Component):
         data = Signal(32)
         count = Signal(range(5))
         timer = Signal(range(TIMEOUT_CYC + 1))
+        timed_out = Signal()
         out_bytes = Signal(range(6))    # bytes left to send
         out_shift = Signal(40)          # status then data, most significant byte first
         bus = self.bus
@@ -96,7 +97,7 @@ class UartBridge(wiring.Component):
                             m.d.sync += count.eq(4)
                             m.next = "DATA"
                         with m.Else():
-                            m.d.sync += timer.eq(0)
+                            m.d.sync += [timer.eq(0), timed_out.eq(0)]
                             m.next = "BUS"
             with m.State("DATA"):
                 with m.If(urx.error):
@@ -104,24 +105,17 @@ class UartBridge(wiring.Component):
                 with m.Elif(urx.valid):
                     m.d.sync += [data.eq(Cat(urx.data, data[:24])), count.eq(count - 1)]
                     with m.If(count == 1):
-                        m.d.sync += timer.eq(0)
+                        m.d.sync += [timer.eq(0), timed_out.eq(0)]
                         m.next = "BUS"
             with m.State("BUS"):
                 m.d.comb += [bus.cyc.eq(1), bus.stb.eq(1), bus.we.eq(command == CMD_WRITE)]
-                m.d.sync += timer.eq(timer + 1)
-                with m.If(bus.ack | bus.err | (timer == TIMEOUT_CYC)):
-                    code = Signal(8)
-                    m.d.comb += code.eq(0x00)
-                    with m.If(bus.err):
-                        m.d.comb += code.eq(0x01)
-                    with m.Elif(~bus.ack):
-                        m.d.comb += code.eq(0x04)
-                    read = command == CMD_READ
-                    with m.If(read):
-                        m.d.sync += [out_shift.eq(Cat(bus.dat_r & ((code == 0).replicate(32)), code)),
-                                     out_bytes.eq(5)]
-                    with m.Else():
-                        m.d.sync += [out_shift.eq(code << 32), out_bytes.eq(1)]
+                m.d.sync += [timer.eq(timer + 1), timed_out.eq(timer == TIMEOUT_CYC - 1)]
+                with m.If(bus.ack | bus.err | timed_out):
+                    # Status 0x00 ack, 0x01 bus error, 0x04 timeout; read data only with ack.
+                    code = Cat(bus.err, Const(0, 1), ~bus.ack & ~bus.err, Const(0, 5))
+                    data_out = bus.dat_r & bus.ack.replicate(32)
+                    m.d.sync += [out_shift.eq(Cat(data_out, code)),   # a write sends the status only
+                                 out_bytes.eq(Mux(command == CMD_READ, 5, 1))]
                     m.next = "SEND"
             with m.State("SEND"):
                 with m.If(out_bytes == 0):

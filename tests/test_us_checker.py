@@ -55,19 +55,20 @@ def accepts(events):
 
 def test_two_pulses_are_not_a_burst_three_are():
     assert accepts(run_checker(train(10, 2))) == []
-    # Accepted the cycle after the third pulse has been high for min_high = 2 cycles: 60 + 2.
-    assert accepts(run_checker(train(10, 3))) == [("accept", 62, 10)]
+    # Accepted two cycles after the third pulse has been high for min_high = 2 cycles
+    # (a registered pulse, a registered output): 60 + 1 + 2.
+    assert accepts(run_checker(train(10, 3))) == [("accept", 63, 10)]
 
 
 @pytest.mark.parametrize("required", [1, 2, 5])
 def test_pulses_required_is_settable(required):
     events = run_checker(train(10, 6), pulses_required=required)
     last_rise = 10 + (required - 1) * 25
-    assert accepts(events) == [("accept", last_rise + 2, 10)]
+    assert accepts(events) == [("accept", last_rise + 3, 10)]
 
 
 def test_required_zero_acts_as_one():
-    assert accepts(run_checker(train(10, 2), pulses_required=0)) == [("accept", 12, 10)]
+    assert accepts(run_checker(train(10, 2), pulses_required=0)) == [("accept", 13, 10)]
 
 
 @pytest.mark.parametrize("period, accepted", [(20, False), (21, True), (29, True), (30, False)])
@@ -78,18 +79,18 @@ def test_period_window_edges(period, accepted):
 
 def test_out_of_window_period_restarts_the_count():
     runs = [(10, 8), (35, 8), (50, 8), (75, 8), (100, 8)]  # 15-cycle period at the third pulse
-    assert accepts(run_checker(runs)) == [("accept", 102, 50)]
+    assert accepts(run_checker(runs)) == [("accept", 103, 50)]
 
 
 def test_glitch_between_pulses_is_ignored():
     runs = train(10, 3)
     runs.insert(1, (22, 1))  # a one-cycle spike, shorter than min_high = 2
-    assert accepts(run_checker(runs)) == [("accept", 62, 10)]
+    assert accepts(run_checker(runs)) == [("accept", 63, 10)]
 
 
 def test_glitch_before_the_train_is_not_its_first_edge():
     runs = [(3, 1)] + train(10, 3)
-    assert accepts(run_checker(runs)) == [("accept", 62, 10)]
+    assert accepts(run_checker(runs)) == [("accept", 63, 10)]
 
 
 def test_min_high_boundary():
@@ -100,7 +101,7 @@ def test_min_high_boundary():
 def test_silence_ends_the_train_and_reports_its_length():
     events = run_checker(train(10, 7))
     last_rise = 10 + 6 * 25
-    assert events[-1] == ("ended", last_rise + 29 + 1, 7, 0)
+    assert events[-1] == ("ended", last_rise + 29 + 2, 7, 0)
 
 
 def test_unaccepted_train_ends_silently():
@@ -110,7 +111,7 @@ def test_unaccepted_train_ends_silently():
 def test_restart_ends_an_accepted_train():
     runs = train(10, 4) + train(10 + 3 * 25 + 10, 4)  # the fifth pulse comes 10 cycles early
     events = run_checker(runs)
-    assert events[:3] == [("accept", 62, 10), ("ended", 97, 4, 0), ("accept", 147, 95)]
+    assert events[:3] == [("accept", 63, 10), ("ended", 98, 4, 0), ("accept", 148, 95)]
 
 
 def test_pulse_count_saturates_and_is_flagged():
@@ -121,7 +122,7 @@ def test_pulse_count_saturates_and_is_flagged():
 def test_stuck_high_comparator_ends_the_train():
     runs = train(10, 3) + [(85, 200)]
     events = run_checker(runs, cycles=400)
-    assert ("ended", 85 + 29 + 1, 4, 0) in events
+    assert ("ended", 85 + 29 + 2, 4, 0) in events
 
 
 # --- Property test against an event-level reference model ---------------------------------
@@ -153,7 +154,7 @@ def reference(runs, period_min=21, period_max=29, min_high=2, pulses_required=3)
         last_rise, glitches = rise, []
         if not accepted and count >= max(pulses_required, 1):
             accepted = True
-            events.append(("accept", rise + min_high, first))
+            events.append(("accept", rise + min_high + 1, first))
     return events
 
 
