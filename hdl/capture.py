@@ -194,8 +194,9 @@ class Capture(wiring.Component):
         rejected = Signal()
         incomplete = Signal()
         saturated = Signal()
-        elapsed = Signal(ww)    # cycles since the measure opened, saturating
-        guard_cnt = Signal(ww)  # cycles since the measure closed, saturating
+        # Saturating counters, one bit wider than the settings (the top bit is the saturation).
+        elapsed = Signal(ww + 1)    # cycles since the measure opened
+        guard_cnt = Signal(ww + 1)  # cycles since the measure closed
         # The counters' compares, a cycle ahead (the counters step by one), for timing:
         # window_ok = elapsed <= window, window_over = elapsed >= window, guard_over =
         # guard_cnt >= guard.
@@ -234,7 +235,7 @@ class Capture(wiring.Component):
         valid_b, sel_b, arr_b = Signal(), Signal(range(n)), Signal(tw)
         valid_c, sel_c, diff_c = Signal(), Signal(range(n)), Signal(tw)
         valid_d, sel_d, rel_d = Signal(), Signal(range(n)), Signal(signed(rw))
-        fits_d, above_d, below_d = Signal(), Signal(), Signal()
+        zeros_d, ones_d, above_d, below_d = Signal(), Signal(), Signal(), Signal()
         in_flight = Signal()
         m.d.comb += in_flight.eq(pend.any() | valid_b | valid_c | valid_d)
 
@@ -258,10 +259,10 @@ class Capture(wiring.Component):
             top = diff_c[rw - 1:]
             low = diff_c[:rw].as_signed()
             m.d.sync += [valid_d.eq(valid_c), sel_d.eq(sel_c), rel_d.eq(low),
-                         fits_d.eq((top == 0) | (top == (1 << len(top)) - 1)),
-                         above_d.eq(low >= lowest), below_d.eq(low <= highest)]
+                         zeros_d.eq(top == 0), ones_d.eq(top == (1 << len(top)) - 1),
+                         above_d.eq(~(low - lowest)[-1]), below_d.eq(~(highest - low)[-1])]
             with m.If(valid_d):
-                with m.If(fits_d & above_d & below_d):
+                with m.If((zeros_d | ones_d) & above_d & below_d):
                     m.d.sync += [registered.bit_select(sel_d, 1).eq(1), rel[sel_d].eq(rel_d)]
                 with m.Else():
                     m.d.sync += rejected.eq(1)
@@ -280,8 +281,9 @@ class Capture(wiring.Component):
 
         # The scan that finds the first channel (pipelined: a candidate, then its compare),
         # and the record's reference offsets.
-        scan = Signal(range(n + 1))
+        scan = Signal(range(2 * n + 1))
         cand_ok, cand_k, cand_rel = Signal(), Signal(range(n)), Signal(signed(rw))
+        less = Signal()         # the candidate is the first so far (a cycle after it is loaded)
         found = Signal()
         best = Signal(range(n))
         best_rel = Signal(signed(rw))
@@ -292,6 +294,8 @@ class Capture(wiring.Component):
         # window is over, or every channel is registered).
         incoming = Signal(n)
         close = Signal()
+
+        m.d.sync += less.eq(0)
 
         with m.FSM(name="phase") as phase:
             with m.State("IDLE"):
@@ -347,15 +351,18 @@ class Capture(wiring.Component):
                     m.next = "SCAN"
 
             with m.State("SCAN"):
-                # One channel per cycle: keep the registered channel with the smallest offset.
-                k = scan[:max(1, (n - 1).bit_length())]
-                m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel.eq(rel[k]),
-                             scan.eq(scan + 1)]
-                with m.If(cand_ok & (~found | (cand_rel < best_rel))):
-                    m.d.sync += [found.eq(1), best.eq(cand_k), best_rel.eq(cand_rel)]
+                # Keep the registered channel with the smallest offset. Two cycles a channel,
+                # for timing: load it as the candidate, then compare it with the best so far
+                # (the best is updated in the cycle after, before the next compare).
+                k = scan[1:][:max(1, (n - 1).bit_length())]
+                m.d.sync += scan.eq(scan + 1)
+                with m.If(~scan[0]):
+                    m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel.eq(rel[k])]
+                with m.Else():
+                    m.d.sync += less.eq(cand_ok & (~found | (cand_rel - best_rel)[-1]))
                 with m.If(abort):
                     m.next = "GUARD"
-                with m.Elif(scan == n):
+                with m.Elif(scan == 2 * n):
                     m.next = "REFER"
 
             with m.State("REFER"):
@@ -396,21 +403,24 @@ class Capture(wiring.Component):
 
         with m.If(self.measure.done):
             m.d.sync += self.measure.done.eq(0)
+        # The scan's update, outside the FSM: `less` is only set in SCAN.
+        with m.If(less):
+            m.d.sync += [found.eq(1), best.eq(cand_k), best_rel.eq(cand_rel)]
         # The counters run by state, so that no transition has to set them: elapsed counts
         # the cycles of OPEN from 1; guard_cnt the cycles since the close, or since the
         # release of an abort (abandoning a measure, or disabling, also runs a guard time,
         # so the rest of the burst cannot make a half measure). armed is cleared from the
         # close until IDLE.
-        idle_or_open = Signal()
-        m.d.comb += idle_or_open.eq(phase.ongoing("IDLE") | phase.ongoing("OPEN"))
+        idle_or_open = Signal(init=1)      # a cycle late, for timing
+        m.d.sync += idle_or_open.eq(phase.ongoing("IDLE") | phase.ongoing("OPEN"))
         with m.If(~phase.ongoing("OPEN")):
             m.d.sync += [elapsed.eq(1), window_ok.eq(self.window >= 1), window_over.eq(self.window <= 1)]
-        with m.Elif(elapsed != (1 << ww) - 1):
+        with m.Elif(~elapsed[ww]):
             m.d.sync += [elapsed.eq(elapsed + 1), window_ok.eq(elapsed < self.window),
                          window_over.eq(window_zero | (elapsed >= window_m1))]
         with m.If(abort | idle_or_open):
             m.d.sync += [guard_cnt.eq(0), guard_over.eq(guard_zero)]
-        with m.Elif(guard_cnt != (1 << ww) - 1):
+        with m.Elif(~guard_cnt[ww]):
             m.d.sync += [guard_cnt.eq(guard_cnt + 1), guard_over.eq(guard_zero | (guard_cnt >= guard_m1))]
         with m.If(abort | ~idle_or_open):
             m.d.sync += armed.eq(0)

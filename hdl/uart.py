@@ -95,13 +95,14 @@ class UartTx(wiring.Component):
         timer = Signal(range(self.divisor))
         frame = Signal(10)          # stop bit, data, start bit; sent LSB first
         bits = Signal(range(11))
+        timer_zero = Signal(init=1)     # timer == 0, kept as a register for timing
         # Ready once the stop bit has lasted its whole bit time.
-        m.d.comb += self.ready.eq((bits == 0) & (timer == 0))
-        with m.If(timer != 0):
-            m.d.sync += timer.eq(timer - 1)
+        m.d.comb += self.ready.eq((bits == 0) & timer_zero)
+        with m.If(~timer_zero):
+            m.d.sync += [timer.eq(timer - 1), timer_zero.eq(timer == 1)]
         with m.Elif(bits != 0):
             m.d.sync += [self.tx.eq(frame[0]), frame.eq(frame >> 1), bits.eq(bits - 1),
-                         timer.eq(self.divisor - 1)]
+                         timer.eq(self.divisor - 1), timer_zero.eq(0)]
         with m.Elif(self.start):
             m.d.sync += [frame.eq((1 << 9) | (self.data << 1)), bits.eq(10)]
         return m

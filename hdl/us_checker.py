@@ -63,9 +63,9 @@ class USChecker(wiring.Component):
     told apart by burst length.
 
     Timing: ``accept`` is strobed two cycles after the one in which the high run of the
-    accepting pulse reaches ``min_high`` cycles; ``ended`` two cycles after the silence
-    limit is passed (or, on a restart, after the new train's first pulse). The outputs are
-    registered, and the train logic works on a registered pulse, for timing.
+    accepting pulse reaches ``min_high`` cycles; ``ended`` three cycles after the silence
+    limit is passed (or two after the new train's first pulse, on a restart). The outputs
+    are registered, and the train logic works on a registered pulse and silence, for timing.
 
     Parameters
     ----------
@@ -113,7 +113,6 @@ class USChecker(wiring.Component):
         m = Module()
 
         pw, cw = self.period_width, self.pulse_width
-        period_top = (1 << pw) - 1
         count_top = (1 << cw) - 1
 
         rx_prev = Signal()
@@ -144,25 +143,27 @@ class USChecker(wiring.Component):
         # is min_high - 1 long", under is "shorter than that"; on a rising edge it is 1 long.
         high_run = Signal(pw)
         one_short, under = Signal(), Signal()
-        growing = one_short | under
         with m.If(~self.rx):
-            m.d.sync += [high_run.eq(0), one_short.eq(mh_is1), under.eq(~mh_is1)]
+            m.d.sync += high_run.eq(0)
         with m.Elif(rise):
-            m.d.sync += [high_run.eq(1), one_short.eq(mh_is2), under.eq(mh_over2)]
-        with m.Elif(growing):
-            m.d.sync += [high_run.eq(high_run + 1),
-                         one_short.eq(~mh_is1 & (high_run == mh_minus2)),
-                         under.eq(mh_over2 & (high_run < mh_minus2))]
-        with m.Else():
-            m.d.sync += [one_short.eq(0), under.eq(0)]
+            m.d.sync += high_run.eq(1)
+        with m.Elif(one_short | under):
+            m.d.sync += high_run.eq(high_run + 1)
+        # (A run that has stopped growing is at least min_high long, so the compares on it
+        # are false without a term for it.)
+        m.d.sync += [
+            one_short.eq(Mux(self.rx, Mux(rx_prev, ~mh_is1 & (high_run == mh_minus2), mh_is2), mh_is1)),
+            under.eq(Mux(self.rx, Mux(rx_prev, mh_over2 & (high_run < mh_minus2), mh_over2), ~mh_is1)),
+        ]
         pulse = Signal()
         m.d.comb += pulse.eq(self.rx & Mux(rise, mh_is1, one_short))
         pending = Signal()
         m.d.comb += pending.eq(self.rx & Mux(rise, ~mh_is1, under))
 
-        # Cycles since the rising edge of the last pulse (saturating). It starts from 0 at
+        # Cycles since the rising edge of the last pulse, saturating at 2**pw (one bit
+        # wider than the settings: its top bit is the saturation). It starts from 0 at
         # reset so that a receiver is not taken as quiet until it has been silent.
-        since_pulse = Signal(pw)
+        since_pulse = Signal(pw + 1)
         # Whether the period of the current candidate pulse (cycles from the last pulse's
         # rising edge to its own) is in the window, and the timestamp of its rising edge.
         cand_in_window = Signal()
@@ -187,9 +188,12 @@ class USChecker(wiring.Component):
         # since_pulse > period_max, computed a cycle ahead: since_pulse grows by one a cycle
         # (or saturates), so it exceeds period_max next cycle if it reaches it now, unless a
         # pulse restarts it.
+        # The silence is registered too, so that it meets the train logic on the same
+        # (one cycle late) timeline as pulse_q.
         beyond = Signal()
         m.d.sync += beyond.eq(~pulse & (since_pulse >= period_max))
-        silent = beyond & ~pending & ~pulse
+        silent = Signal()
+        m.d.sync += silent.eq(beyond & ~pending & ~pulse)
 
         # A pulse that does not extend the current train starts a new one.
         start = Signal()
@@ -198,7 +202,7 @@ class USChecker(wiring.Component):
         with m.If(pulse):
             # since_pulse counts from this pulse's rising edge, min_high cycles ago.
             m.d.sync += since_pulse.eq(min_high)
-        with m.Elif(since_pulse != period_top):
+        with m.Elif(~since_pulse[pw]):
             m.d.sync += since_pulse.eq(since_pulse + 1)
 
         # The outputs are registered: accept and ended come a cycle after the event, with

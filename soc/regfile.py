@@ -230,8 +230,9 @@ class RegisterFile(wiring.Component):
             m.d.sync += overflows.eq(overflows + 1)
 
         # --- Bus -----------------------------------------------------------------------------
-        # Three stages: A registers the request and its address decode; B computes the read
-        # value, the write checks and the ACK commit's compares; C answers and writes.
+        # Three stages: A registers the request, its address decode and the range checks of
+        # the written value; B computes the read value, what the access is and the ACK
+        # commit's compares; C answers and writes.
         regs = rm.registers
         ring_base = rm.RING_BASE // 4
         ring_words = depth * layout.stride
@@ -243,7 +244,8 @@ class RegisterFile(wiring.Component):
         b_hit = Signal(len(regs))
         a_ring, b_ring = Signal(), Signal()
         b_rdata = Signal(32)
-        b_ok = Signal(len(regs))
+        a_ok = Signal(len(regs))
+        b_fits = Signal()
         b_ahead, b_gone = Signal(), Signal()
 
         request = bus.cyc & bus.stb & ~a_valid & ~b_valid & ~bus.ack & ~bus.err
@@ -252,7 +254,8 @@ class RegisterFile(wiring.Component):
             m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w),
                          a_whole.eq(bus.sel == 0b1111),
                          a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
-                         a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words))]
+                         a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words)),
+                         a_ok.eq(Cat(self._write_ok(reg, bus.dat_w) for reg in regs))]
         m.d.sync += [commit[0].eq(request & (bus.adr == rm.address("ACK") // 4) & bus.we)]
         m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
 
@@ -270,7 +273,7 @@ class RegisterFile(wiring.Component):
             b_setting.eq(a_valid & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
             b_commit.eq(a_valid & a_we & a_whole & a_hit[index_of["ACK"]]),
             b_rdata.eq(Mux(a_we, 0, reduce(operator.or_, readable))),
-            b_ok.eq(Cat(self._write_ok(reg, a_dat) for reg in regs)),
+            b_fits.eq(Cat(a_hit[i] & a_ok[i] for i in settings).any()),
             # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
             # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten).
             b_ahead.eq((seq - a_dat)[31]),
@@ -278,9 +281,7 @@ class RegisterFile(wiring.Component):
         ]
 
         # Stage C: the answer, and the write.
-        fits = Signal()
-        m.d.comb += fits.eq(Cat(b_hit[i] & b_ok[i] for i in settings).any())
-        setting_ok, setting_bad = b_setting & fits, b_setting & ~fits
+        setting_ok, setting_bad = b_setting & b_fits, b_setting & ~b_fits
         commit_taken = b_commit & ~b_ahead
         write_error = setting_bad | (b_commit & b_ahead)
         m.d.sync += [bus.ack.eq(b_read | setting_ok | (commit_taken & ~b_gone)),

@@ -69,10 +69,12 @@ class UartBridge(wiring.Component):
         count = Signal(range(5))
         timer = Signal(range(TIMEOUT_CYC + 1))
         timed_out = Signal()
+        active = Signal()               # in the BUS state: cyc and stb, from a register
         out_bytes = Signal(range(6))    # bytes left to send
         out_shift = Signal(40)          # status then data, most significant byte first
         bus = self.bus
-        m.d.comb += [bus.adr.eq(address[2:]), bus.dat_w.eq(data), bus.sel.eq(0b1111)]
+        m.d.comb += [bus.adr.eq(address[2:]), bus.dat_w.eq(data), bus.sel.eq(0b1111),
+                     bus.cyc.eq(active), bus.stb.eq(active), bus.we.eq(command == CMD_WRITE)]
 
         def respond(code, read):
             """A status (and, for a read, 4 zero data bytes) without a bus access."""
@@ -97,7 +99,7 @@ class UartBridge(wiring.Component):
                             m.d.sync += count.eq(4)
                             m.next = "DATA"
                         with m.Else():
-                            m.d.sync += [timer.eq(0), timed_out.eq(0)]
+                            m.d.sync += [timer.eq(0), timed_out.eq(0), active.eq(1)]
                             m.next = "BUS"
             with m.State("DATA"):
                 with m.If(urx.error):
@@ -105,17 +107,16 @@ class UartBridge(wiring.Component):
                 with m.Elif(urx.valid):
                     m.d.sync += [data.eq(Cat(urx.data, data[:24])), count.eq(count - 1)]
                     with m.If(count == 1):
-                        m.d.sync += [timer.eq(0), timed_out.eq(0)]
+                        m.d.sync += [timer.eq(0), timed_out.eq(0), active.eq(1)]
                         m.next = "BUS"
             with m.State("BUS"):
-                m.d.comb += [bus.cyc.eq(1), bus.stb.eq(1), bus.we.eq(command == CMD_WRITE)]
                 m.d.sync += [timer.eq(timer + 1), timed_out.eq(timer == TIMEOUT_CYC - 1)]
                 with m.If(bus.ack | bus.err | timed_out):
                     # Status 0x00 ack, 0x01 bus error, 0x04 timeout; read data only with ack.
                     code = Cat(bus.err, Const(0, 1), ~bus.ack & ~bus.err, Const(0, 5))
                     data_out = bus.dat_r & bus.ack.replicate(32)
                     m.d.sync += [out_shift.eq(Cat(data_out, code)),   # a write sends the status only
-                                 out_bytes.eq(Mux(command == CMD_READ, 5, 1))]
+                                 out_bytes.eq(Mux(command == CMD_READ, 5, 1)), active.eq(0)]
                     m.next = "SEND"
             with m.State("SEND"):
                 with m.If(out_bytes == 0):

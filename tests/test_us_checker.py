@@ -101,7 +101,7 @@ def test_min_high_boundary():
 def test_silence_ends_the_train_and_reports_its_length():
     events = run_checker(train(10, 7))
     last_rise = 10 + 6 * 25
-    assert events[-1] == ("ended", last_rise + 29 + 2, 7, 0)
+    assert events[-1] == ("ended", last_rise + 29 + 3, 7, 0)
 
 
 def test_unaccepted_train_ends_silently():
@@ -122,7 +122,7 @@ def test_pulse_count_saturates_and_is_flagged():
 def test_stuck_high_comparator_ends_the_train():
     runs = train(10, 3) + [(85, 200)]
     events = run_checker(runs, cycles=400)
-    assert ("ended", 85 + 29 + 2, 4, 0) in events
+    assert ("ended", 85 + 29 + 3, 4, 0) in events
 
 
 # --- Property test against an event-level reference model ---------------------------------
