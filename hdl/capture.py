@@ -297,109 +297,115 @@ class Capture(wiring.Component):
 
         m.d.sync += less.eq(0)
 
-        with m.FSM(name="phase") as phase:
-            with m.State("IDLE"):
-                # The per-measure state is cleared while idle.
-                m.d.sync += [registered.eq(0), drained.eq(0), rejected.eq(0), incomplete.eq(0),
-                             saturated.eq(0), taken.eq(0), pend.eq(0),
-                             valid_b.eq(0), valid_c.eq(0), valid_d.eq(0)]
-                m.d.sync += [r.eq(0) for r in rel]
-                m.d.sync += [c.eq(0) for c in counts]
-                with m.If(abort):
-                    m.next = "GUARD"
-                with m.Else():
-                    with m.If(self.mode == 1):
-                        with m.If(trigger_rise):
-                            m.next = "OPEN"
-                            m.d.sync += [mode.eq(1), anchor.eq(trigger_ts)]
-                    with m.Elif(acc_q.any()):
-                        m.next = "OPEN"
-                        m.d.sync += mode.eq(0)
-                        # The lowest-index accepting channel is the anchor.
-                        opener = Signal(tw)
-                        for k in reversed(range(n)):
-                            with m.If(acc_q[k]):
-                                m.d.comb += opener.eq(arr_q[k])
-                        m.d.sync += [anchor.eq(opener), pend.eq(acc_q), taken.eq(acc_q)]
-                        for k in range(n):
-                            m.d.sync += arrv[k].eq(arr_q[k])
+        # The phase, one-hot (a flip-flop per phase keeps the transition logic shallow).
+        phase = {name: Signal(init=name == "IDLE", name=f"phase_{name.lower()}")
+                 for name in ("IDLE", "OPEN", "DRAIN", "SCAN", "REFER", "PUBLISH", "GUARD")}
 
-            with m.State("OPEN"):
-                m.d.comb += incoming.eq(acc_q & ~taken & window_ok.replicate(n))
-                for k in range(n):
-                    with m.If(incoming[k]):
-                        m.d.sync += [pend.bit_select(k, 1).eq(1), taken.bit_select(k, 1).eq(1),
-                                     arrv[k].eq(arr_q[k])]
-                front_end()
-                track_burst_ends()
-                with m.If(abort):
-                    m.next = "GUARD"
-                with m.Elif(close):
-                    m.next = "DRAIN"
+        def goto(current, following):
+            m.d.sync += [phase[current].eq(0), phase[following].eq(1)]
 
-            with m.State("DRAIN"):
-                track_burst_ends()
-                with m.If(abort):
-                    m.next = "GUARD"
-                with m.Elif(all_drained | guard_over):
+        with m.If(phase["IDLE"]):
+            # The per-measure state is cleared while idle.
+            m.d.sync += [registered.eq(0), drained.eq(0), rejected.eq(0), incomplete.eq(0),
+                         saturated.eq(0), taken.eq(0), pend.eq(0),
+                         valid_b.eq(0), valid_c.eq(0), valid_d.eq(0)]
+            m.d.sync += [r.eq(0) for r in rel]
+            m.d.sync += [c.eq(0) for c in counts]
+            with m.If(abort):
+                goto("IDLE", "GUARD")
+            with m.Else():
+                with m.If(self.mode == 1):
+                    with m.If(trigger_rise):
+                        goto("IDLE", "OPEN")
+                        m.d.sync += [mode.eq(1), anchor.eq(trigger_ts)]
+                with m.Elif(acc_q.any()):
+                    goto("IDLE", "OPEN")
+                    m.d.sync += mode.eq(0)
+                    # The lowest-index accepting channel is the anchor.
+                    opener = Signal(tw)
+                    for k in reversed(range(n)):
+                        with m.If(acc_q[k]):
+                            m.d.comb += opener.eq(arr_q[k])
+                    m.d.sync += [anchor.eq(opener), pend.eq(acc_q), taken.eq(acc_q)]
                     for k in range(n):
-                        with m.If(registered[k] & ~drained[k]):
-                            m.d.sync += [counts[k].eq(self.rx[k].pulses), incomplete.eq(1)]
-                            with m.If(self.rx[k].saturated):
-                                m.d.sync += saturated.eq(1)
-                    m.d.sync += [scan.eq(0), cand_ok.eq(0), found.eq(0), best.eq(0), best_rel.eq(0)]
-                    m.next = "SCAN"
+                        m.d.sync += arrv[k].eq(arr_q[k])
 
-            with m.State("SCAN"):
-                # Keep the registered channel with the smallest offset. Two cycles a channel,
-                # for timing: load it as the candidate, then compare it with the best so far
-                # (the best is updated in the cycle after, before the next compare).
-                k = scan[1:][:max(1, (n - 1).bit_length())]
-                m.d.sync += scan.eq(scan + 1)
-                with m.If(~scan[0]):
-                    m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel.eq(rel[k])]
-                with m.Else():
-                    m.d.sync += less.eq(cand_ok & (~found | (cand_rel - best_rel)[-1]))
-                with m.If(abort):
-                    m.next = "GUARD"
-                with m.Elif(scan == 2 * n):
-                    m.next = "REFER"
+        with m.If(phase["OPEN"]):
+            m.d.comb += incoming.eq(acc_q & ~taken & window_ok.replicate(n))
+            for k in range(n):
+                with m.If(incoming[k]):
+                    m.d.sync += [pend.bit_select(k, 1).eq(1), taken.bit_select(k, 1).eq(1),
+                                 arrv[k].eq(arr_q[k])]
+            front_end()
+            track_burst_ends()
+            with m.If(abort):
+                goto("OPEN", "GUARD")
+            with m.Elif(close):
+                goto("OPEN", "DRAIN")
 
-            with m.State("REFER"):
-                with m.If(mode == 1):
-                    m.d.sync += reference.eq(0)
-                with m.Elif(registered[0]):
-                    m.d.sync += reference.eq(rel[0])
-                with m.Else():
-                    m.d.sync += reference.eq(best_rel)
-                m.d.sync += first_offset.eq(Mux(registered.any(), best_rel, 0))
-                with m.If(abort):
-                    m.next = "GUARD"
-                with m.Else():
-                    m.next = "PUBLISH"
-
-            with m.State("PUBLISH"):
+        with m.If(phase["DRAIN"]):
+            track_burst_ends()
+            with m.If(abort):
+                goto("DRAIN", "GUARD")
+            with m.Elif(all_drained | guard_over):
                 for k in range(n):
-                    m.d.sync += [
-                        self.measure.delay[k].eq(Mux(registered[k], rel[k] - reference, 0)),
-                        self.measure.pulses[k].eq(Mux(registered[k], counts[k], 0)),
-                    ]
-                m.d.sync += [
-                    self.measure.done.eq(1),
-                    self.measure.mode.eq(mode),
-                    self.measure.valid.eq(registered),
-                    self.measure.first.eq(best),
-                    self.measure.t_first.eq(anchor + first_offset),
-                    self.measure.timeout.eq(~registered.all()),
-                    self.measure.rejected.eq(rejected),
-                    self.measure.incomplete.eq(incomplete),
-                    self.measure.saturated.eq(saturated),
-                ]
-                m.next = "GUARD"
+                    with m.If(registered[k] & ~drained[k]):
+                        m.d.sync += [counts[k].eq(self.rx[k].pulses), incomplete.eq(1)]
+                        with m.If(self.rx[k].saturated):
+                            m.d.sync += saturated.eq(1)
+                m.d.sync += [scan.eq(0), cand_ok.eq(0), found.eq(0), best.eq(0), best_rel.eq(0)]
+                goto("DRAIN", "SCAN")
 
-            with m.State("GUARD"):
-                with m.If(~abort & guard_over):
-                    m.next = "IDLE"
+        with m.If(phase["SCAN"]):
+            # Keep the registered channel with the smallest offset. Two cycles a channel,
+            # for timing: load it as the candidate, then compare it with the best so far
+            # (the best is updated in the cycle after, before the next compare).
+            k = scan[1:][:max(1, (n - 1).bit_length())]
+            m.d.sync += scan.eq(scan + 1)
+            with m.If(~scan[0]):
+                m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel.eq(rel[k])]
+            with m.Else():
+                m.d.sync += less.eq(cand_ok & (~found | (cand_rel - best_rel)[-1]))
+            with m.If(abort):
+                goto("SCAN", "GUARD")
+            with m.Elif(scan == 2 * n):
+                goto("SCAN", "REFER")
+
+        with m.If(phase["REFER"]):
+            with m.If(mode == 1):
+                m.d.sync += reference.eq(0)
+            with m.Elif(registered[0]):
+                m.d.sync += reference.eq(rel[0])
+            with m.Else():
+                m.d.sync += reference.eq(best_rel)
+            m.d.sync += first_offset.eq(Mux(registered.any(), best_rel, 0))
+            with m.If(abort):
+                goto("REFER", "GUARD")
+            with m.Else():
+                goto("REFER", "PUBLISH")
+
+        with m.If(phase["PUBLISH"]):
+            for k in range(n):
+                m.d.sync += [
+                    self.measure.delay[k].eq(Mux(registered[k], rel[k] - reference, 0)),
+                    self.measure.pulses[k].eq(Mux(registered[k], counts[k], 0)),
+                ]
+            m.d.sync += [
+                self.measure.done.eq(1),
+                self.measure.mode.eq(mode),
+                self.measure.valid.eq(registered),
+                self.measure.first.eq(best),
+                self.measure.t_first.eq(anchor + first_offset),
+                self.measure.timeout.eq(~registered.all()),
+                self.measure.rejected.eq(rejected),
+                self.measure.incomplete.eq(incomplete),
+                self.measure.saturated.eq(saturated),
+            ]
+            goto("PUBLISH", "GUARD")
+
+        with m.If(phase["GUARD"]):
+            with m.If(~abort & guard_over):
+                goto("GUARD", "IDLE")
 
         with m.If(self.measure.done):
             m.d.sync += self.measure.done.eq(0)
@@ -412,8 +418,8 @@ class Capture(wiring.Component):
         # so the rest of the burst cannot make a half measure). armed is cleared from the
         # close until IDLE.
         idle_or_open = Signal(init=1)      # a cycle late, for timing
-        m.d.sync += idle_or_open.eq(phase.ongoing("IDLE") | phase.ongoing("OPEN"))
-        with m.If(~phase.ongoing("OPEN")):
+        m.d.sync += idle_or_open.eq(phase["IDLE"] | phase["OPEN"])
+        with m.If(~phase["OPEN"]):
             m.d.sync += [elapsed.eq(1), window_ok.eq(self.window >= 1), window_over.eq(self.window <= 1)]
         with m.Elif(~elapsed[ww]):
             m.d.sync += [elapsed.eq(elapsed + 1), window_ok.eq(elapsed < self.window),
@@ -427,11 +433,11 @@ class Capture(wiring.Component):
         with m.Else():
             m.d.sync += armed.eq(armed | quiet)
 
-        m.d.sync += close.eq(phase.ongoing("OPEN") &
+        m.d.sync += close.eq(phase["OPEN"] &
                              (registered.all() | (window_over & ~in_flight & ~incoming.any())))
 
         m.d.comb += [
-            self.open.eq(~(phase.ongoing("IDLE") | phase.ongoing("GUARD"))),
-            self.guarding.eq(~(phase.ongoing("IDLE") | phase.ongoing("OPEN"))),
+            self.open.eq(~(phase["IDLE"] | phase["GUARD"])),
+            self.guarding.eq(~(phase["IDLE"] | phase["OPEN"])),
         ]
         return m

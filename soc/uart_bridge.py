@@ -63,67 +63,79 @@ class UartBridge(wiring.Component):
         m.submodules.utx = utx = UartTx(self.divisor)
         m.d.comb += [urx.rx.eq(self.rx), self.tx.eq(utx.tx)]
 
-        command = Signal(8)
+        is_read, is_write = Signal(), Signal()     # the request's command
         address = Signal(16)
-        data = Signal(32)
+        data = Signal(32)               # write data; then the read data to send
+        status = Signal(8)
         count = Signal(range(5))
         timer = Signal(range(TIMEOUT_CYC + 1))
         timed_out = Signal()
-        active = Signal()               # in the BUS state: cyc and stb, from a register
         out_bytes = Signal(range(6))    # bytes left to send
         out_shift = Signal(40)          # status then data, most significant byte first
+        # The phase, one-hot (a flip-flop per phase keeps the control logic shallow). BUS
+        # drives cyc and stb straight from its flip-flop.
+        phase = {name: Signal(init=name == "COMMAND", name=f"phase_{name.lower()}")
+                 for name in ("COMMAND", "ADDRESS", "DATA", "BUS", "LOAD", "SEND")}
+
+        def goto(current, following):
+            m.d.sync += [phase[current].eq(0), phase[following].eq(1)]
+
         bus = self.bus
         m.d.comb += [bus.adr.eq(address[2:]), bus.dat_w.eq(data), bus.sel.eq(0b1111),
-                     bus.cyc.eq(active), bus.stb.eq(active), bus.we.eq(command == CMD_WRITE)]
+                     bus.cyc.eq(phase["BUS"]), bus.stb.eq(phase["BUS"]), bus.we.eq(is_write)]
 
-        def respond(code, read):
+        def respond(current, code):
             """A status (and, for a read, 4 zero data bytes) without a bus access."""
-            m.d.sync += [out_shift.eq(code << 32), out_bytes.eq(Mux(read, 5, 1))]
-            m.next = "SEND"
+            m.d.sync += [status.eq(code), data.eq(0)]
+            goto(current, "LOAD")
 
-        with m.FSM():
-            with m.State("COMMAND"):
-                with m.If(urx.valid):
-                    m.d.sync += [command.eq(urx.data), count.eq(2), data.eq(0)]
-                    with m.If((urx.data == CMD_READ) | (urx.data == CMD_WRITE)):
-                        m.next = "ADDRESS"
+        def start_bus(current):
+            m.d.sync += [timer.eq(0), timed_out.eq(0)]
+            goto(current, "BUS")
+
+        with m.If(phase["COMMAND"]):
+            with m.If(urx.valid):
+                m.d.sync += [is_read.eq(urx.data == CMD_READ), is_write.eq(urx.data == CMD_WRITE),
+                             count.eq(2), data.eq(0)]
+                with m.If((urx.data == CMD_READ) | (urx.data == CMD_WRITE)):
+                    goto("COMMAND", "ADDRESS")
+                with m.Else():
+                    respond("COMMAND", 0x02)
+        with m.If(phase["ADDRESS"]):
+            with m.If(urx.error):
+                respond("ADDRESS", 0x03)
+            with m.Elif(urx.valid):
+                m.d.sync += [address.eq(Cat(urx.data, address[:8])), count.eq(count - 1)]
+                with m.If(count == 1):
+                    with m.If(is_write):
+                        m.d.sync += count.eq(4)
+                        goto("ADDRESS", "DATA")
                     with m.Else():
-                        respond(0x02, False)
-            with m.State("ADDRESS"):
-                with m.If(urx.error):
-                    respond(0x03, command == CMD_READ)
-                with m.Elif(urx.valid):
-                    m.d.sync += [address.eq(Cat(urx.data, address[:8])), count.eq(count - 1)]
-                    with m.If(count == 1):
-                        with m.If(command == CMD_WRITE):
-                            m.d.sync += count.eq(4)
-                            m.next = "DATA"
-                        with m.Else():
-                            m.d.sync += [timer.eq(0), timed_out.eq(0), active.eq(1)]
-                            m.next = "BUS"
-            with m.State("DATA"):
-                with m.If(urx.error):
-                    respond(0x03, False)
-                with m.Elif(urx.valid):
-                    m.d.sync += [data.eq(Cat(urx.data, data[:24])), count.eq(count - 1)]
-                    with m.If(count == 1):
-                        m.d.sync += [timer.eq(0), timed_out.eq(0), active.eq(1)]
-                        m.next = "BUS"
-            with m.State("BUS"):
-                m.d.sync += [timer.eq(timer + 1), timed_out.eq(timer == TIMEOUT_CYC - 1)]
-                with m.If(bus.ack | bus.err | timed_out):
-                    # Status 0x00 ack, 0x01 bus error, 0x04 timeout; read data only with ack.
-                    code = Cat(bus.err, Const(0, 1), ~bus.ack & ~bus.err, Const(0, 5))
-                    data_out = bus.dat_r & bus.ack.replicate(32)
-                    m.d.sync += [out_shift.eq(Cat(data_out, code)),   # a write sends the status only
-                                 out_bytes.eq(Mux(command == CMD_READ, 5, 1)), active.eq(0)]
-                    m.next = "SEND"
-            with m.State("SEND"):
-                with m.If(out_bytes == 0):
-                    m.next = "COMMAND"
-                with m.Elif(utx.ready):
-                    m.d.comb += [utx.data.eq(out_shift[32:40]), utx.start.eq(1)]
-                    m.d.sync += [out_shift.eq(out_shift << 8), out_bytes.eq(out_bytes - 1)]
+                        start_bus("ADDRESS")
+        with m.If(phase["DATA"]):
+            with m.If(urx.error):
+                respond("DATA", 0x03)
+            with m.Elif(urx.valid):
+                m.d.sync += [data.eq(Cat(urx.data, data[:24])), count.eq(count - 1)]
+                with m.If(count == 1):
+                    start_bus("DATA")
+        with m.If(phase["BUS"]):
+            m.d.sync += [timer.eq(timer + 1), timed_out.eq(timer == TIMEOUT_CYC - 1)]
+            with m.If(bus.ack | bus.err | timed_out):
+                # Status 0x00 ack, 0x01 bus error, 0x04 timeout; read data only with ack.
+                m.d.sync += [status.eq(Cat(bus.err, Const(0, 1), ~bus.ack & ~bus.err)),
+                             data.eq(bus.dat_r & bus.ack.replicate(32))]
+                goto("BUS", "LOAD")
+        with m.If(phase["LOAD"]):
+            # A read answers with the status and 4 data bytes; anything else with the status.
+            m.d.sync += [out_shift.eq(Cat(data, status)), out_bytes.eq(Mux(is_read, 5, 1))]
+            goto("LOAD", "SEND")
+        with m.If(phase["SEND"]):
+            with m.If(out_bytes == 0):
+                goto("SEND", "COMMAND")
+            with m.Elif(utx.ready):
+                m.d.comb += [utx.data.eq(out_shift[32:40]), utx.start.eq(1)]
+                m.d.sync += [out_shift.eq(out_shift << 8), out_bytes.eq(out_bytes - 1)]
         return m
 
 

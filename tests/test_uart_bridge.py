@@ -51,10 +51,22 @@ def test_register_reads_writes_and_errors_over_the_uart():
             await bus.write(REGMAP.address("ID"), 1)
         await link.send(b"?")                           # an unknown command
         unknown = await link.recv(1)
-        return ident, window, unknown
+        # A read whose address byte has a low stop bit: a framing error, answered with the
+        # status and the 4 data bytes of a read. The line goes high again just after the
+        # receiver samples the middle of the stop bit.
+        await link.send(b"R")
+        for bit in [0] * 9:                             # start bit, 8 zero data bits
+            ctx.set(dut.uart_rx, bit)
+            await ctx.tick().repeat(dut.divisor)
+        await ctx.tick().repeat(dut.divisor // 2 + 2)   # into the (low) stop bit
+        ctx.set(dut.uart_rx, 1)
+        framing = await link.recv(5)
+        after = await bus.read(REGMAP.address("WINDOW"))   # the bridge takes requests again
+        return ident, window, unknown, framing, after
 
-    ident, window, unknown = run_core(body, until_s=0.02)
+    ident, window, unknown, framing, after = run_core(body, until_s=0.03)
     assert ident == 0x44544F41 and window == 321 and unknown == b"\x02"
+    assert framing == b"\x03\x00\x00\x00\x00" and after == 321
 
 
 def test_firmware_over_the_uart_gets_the_same_records_as_over_the_bus():
