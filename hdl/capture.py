@@ -231,7 +231,11 @@ class Capture(wiring.Component):
                 m.d.sync += arr_q[k].eq(self.rx[k].arrival)
         taken = Signal(n)
         pend = Signal(n)
+        # A channel's arrival follows stage A until the channel is taken, then it is kept.
         arrv = Array(Signal(tw, name=f"arrv{k}") for k in range(n))
+        for k in range(n):
+            with m.If(~taken[k]):
+                m.d.sync += arrv[k].eq(arr_q[k])
         valid_b, sel_b, arr_b = Signal(), Signal(range(n)), Signal(tw)
         valid_c, sel_c, diff_c = Signal(), Signal(range(n)), Signal(tw)
         valid_d, sel_d, rel_d = Signal(), Signal(range(n)), Signal(signed(rw))
@@ -311,31 +315,28 @@ class Capture(wiring.Component):
                          valid_b.eq(0), valid_c.eq(0), valid_d.eq(0)]
             m.d.sync += [r.eq(0) for r in rel]
             m.d.sync += [c.eq(0) for c in counts]
+            # The mode and the anchor follow their sources while idle and keep the values
+            # of the opening cycle: the trigger's timestamp, or the arrival of the lowest-index
+            # accepting channel.
+            opener = Signal(tw)
+            for k in reversed(range(n)):
+                with m.If(acc_q[k]):
+                    m.d.comb += opener.eq(arr_q[k])
+            m.d.sync += [mode.eq(self.mode), anchor.eq(Mux(self.mode, trigger_ts, opener))]
             with m.If(abort):
                 goto("IDLE", "GUARD")
-            with m.Else():
-                with m.If(self.mode == 1):
-                    with m.If(trigger_rise):
-                        goto("IDLE", "OPEN")
-                        m.d.sync += [mode.eq(1), anchor.eq(trigger_ts)]
-                with m.Elif(acc_q.any()):
+            with m.Elif(self.mode == 1):
+                with m.If(trigger_rise):
                     goto("IDLE", "OPEN")
-                    m.d.sync += mode.eq(0)
-                    # The lowest-index accepting channel is the anchor.
-                    opener = Signal(tw)
-                    for k in reversed(range(n)):
-                        with m.If(acc_q[k]):
-                            m.d.comb += opener.eq(arr_q[k])
-                    m.d.sync += [anchor.eq(opener), pend.eq(acc_q), taken.eq(acc_q)]
-                    for k in range(n):
-                        m.d.sync += arrv[k].eq(arr_q[k])
+            with m.Elif(acc_q.any()):
+                goto("IDLE", "OPEN")
+                m.d.sync += [pend.eq(acc_q), taken.eq(acc_q)]
 
         with m.If(phase["OPEN"]):
             m.d.comb += incoming.eq(acc_q & ~taken & window_ok.replicate(n))
             for k in range(n):
                 with m.If(incoming[k]):
-                    m.d.sync += [pend.bit_select(k, 1).eq(1), taken.bit_select(k, 1).eq(1),
-                                 arrv[k].eq(arr_q[k])]
+                    m.d.sync += [pend.bit_select(k, 1).eq(1), taken.bit_select(k, 1).eq(1)]
             front_end()
             track_burst_ends()
             with m.If(abort):

@@ -1,6 +1,6 @@
 """The US checker: recognises a 40 kHz pulse train on one comparator output (seed 002 §4)."""
 
-from amaranth import Module, Mux, Signal
+from amaranth import Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -128,32 +128,32 @@ class USChecker(wiring.Component):
         period_max = Signal(pw, init=(1 << pw) - 2)
         required = Signal(cw, init=1)
         mh_is1, mh_is2, mh_over2 = Signal(init=1), Signal(), Signal()
-        mh_minus2 = Signal(pw)
+        mh_minus1, mh_minus2 = Signal(pw), Signal(signed(pw + 1), init=-1)
         required_is1 = Signal(init=1)
+        required_m1 = Signal(cw)
         m.d.sync += [min_high.eq(Mux(self.min_high == 0, 1, self.min_high)),
                      period_min.eq(self.period_min), period_max.eq(self.period_max),
                      required.eq(Mux(self.pulses_required == 0, 1, self.pulses_required)),
                      mh_is1.eq(min_high == 1), mh_is2.eq(min_high == 2), mh_over2.eq(min_high > 2),
-                     mh_minus2.eq(min_high - 2), required_is1.eq(required == 1)]
+                     mh_minus1.eq(min_high - 1), mh_minus2.eq(min_high - 2),
+                     required_is1.eq(required == 1), required_m1.eq(required - 1)]
 
-        # Length of the current high run, counting this cycle; it stops growing once it has
-        # passed min_high (a run becomes a pulse once). The high run becomes a pulse in the
-        # cycle in which it reaches min_high; it is pending (may still become one) while it
-        # is shorter. For timing, both compares are made a cycle ahead: one_short is "the run
-        # is min_high - 1 long", under is "shorter than that"; on a rising edge it is 1 long.
-        high_run = Signal(pw)
+        # togo = min_high - 1 - (length of the current high run, counting this cycle): the
+        # run becomes a pulse in the cycle in which it reaches min_high (togo would go from 0
+        # to -1), and is pending (may still become one) while shorter. It stops at -1: a run
+        # becomes a pulse once. For timing, the tests on it are made a cycle ahead:
+        # one_short is "togo == 0", under is "togo > 0"; on a rising edge the run is 1 long.
+        togo = Signal(signed(pw + 1))
         one_short, under = Signal(), Signal()
         with m.If(~self.rx):
-            m.d.sync += high_run.eq(0)
+            m.d.sync += togo.eq(mh_minus1)
         with m.Elif(rise):
-            m.d.sync += high_run.eq(1)
-        with m.Elif(one_short | under):
-            m.d.sync += high_run.eq(high_run + 1)
-        # (A run that has stopped growing is at least min_high long, so the compares on it
-        # are false without a term for it.)
+            m.d.sync += togo.eq(mh_minus2)
+        with m.Elif(~togo[-1]):
+            m.d.sync += togo.eq(togo - 1)
         m.d.sync += [
-            one_short.eq(Mux(self.rx, Mux(rx_prev, ~mh_is1 & (high_run == mh_minus2), mh_is2), mh_is1)),
-            under.eq(Mux(self.rx, Mux(rx_prev, mh_over2 & (high_run < mh_minus2), mh_over2), ~mh_is1)),
+            one_short.eq(Mux(self.rx, Mux(rx_prev, togo == 1, mh_is2), mh_is1)),
+            under.eq(Mux(self.rx, Mux(rx_prev, ~togo[-1] & (togo[1:] != 0), mh_over2), ~mh_is1)),
         ]
         pulse = Signal()
         m.d.comb += pulse.eq(self.rx & Mux(rise, mh_is1, one_short))
@@ -166,10 +166,11 @@ class USChecker(wiring.Component):
         since_pulse = Signal(pw + 1)
         # Whether the period of the current candidate pulse (cycles from the last pulse's
         # rising edge to its own) is in the window, and the timestamp of its rising edge.
-        cand_in_window = Signal()
+        cand_long, cand_short = Signal(), Signal()     # period >= period_min, <= period_max
         cand_ts = Signal(self.timestamp_width)
         with m.If(rise):
-            m.d.sync += [cand_in_window.eq((since_pulse >= period_min) & (since_pulse <= period_max)),
+            m.d.sync += [cand_long.eq(~(since_pulse - period_min)[-1]),
+                         cand_short.eq(~(period_max - since_pulse)[-1]),
                          cand_ts.eq(self.timestamp)]
         # The train logic works on the pulse one cycle later (a pipeline stage for timing):
         # by then the candidate's registers are set, and no new rising edge can have come
@@ -184,20 +185,20 @@ class USChecker(wiring.Component):
         arrival = Signal(self.timestamp_width)
         # Compares on the count, a cycle ahead: two pulses are at least two cycles apart.
         reaches, full = Signal(), Signal()
-        m.d.sync += [reaches.eq(count + 1 >= required), full.eq(count == count_top)]
+        m.d.sync += [reaches.eq(~(count - required_m1)[-1]), full.eq(count == count_top)]
         # since_pulse > period_max, computed a cycle ahead: since_pulse grows by one a cycle
         # (or saturates), so it exceeds period_max next cycle if it reaches it now, unless a
         # pulse restarts it.
         # The silence is registered too, so that it meets the train logic on the same
         # (one cycle late) timeline as pulse_q.
         beyond = Signal()
-        m.d.sync += beyond.eq(~pulse & (since_pulse >= period_max))
+        m.d.sync += beyond.eq(~pulse & ~(since_pulse - period_max)[-1])
         silent = Signal()
         m.d.sync += silent.eq(beyond & ~pending & ~pulse)
 
         # A pulse that does not extend the current train starts a new one.
         start = Signal()
-        m.d.comb += start.eq(pulse_q & ~(active & cand_in_window))
+        m.d.comb += start.eq(pulse_q & ~(active & cand_long & cand_short))
 
         with m.If(pulse):
             # since_pulse counts from this pulse's rising edge, min_high cycles ago.

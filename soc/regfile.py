@@ -317,8 +317,11 @@ class RegisterFile(wiring.Component):
         checks = []
         for f in fields:
             if f.access is Access.RW and reg.name != "ACK" and (single or f.width > 1):
-                v = value if single else value[f.offset:f.offset + f.width]
-                checks.append(v <= f.maximum)
+                v = value[f.offset:f.offset + f.width]
+                if single and f.width < 32:     # the bits above the field must be zero
+                    checks.append(value[f.width:] == 0)
+                if f.maximum < (1 << f.width) - 1:
+                    checks.append(v <= f.maximum)
                 if f.minimum > 0:
                     checks.append(v >= f.minimum)
         return Cat(*checks).all() if checks else Const(1)

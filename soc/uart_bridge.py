@@ -93,19 +93,24 @@ class UartBridge(wiring.Component):
             m.d.sync += [timer.eq(0), timed_out.eq(0)]
             goto(current, "BUS")
 
+        # The received byte, registered with its compares (bytes come a frame apart).
+        got, bad, byte, byte_r, byte_w = Signal(), Signal(), Signal(8), Signal(), Signal()
+        m.d.sync += [got.eq(urx.valid), bad.eq(urx.error), byte.eq(urx.data),
+                     byte_r.eq(urx.data == CMD_READ), byte_w.eq(urx.data == CMD_WRITE)]
+
         with m.If(phase["COMMAND"]):
-            with m.If(urx.valid):
-                m.d.sync += [is_read.eq(urx.data == CMD_READ), is_write.eq(urx.data == CMD_WRITE),
+            with m.If(got):
+                m.d.sync += [is_read.eq(byte_r), is_write.eq(byte_w),
                              count.eq(2), data.eq(0)]
-                with m.If((urx.data == CMD_READ) | (urx.data == CMD_WRITE)):
+                with m.If(byte_r | byte_w):
                     goto("COMMAND", "ADDRESS")
                 with m.Else():
                     respond("COMMAND", 0x02)
         with m.If(phase["ADDRESS"]):
-            with m.If(urx.error):
+            with m.If(bad):
                 respond("ADDRESS", 0x03)
-            with m.Elif(urx.valid):
-                m.d.sync += [address.eq(Cat(urx.data, address[:8])), count.eq(count - 1)]
+            with m.Elif(got):
+                m.d.sync += [address.eq(Cat(byte, address[:8])), count.eq(count - 1)]
                 with m.If(count == 1):
                     with m.If(is_write):
                         m.d.sync += count.eq(4)
@@ -113,10 +118,10 @@ class UartBridge(wiring.Component):
                     with m.Else():
                         start_bus("ADDRESS")
         with m.If(phase["DATA"]):
-            with m.If(urx.error):
+            with m.If(bad):
                 respond("DATA", 0x03)
-            with m.Elif(urx.valid):
-                m.d.sync += [data.eq(Cat(urx.data, data[:24])), count.eq(count - 1)]
+            with m.Elif(got):
+                m.d.sync += [data.eq(Cat(byte, data[:24])), count.eq(count - 1)]
                 with m.If(count == 1):
                     start_bus("DATA")
         with m.If(phase["BUS"]):
