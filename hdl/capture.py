@@ -214,8 +214,12 @@ class Capture(wiring.Component):
         # = elapsed >= window - 1; the same for the guard.
         window_m1, guard_m1 = Signal(ww), Signal(ww)
         window_zero, guard_zero = Signal(), Signal()
-        m.d.sync += [window_m1.eq(self.window - 1), window_zero.eq(self.window == 0),
-                     guard_m1.eq(self.guard - 1), guard_zero.eq(self.guard == 0)]
+        # The settings are first registered here (the register file is far away on the chip);
+        # a change takes effect two cycles later.
+        window, guard = Signal(ww), Signal(ww)
+        m.d.sync += [window.eq(self.window), guard.eq(self.guard)]
+        m.d.sync += [window_m1.eq(window - 1), window_zero.eq(window == 0),
+                     guard_m1.eq(guard - 1), guard_zero.eq(guard == 0)]
 
         # Front end, pipelined for timing. Stage A registers each acceptance and its
         # arrival; a channel accepted while the window is open is *taken* (once per measure)
@@ -223,19 +227,16 @@ class Capture(wiring.Component):
         # C subtracts the anchor (one shared subtractor); stage D checks the range; stage E
         # registers the channel, or flags it rejected. Every channel goes through the same
         # stages, so the extra cycles change no difference.
+        # A taken channel's arrival is kept for the measure (a checker's acceptances are at
+        # least two cycles apart, so the next one finds the channel taken).
         acc_q = Signal(n)
+        taken = Signal(n)
+        pend = Signal(n)
         arr_q = Array(Signal(tw, name=f"arr_q{k}") for k in range(n))
         m.d.sync += acc_q.eq(accept & armed & ~abort.replicate(n))
         for k in range(n):
-            with m.If(accept[k]):
+            with m.If(accept[k] & ~taken[k]):
                 m.d.sync += arr_q[k].eq(self.rx[k].arrival)
-        taken = Signal(n)
-        pend = Signal(n)
-        # A channel's arrival follows stage A until the channel is taken, then it is kept.
-        arrv = Array(Signal(tw, name=f"arrv{k}") for k in range(n))
-        for k in range(n):
-            with m.If(~taken[k]):
-                m.d.sync += arrv[k].eq(arr_q[k])
         valid_b, sel_b, arr_b = Signal(), Signal(range(n)), Signal(tw)
         valid_c, sel_c, diff_c = Signal(), Signal(range(n)), Signal(tw)
         valid_d, sel_d, rel_d = Signal(), Signal(range(n)), Signal(signed(rw))
@@ -243,19 +244,19 @@ class Capture(wiring.Component):
         in_flight = Signal()
         m.d.comb += in_flight.eq(pend.any() | valid_b | valid_c | valid_d)
 
-        # The bounds of the range check, registered (a setting change takes effect a cycle
-        # later) so that no negation sits in the compare's path.
+        # The bounds of the range check, registered so that no negation sits in the
+        # compare's path.
         lowest = Signal(signed(rw + 1))
         highest = Signal(ww)
-        m.d.sync += [highest.eq(self.window),
-                     lowest.eq(Mux(mode, 0, -Cat(self.window, Const(0, 1)).as_signed()))]
+        m.d.sync += [highest.eq(window),
+                     lowest.eq(Mux(mode, 0, -Cat(window, Const(0, 1)).as_signed()))]
 
         def front_end():
             """Stages B to E; the channels waiting in `pend` are fed in by the caller."""
             m.d.sync += valid_b.eq(0)
             for k in reversed(range(n)):
                 with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
-                    m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b.eq(arrv[k]),
+                    m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b.eq(arr_q[k]),
                                  pend.bit_select(k, 1).eq(0)]
             m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(arr_b - anchor)]
             # The difference is modular: it is in [-window, window] (or [0, window] in TOA
@@ -421,9 +422,9 @@ class Capture(wiring.Component):
         idle_or_open = Signal(init=1)      # a cycle late, for timing
         m.d.sync += idle_or_open.eq(phase["IDLE"] | phase["OPEN"])
         with m.If(~phase["OPEN"]):
-            m.d.sync += [elapsed.eq(1), window_ok.eq(self.window >= 1), window_over.eq(self.window <= 1)]
+            m.d.sync += [elapsed.eq(1), window_ok.eq(window >= 1), window_over.eq(window <= 1)]
         with m.Elif(~elapsed[ww]):
-            m.d.sync += [elapsed.eq(elapsed + 1), window_ok.eq(elapsed < self.window),
+            m.d.sync += [elapsed.eq(elapsed + 1), window_ok.eq(elapsed < window),
                          window_over.eq(window_zero | (elapsed >= window_m1))]
         with m.If(abort | idle_or_open):
             m.d.sync += [guard_cnt.eq(0), guard_over.eq(guard_zero)]

@@ -232,17 +232,17 @@ class RegisterFile(wiring.Component):
         # --- Bus -----------------------------------------------------------------------------
         # Three stages: A registers the request, its address decode and the range checks of
         # the written value; B computes the read value, what the access is and the ACK
-        # commit's compares; C answers and writes.
+        # commit's compares; C answers and writes. The A registers hold until the answer
+        # (no request is taken before it), so B and C use them too.
         regs = rm.registers
         ring_base = rm.RING_BASE // 4
         ring_words = depth * layout.stride
         a_valid, b_valid = Signal(), Signal()
         a_adr = Signal.like(bus.adr)
-        a_we, b_we, a_whole = Signal(), Signal(), Signal()
-        a_dat, b_dat = Signal(32), Signal(32)
+        a_we, a_whole = Signal(), Signal()
+        a_dat = Signal(32)
         a_hit = Signal(len(regs))
-        b_hit = Signal(len(regs))
-        a_ring, b_ring = Signal(), Signal()
+        a_ring = Signal()
         b_rdata = Signal(32)
         a_ok = Signal(len(regs))
         b_fits = Signal()
@@ -267,7 +267,7 @@ class RegisterFile(wiring.Component):
         # What the access is, decided in stage B from the decode alone.
         b_read, b_refused, b_setting, b_commit = Signal(), Signal(), Signal(), Signal()
         m.d.sync += [
-            b_valid.eq(a_valid), b_we.eq(a_we), b_dat.eq(a_dat), b_hit.eq(a_hit), b_ring.eq(a_ring),
+            b_valid.eq(a_valid),
             b_read.eq(a_valid & ~a_we & (a_ring | a_hit.any())),
             b_refused.eq(a_valid & Mux(a_we, a_ring | ~writable_hit | ~a_whole, ~a_ring & ~a_hit.any())),
             b_setting.eq(a_valid & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
@@ -287,16 +287,16 @@ class RegisterFile(wiring.Component):
         m.d.sync += [bus.ack.eq(b_read | setting_ok | (commit_taken & ~b_gone)),
                      bus.err.eq(b_refused | write_error | (commit_taken & b_gone))]
         with m.If(b_valid):
-            m.d.sync += bus.dat_r.eq(Mux(b_ring & ~b_we, rd.data, b_rdata))
+            m.d.sync += bus.dat_r.eq(Mux(a_ring & ~a_we, rd.data, b_rdata))
         for reg in regs:
             for f in reg.fields:
                 if f.access is Access.W:
                     m.d.sync += store[reg.name, f.name].eq(0)    # strobes last one cycle
         with m.If(commit_taken):
-            m.d.sync += acked.eq(b_dat)
+            m.d.sync += acked.eq(a_dat)
         for i in settings:
-            with m.If(setting_ok & b_hit[i]):
-                self._write(m, regs[i], b_dat, store)
+            with m.If(setting_ok & a_hit[i]):
+                self._write(m, regs[i], a_dat, store)
 
         # Sticky status bits: hardware events win over a clear in the same cycle.
         with m.If(complete):
