@@ -194,13 +194,15 @@ class Capture(wiring.Component):
         rejected = Signal()
         incomplete = Signal()
         saturated = Signal()
-        # Saturating counters, one bit wider than the settings (the top bit is the saturation).
-        elapsed = Signal(ww + 1)    # cycles since the measure opened
-        guard_cnt = Signal(ww + 1)  # cycles since the measure closed
-        # The counters' compares, a cycle ahead (the counters step by one), for timing:
+        # The window and guard timers count down, one bit wider than the settings, and stop
+        # at -1: each test is a sign bit. With elapsed the cycles since the measure opened
+        # (from 1) and since_close the cycles since it closed (from 0):
         # window_ok = elapsed <= window, window_over = elapsed >= window, guard_over =
-        # guard_cnt >= guard.
-        window_ok, window_over, guard_over = Signal(), Signal(), Signal()
+        # since_close >= guard.
+        ok_left = Signal(signed(ww + 1))      # window - elapsed
+        over_left = Signal(signed(ww + 1))    # window - 1 - elapsed
+        guard_left = Signal(signed(ww + 1))   # guard - 1 - since_close
+        window_ok, window_over, guard_over = ~ok_left[-1], over_left[-1], guard_left[-1]
         armed = Signal(n)       # channel quiet at least once since the last close or reset
 
         # enable low or clear, registered: it fans out to most of the unit.
@@ -209,17 +211,14 @@ class Capture(wiring.Component):
 
         tw = self.timestamp_width
 
-        # Derived settings for the counters' compares, registered: window_ok_next =
-        # elapsed + 1 <= window = elapsed < window; window_over_next = elapsed + 1 >= window
-        # = elapsed >= window - 1; the same for the guard.
-        window_m1, guard_m1 = Signal(ww), Signal(ww)
-        window_zero, guard_zero = Signal(), Signal()
-        # The settings are first registered here (the register file is far away on the chip);
-        # a change takes effect two cycles later.
-        window, guard = Signal(ww), Signal(ww)
-        m.d.sync += [window.eq(self.window), guard.eq(self.guard)]
-        m.d.sync += [window_m1.eq(window - 1), window_zero.eq(window == 0),
-                     guard_m1.eq(guard - 1), guard_zero.eq(guard == 0)]
+        # The settings are first registered here (the register file is far away on the chip),
+        # then the timers' start values are derived: a change takes effect two cycles later.
+        top = (1 << ww) - 1
+        window, guard = Signal(ww, init=top), Signal(ww, init=top)
+        window_m1, window_m2, guard_m1 = (Signal(signed(ww + 1), init=top - 1), Signal(signed(ww + 1), init=top - 2),
+                                          Signal(signed(ww + 1), init=top - 1))
+        m.d.sync += [window.eq(self.window), guard.eq(self.guard),
+                     window_m1.eq(window - 1), window_m2.eq(window - 2), guard_m1.eq(guard - 1)]
 
         # Front end, pipelined for timing. Stage A registers each acceptance and its
         # arrival; a channel accepted while the window is open is *taken* (once per measure)
@@ -414,22 +413,24 @@ class Capture(wiring.Component):
         # The scan's update, outside the FSM: `less` is only set in SCAN.
         with m.If(less):
             m.d.sync += [found.eq(1), best.eq(cand_k), best_rel.eq(cand_rel)]
-        # The counters run by state, so that no transition has to set them: elapsed counts
-        # the cycles of OPEN from 1; guard_cnt the cycles since the close, or since the
+        # The timers run by state, so that no transition has to set them: the window timer
+        # counts the cycles of OPEN; the guard timer the cycles since the close, or since the
         # release of an abort (abandoning a measure, or disabling, also runs a guard time,
         # so the rest of the burst cannot make a half measure). armed is cleared from the
         # close until IDLE.
         idle_or_open = Signal(init=1)      # a cycle late, for timing
         m.d.sync += idle_or_open.eq(phase["IDLE"] | phase["OPEN"])
         with m.If(~phase["OPEN"]):
-            m.d.sync += [elapsed.eq(1), window_ok.eq(window >= 1), window_over.eq(window <= 1)]
-        with m.Elif(~elapsed[ww]):
-            m.d.sync += [elapsed.eq(elapsed + 1), window_ok.eq(elapsed < window),
-                         window_over.eq(window_zero | (elapsed >= window_m1))]
+            m.d.sync += [ok_left.eq(window_m1), over_left.eq(window_m2)]    # elapsed = 1
+        with m.Else():
+            with m.If(~ok_left[-1]):
+                m.d.sync += ok_left.eq(ok_left - 1)
+            with m.If(~over_left[-1]):
+                m.d.sync += over_left.eq(over_left - 1)
         with m.If(abort | idle_or_open):
-            m.d.sync += [guard_cnt.eq(0), guard_over.eq(guard_zero)]
-        with m.Elif(~guard_cnt[ww]):
-            m.d.sync += [guard_cnt.eq(guard_cnt + 1), guard_over.eq(guard_zero | (guard_cnt >= guard_m1))]
+            m.d.sync += guard_left.eq(guard_m1)
+        with m.Elif(~guard_left[-1]):
+            m.d.sync += guard_left.eq(guard_left - 1)
         with m.If(abort | ~idle_or_open):
             m.d.sync += armed.eq(0)
         with m.Else():

@@ -244,7 +244,10 @@ class RegisterFile(wiring.Component):
         a_hit = Signal(len(regs))
         a_ring = Signal()
         b_rdata = Signal(32)
-        a_ok = Signal(len(regs))
+        # The range checks of the written value, one flip-flop per check.
+        a_checks = {i: [Signal(name=f"a_check_{reg.name.lower()}_{j}")
+                        for j in range(len(self._write_checks(reg, bus.dat_w)))]
+                    for i, reg in enumerate(regs)}
         b_fits = Signal()
         b_ahead, b_gone = Signal(), Signal()
 
@@ -254,8 +257,9 @@ class RegisterFile(wiring.Component):
             m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w),
                          a_whole.eq(bus.sel == 0b1111),
                          a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
-                         a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words)),
-                         a_ok.eq(Cat(self._write_ok(reg, bus.dat_w) for reg in regs))]
+                         a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words))]
+            for i, reg in enumerate(regs):
+                m.d.sync += [flag.eq(check) for flag, check in zip(a_checks[i], self._write_checks(reg, bus.dat_w))]
         m.d.sync += [commit[0].eq(request & (bus.adr == rm.address("ACK") // 4) & bus.we)]
         m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
 
@@ -273,7 +277,7 @@ class RegisterFile(wiring.Component):
             b_setting.eq(a_valid & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
             b_commit.eq(a_valid & a_we & a_whole & a_hit[index_of["ACK"]]),
             b_rdata.eq(Mux(a_we, 0, reduce(operator.or_, readable))),
-            b_fits.eq(Cat(a_hit[i] & a_ok[i] for i in settings).any()),
+            b_fits.eq(Cat(Cat(a_hit[i], *a_checks[i]).all() for i in settings).any()),
             # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
             # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten).
             b_ahead.eq((seq - a_dat)[31]),
@@ -308,8 +312,9 @@ class RegisterFile(wiring.Component):
         return m
 
     @staticmethod
-    def _write_ok(reg, value):
-        """Whether a whole-word write of ``value`` fits every setting of ``reg``."""
+    def _write_checks(reg, value):
+        """The checks a whole-word write of ``value`` to ``reg`` must pass (all true: every
+        setting of the register holds its value)."""
         # A register made of one value field takes the whole word as the value; in a
         # register of several fields, reserved bits are ignored.
         fields = reg.fields
@@ -320,11 +325,12 @@ class RegisterFile(wiring.Component):
                 v = value[f.offset:f.offset + f.width]
                 if single and f.width < 32:     # the bits above the field must be zero
                     checks.append(value[f.width:] == 0)
+                # The compares as the sign of a subtraction: a carry chain.
                 if f.maximum < (1 << f.width) - 1:
-                    checks.append(v <= f.maximum)
+                    checks.append(~(Const(f.maximum, f.width) - v)[-1])
                 if f.minimum > 0:
-                    checks.append(v >= f.minimum)
-        return Cat(*checks).all() if checks else Const(1)
+                    checks.append(~(v - Const(f.minimum, f.width))[-1])
+        return checks
 
     @staticmethod
     def _write(m, reg, value, store):
