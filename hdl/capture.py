@@ -193,7 +193,7 @@ class Capture(wiring.Component):
         counts = Array(Signal(self.pulse_width, name=f"count{k}") for k in range(n))
         rejected = Signal()
         incomplete = Signal()
-        saturated = Signal()
+        saturated = Signal(n)   # per channel: its pulse count saturated
         # The window and guard timers count down, one bit wider than the settings, and stop
         # at -1: each test is a sign bit. With elapsed the cycles since the measure opened
         # (from 1) and since_close the cycles since it closed (from 0):
@@ -275,8 +275,7 @@ class Capture(wiring.Component):
             for k in range(n):
                 with m.If(registered[k] & ~drained[k] & ended[k]):
                     m.d.sync += [drained[k].eq(1), counts[k].eq(self.rx[k].pulses)]
-                    with m.If(self.rx[k].saturated):
-                        m.d.sync += saturated.eq(1)
+                    m.d.sync += saturated[k].eq(self.rx[k].saturated)
 
 
         # drained == registered, a cycle late (drained only grows while a measure drains).
@@ -352,8 +351,7 @@ class Capture(wiring.Component):
                 for k in range(n):
                     with m.If(registered[k] & ~drained[k]):
                         m.d.sync += [counts[k].eq(self.rx[k].pulses), incomplete.eq(1)]
-                        with m.If(self.rx[k].saturated):
-                            m.d.sync += saturated.eq(1)
+                        m.d.sync += saturated[k].eq(self.rx[k].saturated)
                 m.d.sync += [scan.eq(0), cand_ok.eq(0), found.eq(0), best.eq(0), best_rel.eq(0)]
                 goto("DRAIN", "SCAN")
 
@@ -400,7 +398,7 @@ class Capture(wiring.Component):
                 self.measure.timeout.eq(~registered.all()),
                 self.measure.rejected.eq(rejected),
                 self.measure.incomplete.eq(incomplete),
-                self.measure.saturated.eq(saturated),
+                self.measure.saturated.eq(saturated.any()),
             ]
             goto("PUBLISH", "GUARD")
 

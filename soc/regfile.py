@@ -188,7 +188,7 @@ class RegisterFile(wiring.Component):
         # record starts while a commit is in the pipeline or in the two cycles after it. The
         # measure is latched meanwhile (`deferred`) and its record starts after.
         commit = [Signal(name=f"commit_{i}") for i in range(4)]
-        hold = Cat(*commit).any()
+        hold = Signal()         # Cat(*commit).any(), from its own flip-flop
         deferred = Signal()
 
         new_seq = Signal(32)
@@ -260,7 +260,8 @@ class RegisterFile(wiring.Component):
                          a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words))]
             for i, reg in enumerate(regs):
                 m.d.sync += [flag.eq(check) for flag, check in zip(a_checks[i], self._write_checks(reg, bus.dat_w))]
-        m.d.sync += [commit[0].eq(request & (bus.adr == rm.address("ACK") // 4) & bus.we)]
+        commit_request = request & (bus.adr == rm.address("ACK") // 4) & bus.we
+        m.d.sync += [commit[0].eq(commit_request), hold.eq(Cat(commit_request, *commit[:-1]).any())]
         m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
 
         m.d.comb += rd.addr.eq(a_adr - ring_base)
