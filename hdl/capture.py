@@ -2,7 +2,7 @@
 
 import enum
 
-from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
+from amaranth import Array, Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -243,13 +243,6 @@ class Capture(wiring.Component):
         in_flight = Signal()
         m.d.comb += in_flight.eq(pend.any() | valid_b | valid_c | valid_d)
 
-        # The bounds of the range check, registered so that no negation sits in the
-        # compare's path.
-        lowest = Signal(signed(rw + 1))
-        highest = Signal(ww)
-        m.d.sync += [highest.eq(window),
-                     lowest.eq(Mux(mode, 0, -Cat(window, Const(0, 1)).as_signed()))]
-
         def front_end():
             """Stages B to E; the channels waiting in `pend` are fed in by the caller."""
             m.d.sync += valid_b.eq(0)
@@ -264,7 +257,7 @@ class Capture(wiring.Component):
             low = diff_c[:rw].as_signed()
             m.d.sync += [valid_d.eq(valid_c), sel_d.eq(sel_c), rel_d.eq(low),
                          zeros_d.eq(top == 0), ones_d.eq(top == (1 << len(top)) - 1),
-                         above_d.eq(~(low - lowest)[-1]), below_d.eq(~(highest - low)[-1])]
+                         above_d.eq(~Mux(mode, low[-1], (low + window)[-1])), below_d.eq(~(window - low)[-1])]
             with m.If(valid_d):
                 with m.If((zeros_d | ones_d) & above_d & below_d):
                     m.d.sync += [registered.bit_select(sel_d, 1).eq(1), rel[sel_d].eq(rel_d)]
@@ -286,7 +279,8 @@ class Capture(wiring.Component):
         # and the record's reference offsets.
         scan = Signal(range(2 * n + 1))
         cand_ok, cand_k, cand_rel = Signal(), Signal(range(n)), Signal(signed(rw))
-        less = Signal()         # the candidate is the first so far (a cycle after it is loaded)
+        compared = Signal()     # the candidate was compared with the best so far: ...
+        before = Signal()       # ... and its offset is smaller
         found = Signal()
         best = Signal(range(n))
         best_rel = Signal(signed(rw))
@@ -298,7 +292,7 @@ class Capture(wiring.Component):
         incoming = Signal(n)
         close = Signal()
 
-        m.d.sync += less.eq(0)
+        m.d.sync += compared.eq(0)
 
         # The phase, one-hot (a flip-flop per phase keeps the transition logic shallow).
         phase = {name: Signal(init=name == "IDLE", name=f"phase_{name.lower()}")
@@ -364,7 +358,7 @@ class Capture(wiring.Component):
             with m.If(~scan[0]):
                 m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel.eq(rel[k])]
             with m.Else():
-                m.d.sync += less.eq(cand_ok & (~found | (cand_rel - best_rel)[-1]))
+                m.d.sync += [compared.eq(cand_ok), before.eq((cand_rel - best_rel)[-1])]
             with m.If(abort):
                 goto("SCAN", "GUARD")
             with m.Elif(scan == 2 * n):
@@ -408,8 +402,8 @@ class Capture(wiring.Component):
 
         with m.If(self.measure.done):
             m.d.sync += self.measure.done.eq(0)
-        # The scan's update, outside the FSM: `less` is only set in SCAN.
-        with m.If(less):
+        # The scan's update, outside the FSM: `compared` is only set in SCAN.
+        with m.If(compared & (~found | before)):
             m.d.sync += [found.eq(1), best.eq(cand_k), best_rel.eq(cand_rel)]
         # The timers run by state, so that no transition has to set them: the window timer
         # counts the cycles of OPEN; the guard timer the cycles since the close, or since the

@@ -171,12 +171,13 @@ class RegisterFile(wiring.Component):
         ]
 
         complete = Signal()    # the sequence word of a record is written this cycle
+        last = Signal()        # index == 0, from its own flip-flop
         with m.If(busy):
-            with m.If(index == 0):
+            with m.If(last):
                 m.d.comb += complete.eq(1)
                 m.d.sync += [busy.eq(0), seq.eq(wseq)]
             with m.Else():
-                m.d.sync += index.eq(index - 1)
+                m.d.sync += [index.eq(index - 1), last.eq(index == 1)]
 
         # A record about to be written overwrites one not yet acknowledged, pipelined: wseq
         # and ACK are steady for more than two cycles before any record starts (see `hold`).
@@ -223,7 +224,7 @@ class RegisterFile(wiring.Component):
                          staged[layout.FLAGS][overflow_bit].eq(overwrite),
                          wseq.eq(new_seq), wseq_low.eq(wseq_low + 1),
                          slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
-                         busy.eq(1), index.eq(layout.words - 1)]
+                         busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1)]
         lost_q = Signal()
         m.d.sync += lost_q.eq(lost)
         with m.If(lost_q & (overflows != 0xFFFF_FFFF)):
@@ -248,7 +249,7 @@ class RegisterFile(wiring.Component):
         a_checks = {i: [Signal(name=f"a_check_{reg.name.lower()}_{j}")
                         for j in range(len(self._write_checks(reg, bus.dat_w)))]
                     for i, reg in enumerate(regs)}
-        b_fits = Signal()
+        b_ok = Signal(len(regs))    # the access is a write to setting i that fits it
         b_ahead, b_gone = Signal(), Signal()
 
         request = bus.cyc & bus.stb & ~a_valid & ~b_valid & ~bus.ack & ~bus.err
@@ -278,7 +279,7 @@ class RegisterFile(wiring.Component):
             b_setting.eq(a_valid & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
             b_commit.eq(a_valid & a_we & a_whole & a_hit[index_of["ACK"]]),
             b_rdata.eq(Mux(a_we, 0, reduce(operator.or_, readable))),
-            b_fits.eq(Cat(Cat(a_hit[i], *a_checks[i]).all() for i in settings).any()),
+            b_ok.eq(Cat(Cat(a_hit[i], *a_checks[i]).all() for i in range(len(regs)))),
             # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
             # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten).
             b_ahead.eq((seq - a_dat)[31]),
@@ -286,7 +287,8 @@ class RegisterFile(wiring.Component):
         ]
 
         # Stage C: the answer, and the write.
-        setting_ok, setting_bad = b_setting & b_fits, b_setting & ~b_fits
+        fits = Cat(b_ok[i] for i in settings).any()
+        setting_ok, setting_bad = b_setting & fits, b_setting & ~fits
         commit_taken = b_commit & ~b_ahead
         write_error = setting_bad | (b_commit & b_ahead)
         m.d.sync += [bus.ack.eq(b_read | setting_ok | (commit_taken & ~b_gone)),
@@ -300,7 +302,7 @@ class RegisterFile(wiring.Component):
         with m.If(commit_taken):
             m.d.sync += acked.eq(a_dat)
         for i in settings:
-            with m.If(setting_ok & a_hit[i]):
+            with m.If(b_setting & b_ok[i]):
                 self._write(m, regs[i], a_dat, store)
 
         # Sticky status bits: hardware events win over a clear in the same cycle.
