@@ -6,6 +6,7 @@ from amaranth import Array, Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
+from .arith import difference
 from .us_checker import TrainSignature
 
 
@@ -250,7 +251,7 @@ class Capture(wiring.Component):
                 with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
                     m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b.eq(arr_q[k]),
                                  pend.bit_select(k, 1).eq(0)]
-            m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(arr_b - anchor)]
+            m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(difference(arr_b, anchor, tw))]
             # The difference is modular: it is in [-window, window] (or [0, window] in TOA
             # mode) if its high bits are a sign extension and a narrow compare says so.
             top = diff_c[rw - 1:]

@@ -8,6 +8,7 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
+from hdl.arith import difference
 from hdl.capture import MeasureSignature
 from .regmap import Access, RegisterMap
 from .wishbone import WishboneSignature
@@ -123,7 +124,8 @@ class RegisterFile(wiring.Component):
         # STATUS.FILL = min(seq - acked, depth), pipelined (a status read may be 2 cycles old).
         fill = Signal(16)
         unread = Signal(32)
-        m.d.sync += [unread.eq(seq - acked), fill.eq(Mux(unread >= depth, depth, unread))]
+        m.d.sync += unread.eq(difference(seq, acked))
+        m.d.sync += fill.eq(Mux(unread >= depth, depth, unread))
 
         live = {
             ("STATUS", "FILL"): fill,
@@ -179,15 +181,18 @@ class RegisterFile(wiring.Component):
             with m.Else():
                 m.d.sync += [index.eq(index - 1), last.eq(index == 1)]
 
-        # A record about to be written overwrites one not yet acknowledged, pipelined: wseq
-        # and ACK are steady for more than two cycles before any record starts (see `hold`).
+        # A record about to be written overwrites one not yet acknowledged, pipelined over
+        # two cycles: wseq and ACK are steady for that long before any record starts (a
+        # record takes more cycles to write; for ACK, see `hold`).
+        assert layout.words >= 4
         behind = Signal(32)
+        m.d.sync += behind.eq(difference(wseq, acked))
         overwrite = Signal()
-        m.d.sync += [behind.eq(wseq - acked), overwrite.eq(behind >= depth)]
+        m.d.sync += overwrite.eq(behind >= depth)
         # An ACK commit compares its value with wseq while it goes through the bus pipeline,
         # and its result must agree with the `overwrite` decision of the next record: no
-        # record starts while a commit is in the pipeline or in the two cycles after it. The
-        # measure is latched meanwhile (`deferred`) and its record starts after.
+        # record starts while a commit is in the pipeline or in the two cycles after it.
+        # The measure is latched meanwhile (`deferred`) and its record starts after.
         commit = [Signal(name=f"commit_{i}") for i in range(4)]
         hold = Signal()         # Cat(*commit).any(), from its own flip-flop
         deferred = Signal()
@@ -250,6 +255,7 @@ class RegisterFile(wiring.Component):
                         for j in range(len(self._write_checks(reg, bus.dat_w)))]
                     for i, reg in enumerate(regs)}
         b_ok = Signal(len(regs))    # the access is a write to setting i that fits it
+        b_fits = Signal()           # b_ok.any()
         b_ahead, b_gone = Signal(), Signal()
 
         request = bus.cyc & bus.stb & ~a_valid & ~b_valid & ~bus.ack & ~bus.err
@@ -280,15 +286,15 @@ class RegisterFile(wiring.Component):
             b_commit.eq(a_valid & a_we & a_whole & a_hit[index_of["ACK"]]),
             b_rdata.eq(Mux(a_we, 0, reduce(operator.or_, readable))),
             b_ok.eq(Cat(Cat(a_hit[i], *a_checks[i]).all() for i in range(len(regs)))),
+            b_fits.eq(Cat(Cat(a_hit[i], *a_checks[i]).all() for i in settings).any()),
             # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
             # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten).
-            b_ahead.eq((seq - a_dat)[31]),
-            b_gone.eq((a_dat - wseq_low)[31]),
+            b_ahead.eq(difference(seq, a_dat)[31]),
+            b_gone.eq(difference(a_dat, wseq_low)[31]),
         ]
 
         # Stage C: the answer, and the write.
-        fits = Cat(b_ok[i] for i in settings).any()
-        setting_ok, setting_bad = b_setting & fits, b_setting & ~fits
+        setting_ok, setting_bad = b_setting & b_fits, b_setting & ~b_fits
         commit_taken = b_commit & ~b_ahead
         write_error = setting_bad | (b_commit & b_ahead)
         m.d.sync += [bus.ack.eq(b_read | setting_ok | (commit_taken & ~b_gone)),
