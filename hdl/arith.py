@@ -1,9 +1,9 @@
 """Arithmetic shaped for timing on small FPGAs (iCE40 carry chains are slow: 0.28 ns a bit)."""
 
-from amaranth import Cat, Mux
+from amaranth import Cat, Mux, Signal
 
 
-__all__ = ["difference"]
+__all__ = ["difference", "difference_parts", "DifferenceParts"]
 
 
 def difference(a, b, width=32):
@@ -13,5 +13,36 @@ def difference(a, b, width=32):
     half = width // 2
     low = a[:half] - b[:half]                   # half + 1 bits: the top one is the borrow
     high = a[half:width] - b[half:width]
-    high_borrowed = a[half:width] - b[half:width] - 1
+    high_borrowed = a[half:width] + ~b[half:width]       # a - b - 1, one chain
     return Cat(low[:half], Mux(low[half], high_borrowed, high)[:width - half])
+
+
+class DifferenceParts:
+    """The registered parts of a carry-select ``a - b`` (see :func:`difference_parts`)."""
+
+    def __init__(self, low, high, high_borrowed):
+        self._low, self._high, self._high_borrowed = low, high, high_borrowed
+
+    @property
+    def low(self):
+        """The low half of the difference."""
+        return self._low[:len(self._high)]
+
+    def at_least(self, power_of_two):
+        """Whether the difference is at least ``power_of_two`` (which fits the low half):
+        some bit from its position up is set. Three OR-trees side by side, then a pick."""
+        k = power_of_two.bit_length() - 1
+        assert power_of_two == 1 << k and k < len(self._high)
+        return self.low[k:].any() | Mux(self._low[-1], self._high_borrowed.any(), self._high.any())
+
+
+def difference_parts(m, a, b, name, width=32):
+    """``a - b`` modulo ``2**width`` as the three registered parts of a carry-select
+    subtractor, for a consumer that picks and reduces them in the next cycle."""
+    half = width // 2
+    low = Signal(half + 1, name=f"{name}_low")              # with the borrow
+    high = Signal(width - half, name=f"{name}_high")
+    high_borrowed = Signal(width - half, name=f"{name}_high_borrowed")
+    m.d.sync += [low.eq(a[:half] - b[:half]), high.eq(a[half:width] - b[half:width]),
+                 high_borrowed.eq(a[half:width] + ~b[half:width])]
+    return DifferenceParts(low, high, high_borrowed)

@@ -2,7 +2,7 @@
 
 import enum
 
-from amaranth import Array, Cat, Module, Mux, Signal, signed
+from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -195,15 +195,14 @@ class Capture(wiring.Component):
         rejected = Signal()
         incomplete = Signal()
         saturated = Signal(n)   # per channel: its pulse count saturated
-        # The window and guard timers count down, one bit wider than the settings, and stop
-        # at -1: each test is a sign bit. With elapsed the cycles since the measure opened
-        # (from 1) and since_close the cycles since it closed (from 0):
-        # window_ok = elapsed <= window, window_over = elapsed >= window, guard_over =
-        # since_close >= guard.
-        ok_left = Signal(signed(ww + 1))      # window - elapsed
-        over_left = Signal(signed(ww + 1))    # window - 1 - elapsed
-        guard_left = Signal(signed(ww + 1))   # guard - 1 - since_close
-        window_ok, window_over, guard_over = ~ok_left[-1], over_left[-1], guard_left[-1]
+        # Saturating counters, one bit wider than the settings (the top bit is the saturation).
+        elapsed = Signal(ww + 1)    # cycles since the measure opened
+        guard_cnt = Signal(ww + 1)  # cycles since the measure closed
+        # The counters' compares with the settings, a cycle ahead (the counters step by
+        # one), for timing: window_ok = elapsed <= window, window_over = elapsed >= window,
+        # guard_over = guard_cnt >= guard. A setting change applies to a running window or
+        # guard too.
+        window_ok, window_over, guard_over = Signal(), Signal(), Signal()
         armed = Signal(n)       # channel quiet at least once since the last close or reset
 
         # enable low or clear, registered: it fans out to most of the unit.
@@ -213,13 +212,21 @@ class Capture(wiring.Component):
         tw = self.timestamp_width
 
         # The settings are first registered here (the register file is far away on the chip),
-        # then the timers' start values are derived: a change takes effect two cycles later.
+        # then the values the compares need are derived: a change takes effect two cycles
+        # later. window_ok_next = elapsed + 1 <= window = elapsed < window; window_over_next =
+        # elapsed + 1 >= window = elapsed >= window - 1; the same for the guard.
         top = (1 << ww) - 1
         window, guard = Signal(ww, init=top), Signal(ww, init=top)
-        window_m1, window_m2, guard_m1 = (Signal(signed(ww + 1), init=top - 1), Signal(signed(ww + 1), init=top - 2),
-                                          Signal(signed(ww + 1), init=top - 1))
+        window_m1, guard_m1 = Signal(ww, init=top - 1), Signal(ww, init=top - 1)
+        window_zero, guard_zero = Signal(), Signal()
         m.d.sync += [window.eq(self.window), guard.eq(self.guard),
-                     window_m1.eq(window - 1), window_m2.eq(window - 2), guard_m1.eq(guard - 1)]
+                     window_m1.eq(window - 1), window_zero.eq(window == 0),
+                     guard_m1.eq(guard - 1), guard_zero.eq(guard == 0)]
+
+        def below(a, b):
+            """a < b for counters and settings, as the sign of a carry-select subtraction."""
+            w = ww + 2
+            return difference(Cat(a, Const(0, w - len(a))), Cat(b, Const(0, w - len(b))), w)[w - 1]
 
         # Front end, pipelined for timing. Stage A registers each acceptance and its
         # arrival; a channel accepted while the window is open is *taken* (once per measure)
@@ -406,24 +413,26 @@ class Capture(wiring.Component):
         # The scan's update, outside the FSM: `compared` is only set in SCAN.
         with m.If(compared & (~found | before)):
             m.d.sync += [found.eq(1), best.eq(cand_k), best_rel.eq(cand_rel)]
-        # The timers run by state, so that no transition has to set them: the window timer
-        # counts the cycles of OPEN; the guard timer the cycles since the close, or since the
+        # The counters run by state, so that no transition has to set them: elapsed counts
+        # the cycles of OPEN from 1; guard_cnt the cycles since the close, or since the
         # release of an abort (abandoning a measure, or disabling, also runs a guard time,
         # so the rest of the burst cannot make a half measure). armed is cleared from the
         # close until IDLE.
         idle_or_open = Signal(init=1)      # a cycle late, for timing
         m.d.sync += idle_or_open.eq(phase["IDLE"] | phase["OPEN"])
         with m.If(~phase["OPEN"]):
-            m.d.sync += [ok_left.eq(window_m1), over_left.eq(window_m2)]    # elapsed = 1
+            m.d.sync += [elapsed.eq(1), window_ok.eq(window >= 1), window_over.eq(window <= 1)]
         with m.Else():
-            with m.If(~ok_left[-1]):
-                m.d.sync += ok_left.eq(ok_left - 1)
-            with m.If(~over_left[-1]):
-                m.d.sync += over_left.eq(over_left - 1)
+            m.d.sync += [window_ok.eq(below(elapsed, window)),
+                         window_over.eq(window_zero | ~below(elapsed, window_m1))]
+            with m.If(~elapsed[ww]):
+                m.d.sync += elapsed.eq(elapsed + 1)
         with m.If(abort | idle_or_open):
-            m.d.sync += guard_left.eq(guard_m1)
-        with m.Elif(~guard_left[-1]):
-            m.d.sync += guard_left.eq(guard_left - 1)
+            m.d.sync += [guard_cnt.eq(0), guard_over.eq(guard_zero)]
+        with m.Else():
+            m.d.sync += guard_over.eq(guard_zero | ~below(guard_cnt, guard_m1))
+            with m.If(~guard_cnt[ww]):
+                m.d.sync += guard_cnt.eq(guard_cnt + 1)
         with m.If(abort | ~idle_or_open):
             m.d.sync += armed.eq(0)
         with m.Else():

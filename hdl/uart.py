@@ -42,6 +42,7 @@ class UartRx(wiring.Component):
         rx = Signal(init=1)
         m.submodules.sync = FFSynchronizer(self.rx, rx, init=1)
         timer = Signal(range(self.divisor * 3 // 2 + 1))
+        timer_zero = Signal()       # timer == 0, kept as a register for timing
         bit = Signal(range(10))
         shift = Signal(8)
         m.d.sync += [self.valid.eq(0), self.error.eq(0)]
@@ -49,11 +50,11 @@ class UartRx(wiring.Component):
             with m.State("IDLE"):
                 with m.If(~rx):
                     # First sample in the middle of data bit 0: 1.5 bits after the edge.
-                    m.d.sync += [timer.eq(self.divisor * 3 // 2 - 1), bit.eq(0)]
+                    m.d.sync += [timer.eq(self.divisor * 3 // 2 - 1), timer_zero.eq(0), bit.eq(0)]
                     m.next = "BITS"
             with m.State("BITS"):
-                with m.If(timer == 0):
-                    m.d.sync += timer.eq(self.divisor - 1)
+                with m.If(timer_zero):
+                    m.d.sync += [timer.eq(self.divisor - 1), timer_zero.eq(0)]
                     with m.If(bit == 8):
                         with m.If(rx):
                             m.d.sync += [self.data.eq(shift), self.valid.eq(1)]
@@ -64,7 +65,7 @@ class UartRx(wiring.Component):
                     with m.Else():
                         m.d.sync += [shift.eq(Cat(shift[1:], rx)), bit.eq(bit + 1)]
                 with m.Else():
-                    m.d.sync += timer.eq(timer - 1)
+                    m.d.sync += [timer.eq(timer - 1), timer_zero.eq(timer == 1)]
             with m.State("BREAK"):
                 with m.If(rx):          # wait for the line to return high
                     m.next = "IDLE"

@@ -8,7 +8,7 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from hdl.arith import difference
+from hdl.arith import difference, difference_parts
 from hdl.capture import MeasureSignature
 from .regmap import Access, RegisterMap
 from .wishbone import WishboneSignature
@@ -123,9 +123,8 @@ class RegisterFile(wiring.Component):
         overflows = Signal(32)
         # STATUS.FILL = min(seq - acked, depth), pipelined (a status read may be 2 cycles old).
         fill = Signal(16)
-        unread = Signal(32)
-        m.d.sync += unread.eq(difference(seq, acked))
-        m.d.sync += fill.eq(Mux(unread >= depth, depth, unread))
+        unread = difference_parts(m, seq, acked, "unread")
+        m.d.sync += fill.eq(Mux(unread.at_least(depth), depth, unread.low))
 
         live = {
             ("STATUS", "FILL"): fill,
@@ -185,10 +184,9 @@ class RegisterFile(wiring.Component):
         # two cycles: wseq and ACK are steady for that long before any record starts (a
         # record takes more cycles to write; for ACK, see `hold`).
         assert layout.words >= 4
-        behind = Signal(32)
-        m.d.sync += behind.eq(difference(wseq, acked))
+        behind = difference_parts(m, wseq, acked, "behind")
         overwrite = Signal()
-        m.d.sync += overwrite.eq(behind >= depth)
+        m.d.sync += overwrite.eq(behind.at_least(depth))
         # An ACK commit compares its value with wseq while it goes through the bus pipeline,
         # and its result must agree with the `overwrite` decision of the next record: no
         # record starts while a commit is in the pipeline or in the two cycles after it.
@@ -231,8 +229,9 @@ class RegisterFile(wiring.Component):
                          slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
                          busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1)]
         lost_q = Signal()
-        m.d.sync += lost_q.eq(lost)
-        with m.If(lost_q & (overflows != 0xFFFF_FFFF)):
+        overflows_full = Signal()
+        m.d.sync += [lost_q.eq(lost), overflows_full.eq(overflows == 0xFFFF_FFFF)]
+        with m.If(lost_q & ~overflows_full):    # (lost_q is never high two cycles running)
             m.d.sync += overflows.eq(overflows + 1)
 
         # --- Bus -----------------------------------------------------------------------------
