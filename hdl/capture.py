@@ -198,10 +198,11 @@ class Capture(wiring.Component):
         # Saturating counters, one bit wider than the settings (the top bit is the saturation).
         elapsed = Signal(ww + 1)    # cycles since the measure opened
         guard_cnt = Signal(ww + 1)  # cycles since the measure closed
-        # The counters' compares with the settings, a cycle ahead (the counters step by
-        # one), for timing: window_ok = elapsed <= window, window_over = elapsed >= window,
-        # guard_over = guard_cnt >= guard. A setting change applies to a running window or
-        # guard too.
+        # The counters' tests: window_ok = elapsed <= window, window_over = elapsed >=
+        # window, guard_over = guard_cnt >= guard. A setting change applies to a running
+        # window or guard too. For timing, the compares are made on the counter of the
+        # cycle before (the counters step by one) into flip-flops of their own, and the
+        # first cycle of a count takes its test from the setting alone (see below).
         window_ok, window_over, guard_over = Signal(), Signal(), Signal()
         armed = Signal(n)       # channel quiet at least once since the last close or reset
 
@@ -213,14 +214,13 @@ class Capture(wiring.Component):
 
         # The settings are first registered here (the register file is far away on the chip),
         # then the values the compares need are derived: a change takes effect two cycles
-        # later. window_ok_next = elapsed + 1 <= window = elapsed < window; window_over_next =
-        # elapsed + 1 >= window = elapsed >= window - 1; the same for the guard.
+        # later.
         top = (1 << ww) - 1
         window, guard = Signal(ww, init=top), Signal(ww, init=top)
         window_m1, guard_m1 = Signal(ww, init=top - 1), Signal(ww, init=top - 1)
-        window_zero, guard_zero = Signal(), Signal()
+        window_zero, window_one, guard_zero = Signal(), Signal(), Signal()
         m.d.sync += [window.eq(self.window), guard.eq(self.guard),
-                     window_m1.eq(window - 1), window_zero.eq(window == 0),
+                     window_m1.eq(window - 1), window_zero.eq(window == 0), window_one.eq(window == 1),
                      guard_m1.eq(guard - 1), guard_zero.eq(guard == 0)]
 
         def below(a, b):
@@ -420,19 +420,27 @@ class Capture(wiring.Component):
         # close until IDLE.
         idle_or_open = Signal(init=1)      # a cycle late, for timing
         m.d.sync += idle_or_open.eq(phase["IDLE"] | phase["OPEN"])
+        # elapsed + 1 <= window is elapsed < window; elapsed + 1 >= window is elapsed >=
+        # window - 1 (for window >= 1); the same for the guard.
+        next_ok, next_over, next_guard_over = Signal(), Signal(), Signal()
+        m.d.sync += [next_ok.eq(below(elapsed, window)), next_over.eq(~below(elapsed, window_m1)),
+                     next_guard_over.eq(~below(guard_cnt, guard_m1))]
+        first_open, first_guard = Signal(), Signal()    # the count is at its first cycle
         with m.If(~phase["OPEN"]):
-            m.d.sync += [elapsed.eq(1), window_ok.eq(window >= 1), window_over.eq(window <= 1)]
-        with m.Else():
-            m.d.sync += [window_ok.eq(below(elapsed, window)),
-                         window_over.eq(window_zero | ~below(elapsed, window_m1))]
-            with m.If(~elapsed[ww]):
-                m.d.sync += elapsed.eq(elapsed + 1)
-        with m.If(abort | idle_or_open):
-            m.d.sync += [guard_cnt.eq(0), guard_over.eq(guard_zero)]
-        with m.Else():
-            m.d.sync += guard_over.eq(guard_zero | ~below(guard_cnt, guard_m1))
-            with m.If(~guard_cnt[ww]):
-                m.d.sync += guard_cnt.eq(guard_cnt + 1)
+            m.d.sync += elapsed.eq(1)
+        with m.Elif(~elapsed[ww]):
+            m.d.sync += elapsed.eq(elapsed + 1)
+        guard_reset = abort | idle_or_open
+        with m.If(guard_reset):
+            m.d.sync += guard_cnt.eq(0)
+        with m.Elif(~guard_cnt[ww]):
+            m.d.sync += guard_cnt.eq(guard_cnt + 1)
+        m.d.sync += [first_open.eq(~phase["OPEN"]), first_guard.eq(guard_reset)]
+        m.d.comb += [
+            window_ok.eq(Mux(first_open, ~window_zero, next_ok)),                  # elapsed = 1
+            window_over.eq(window_zero | Mux(first_open, window_one, next_over)),
+            guard_over.eq(guard_zero | (~first_guard & next_guard_over)),         # guard_cnt = 0
+        ]
         with m.If(abort | ~idle_or_open):
             m.d.sync += armed.eq(0)
         with m.Else():
