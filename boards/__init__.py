@@ -193,6 +193,10 @@ def _platform(board, kind):
     return platform
 
 
+#: nextpnr-ice40 options of the iCEBreaker builds.
+NEXTPNR_OPTS = "--timing-allow-fail --placer-heap-timingweight 30"
+
+
 def _yowasp_env():
     from toolchain import tool_path
     env = dict(os.environ)
@@ -220,9 +224,11 @@ def build_tree(name, out, *, build=False):
             old = dict(os.environ)
             os.environ.update(env)
             try:
-                # The bitstream is made even if timing fails; the fmax reported says so.
+                # The bitstream is made even if timing fails; the fmax reported says so. The
+                # placer weighs timing three times its default (10): on the UP5K, routing
+                # is most of every path, and this placement closes 52.5 MHz with margin.
                 platform.build(top, name=kind, build_dir=str(directory), do_program=False,
-                               nextpnr_opts="--timing-allow-fail")
+                               nextpnr_opts=NEXTPNR_OPTS)
             finally:
                 os.environ.clear()
                 os.environ.update(old)

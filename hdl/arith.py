@@ -12,9 +12,15 @@ def difference(a, b, width=32):
     the low half's borrow picks the high result. Both operands are taken as unsigned."""
     half = width // 2
     low = a[:half] - b[:half]                   # half + 1 bits: the top one is the borrow
-    high = a[half:width] - b[half:width]
-    high_borrowed = a[half:width] + ~b[half:width]       # a - b - 1, one chain
+    high, high_borrowed = _high_halves(a[half:width], b[half:width])
     return Cat(low[:half], Mux(low[half], high_borrowed, high)[:width - half])
+
+
+def _high_halves(a, b):
+    """``a - b`` and ``a - b - 1``, as two carry chains that synthesis cannot share: the
+    second is ``a + ~b``, the first ``~(~a + b)``. (Written as ``a - b`` and ``a - b - 1``,
+    Yosys merges them into one chain whose carry-in is the low borrow: a ripple again.)"""
+    return ~(~a + b)[:len(a)], (a + ~b)[:len(a)]
 
 
 class DifferenceParts:
@@ -43,6 +49,6 @@ def difference_parts(m, a, b, name, width=32):
     low = Signal(half + 1, name=f"{name}_low")              # with the borrow
     high = Signal(width - half, name=f"{name}_high")
     high_borrowed = Signal(width - half, name=f"{name}_high_borrowed")
-    m.d.sync += [low.eq(a[:half] - b[:half]), high.eq(a[half:width] - b[half:width]),
-                 high_borrowed.eq(a[half:width] + ~b[half:width])]
+    high_now, high_borrowed_now = _high_halves(a[half:width], b[half:width])
+    m.d.sync += [low.eq(a[:half] - b[:half]), high.eq(high_now), high_borrowed.eq(high_borrowed_now)]
     return DifferenceParts(low, high, high_borrowed)

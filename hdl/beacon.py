@@ -64,18 +64,24 @@ class BeaconSequencer(wiring.Component):
         phase = Signal(range(self.carrier_cyc))
         count = Signal(range(max(self.pulses) + 1))      # carrier periods done in this slot
         slot = Signal(range(self.transmitters))
+        # The counters' terminal counts, from flip-flops of their own (for timing): each is
+        # set the cycle before its counter reaches the end (neither period is below 2).
+        slot_end, phase_end = Signal(), Signal()
+        restart = ~self.enable | slot_end
+        m.d.sync += [slot_end.eq(~restart & (slot_time == self.slot_cyc - 2)),
+                     phase_end.eq(~restart & ~phase_end & (phase == self.carrier_cyc - 2))]
         with m.If(~self.enable):
             m.d.sync += [slot_time.eq(0), phase.eq(0), count.eq(0), slot.eq(0),
                          self.tx.eq(0), self.driver_en.eq(0)]
         with m.Else():
             m.d.sync += slot_time.eq(slot_time + 1)
-            with m.If(phase == self.carrier_cyc - 1):
+            with m.If(phase_end):
                 m.d.sync += phase.eq(0)
                 with m.If(count != max(self.pulses)):        # stops once every train is over
                     m.d.sync += count.eq(count + 1)
             with m.Else():
                 m.d.sync += phase.eq(phase + 1)
-            with m.If(slot_time == self.slot_cyc - 1):
+            with m.If(slot_end):
                 m.d.sync += [slot_time.eq(0), phase.eq(0), count.eq(0)]
                 with m.If(slot == self.transmitters - 1):
                     m.d.sync += slot.eq(0)

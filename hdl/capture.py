@@ -279,8 +279,9 @@ class Capture(wiring.Component):
                     m.d.sync += saturated[k].eq(self.rx[k].saturated)
 
 
-        # drained == registered, a cycle late (drained only grows while a measure drains).
-        all_drained = Signal()
+        # drained == registered, a cycle late (drained only grows while a measure drains),
+        # and the end of the drain (every burst ended, or the guard time out) a cycle later.
+        all_drained, drain_done = Signal(), Signal()
         m.d.sync += all_drained.eq(drained == registered)
 
         # The scan that finds the first channel (pipelined: a candidate, then its compare),
@@ -347,14 +348,14 @@ class Capture(wiring.Component):
 
         with m.If(phase["DRAIN"]):
             track_burst_ends()
+            m.d.sync += [scan.eq(0), cand_ok.eq(0), found.eq(0), best.eq(0), best_rel.eq(0)]
             with m.If(abort):
                 goto("DRAIN", "GUARD")
-            with m.Elif(all_drained | guard_over):
+            with m.Elif(drain_done):
                 for k in range(n):
                     with m.If(registered[k] & ~drained[k]):
                         m.d.sync += [counts[k].eq(self.rx[k].pulses), incomplete.eq(1)]
                         m.d.sync += saturated[k].eq(self.rx[k].saturated)
-                m.d.sync += [scan.eq(0), cand_ok.eq(0), found.eq(0), best.eq(0), best_rel.eq(0)]
                 goto("DRAIN", "SCAN")
 
         with m.If(phase["SCAN"]):
@@ -446,6 +447,7 @@ class Capture(wiring.Component):
         with m.Else():
             m.d.sync += armed.eq(armed | quiet)
 
+        m.d.sync += drain_done.eq(all_drained | guard_over)
         m.d.sync += close.eq(phase["OPEN"] &
                              (registered.all() | (window_over & ~in_flight & ~incoming.any())))
 

@@ -122,9 +122,10 @@ class RegisterFile(wiring.Component):
         acked = store["ACK", "SEQ"]
         overflows = Signal(32)
         # STATUS.FILL = min(seq - acked, depth), pipelined (a status read may be 2 cycles old).
-        fill = Signal(16)
         unread = difference_parts(m, seq, acked, "unread")
-        m.d.sync += fill.eq(Mux(unread.at_least(depth), depth, unread.low))
+        unread_low, unread_full = Signal(16), Signal()
+        m.d.sync += [unread_low.eq(unread.low), unread_full.eq(unread.at_least(depth))]
+        fill = Mux(unread_full, depth, unread_low)
 
         live = {
             ("STATUS", "FILL"): fill,
