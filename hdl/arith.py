@@ -3,7 +3,7 @@
 from amaranth import Cat, Mux, Signal
 
 
-__all__ = ["difference", "difference_parts", "DifferenceParts"]
+__all__ = ["difference", "difference_parts", "DifferenceParts", "SplitIncrement"]
 
 
 def difference(a, b, width=32):
@@ -52,3 +52,28 @@ def difference_parts(m, a, b, name, width=32):
     high_now, high_borrowed_now = _high_halves(a[half:width], b[half:width])
     m.d.sync += [low.eq(a[:half] - b[:half]), high.eq(high_now), high_borrowed.eq(high_borrowed_now)]
     return DifferenceParts(low, high, high_borrowed)
+
+
+class SplitIncrement:
+    """``value + 1`` as two halves: the high half adds a carry kept in a flip-flop (the low
+    half is all ones), so no carry chain is longer than half the width. ``value`` must be
+    changed only through :meth:`step`.
+    """
+
+    def __init__(self, value):
+        self.value = value
+        self._half = len(value) // 2
+        mask = (1 << self._half) - 1
+        self.low_ones = Signal(init=(value.init & mask) == mask, name=f"{value.name}_low_ones")
+
+    @property
+    def next(self):
+        """The incremented value (combinational)."""
+        half = self._half
+        low, high = self.value[:half], self.value[half:]
+        return Cat((low + 1)[:half], (high + self.low_ones)[:len(high)])
+
+    def step(self, m):
+        """Statements (in the current condition) that increment the value."""
+        m.d.sync += [self.value.eq(self.next),
+                     self.low_ones.eq(self.value[:self._half] == (1 << self._half) - 2)]

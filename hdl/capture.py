@@ -294,7 +294,7 @@ class Capture(wiring.Component):
         best = Signal(range(n))
         best_rel = Signal(signed(rw))
         reference = Signal(signed(rw))
-        first_offset = Signal(signed(rw))
+        first_back = Signal(self.timestamp_width)    # minus the first arrival's offset
 
         # The close condition, a cycle late: when it holds, nothing can come in any more (the
         # window is over, or every channel is registered).
@@ -380,7 +380,7 @@ class Capture(wiring.Component):
                 m.d.sync += reference.eq(rel[0])
             with m.Else():
                 m.d.sync += reference.eq(best_rel)
-            m.d.sync += first_offset.eq(Mux(registered.any(), best_rel, 0))
+            m.d.sync += first_back.eq(Mux(registered.any(), -best_rel, 0))
             with m.If(abort):
                 goto("REFER", "GUARD")
             with m.Else():
@@ -397,7 +397,7 @@ class Capture(wiring.Component):
                 self.measure.mode.eq(mode),
                 self.measure.valid.eq(registered),
                 self.measure.first.eq(best),
-                self.measure.t_first.eq(anchor + first_offset),
+                self.measure.t_first.eq(difference(anchor, first_back, tw)),
                 self.measure.timeout.eq(~registered.all()),
                 self.measure.rejected.eq(rejected),
                 self.measure.incomplete.eq(incomplete),

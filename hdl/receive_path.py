@@ -5,6 +5,7 @@ from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
+from .arith import SplitIncrement
 from .capture import Capture, MeasureSignature
 from .params import ReceiveParams
 from .us_checker import USChecker
@@ -86,7 +87,7 @@ class ReceivePath(wiring.Component):
         p = self.params
 
         # Free-running timestamp; it wraps by design (see Capture).
-        m.d.sync += self.timestamp.eq(self.timestamp + 1)
+        SplitIncrement(self.timestamp).step(m)
 
         trigger_sync = Signal()
         m.submodules.trigger_sync = FFSynchronizer(self.trigger, trigger_sync)

@@ -8,7 +8,7 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from hdl.arith import difference, difference_parts
+from hdl.arith import SplitIncrement, difference, difference_parts
 from hdl.capture import MeasureSignature
 from .regmap import Access, RegisterMap
 from .wishbone import WishboneSignature
@@ -196,8 +196,9 @@ class RegisterFile(wiring.Component):
         hold = Signal()         # Cat(*commit).any(), from its own flip-flop
         deferred = Signal()
 
+        wseq_step, wseq_low_step = SplitIncrement(wseq), SplitIncrement(wseq_low)
         new_seq = Signal(32)
-        m.d.comb += new_seq.eq(wseq + 1)
+        m.d.comb += new_seq.eq(wseq_step.next)
         lost = Signal()        # a record lost this cycle (dropped or overwritten unread)
         meas = self.measure
         with m.If(meas.done):
@@ -226,14 +227,15 @@ class RegisterFile(wiring.Component):
             m.d.comb += lost.eq(overwrite)
             m.d.sync += [deferred.eq(0), staged[layout.SEQ].eq(new_seq),
                          staged[layout.FLAGS][overflow_bit].eq(overwrite),
-                         wseq.eq(new_seq), wseq_low.eq(wseq_low + 1),
                          slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
                          busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1)]
+            wseq_step.step(m)
+            wseq_low_step.step(m)
         lost_q = Signal()
         overflows_full = Signal()
         m.d.sync += [lost_q.eq(lost), overflows_full.eq(overflows == 0xFFFF_FFFF)]
         with m.If(lost_q & ~overflows_full):    # (lost_q is never high two cycles running)
-            m.d.sync += overflows.eq(overflows + 1)
+            SplitIncrement(overflows).step(m)
 
         # --- Bus -----------------------------------------------------------------------------
         # Three stages: A registers the request, its address decode and the range checks of

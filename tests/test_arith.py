@@ -4,7 +4,7 @@ from amaranth import Module, Signal
 from amaranth.sim import Simulator
 from hypothesis import given, settings, strategies as st
 
-from hdl.arith import difference
+from hdl.arith import SplitIncrement, difference
 
 
 @settings(max_examples=30, deadline=None)
@@ -27,3 +27,30 @@ def test_difference_is_modular_subtraction(width, pairs):
     sim.add_testbench(bench)
     sim.run()
     assert got == [(x - y) % 2**width for x, y in pairs]
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**16 - 1), st.lists(st.booleans(), min_size=1, max_size=80))
+def test_split_increment_counts_like_plus_one(init, enables):
+    """A 16-bit counter started near its low half's wrap (the carry flip-flop's cases)."""
+    value = Signal(16, init=(init & 0xFF00) | 0xF8)
+    inc = SplitIncrement(value)
+    enable = Signal()
+    m = Module()
+    with m.If(enable):
+        inc.step(m)
+    got = []
+
+    async def bench(ctx):
+        for e in enables:
+            ctx.set(enable, e)
+            await ctx.tick()
+            got.append(ctx.get(value))
+
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    start = value.init
+    want = [(start + sum(enables[:i + 1])) % 2**16 for i in range(len(enables))]
+    assert got == want
