@@ -1,9 +1,10 @@
 """Arithmetic shaped for timing on small FPGAs (iCE40 carry chains are slow: 0.28 ns a bit)."""
 
-from amaranth import Cat, Mux, Signal
+from amaranth import Cat, Const, Mux, Signal
 
 
-__all__ = ["difference", "difference_parts", "DifferenceParts", "SplitIncrement"]
+__all__ = ["difference", "difference_parts", "DifferenceParts", "SplitIncrement", "extend",
+           "is_negative_difference", "total"]
 
 
 def difference(a, b, width=32):
@@ -77,3 +78,23 @@ class SplitIncrement:
         """Statements (in the current condition) that increment the value."""
         m.d.sync += [self.value.eq(self.next),
                      self.low_ones.eq(self.value[:self._half] == (1 << self._half) - 2)]
+
+
+def extend(value, width):
+    """``value`` widened to ``width`` bits, by its sign if it is signed, as unsigned bits."""
+    pad = width - len(value)
+    assert pad >= 0
+    fill = value[-1].replicate(pad) if value.shape().signed else Const(0, pad)
+    return Cat(value.as_unsigned(), fill)
+
+
+def is_negative_difference(a, b):
+    """``a - b < 0`` for values of any signedness, as the sign of a carry-select subtraction
+    one bit wider than both."""
+    width = max(len(a), len(b)) + 2
+    return difference(extend(a, width), extend(b, width), width)[width - 1]
+
+
+def total(a, b, width):
+    """``(a + b) mod 2**width`` (``b`` extended by its sign), carry-select: a + b = ~(~a - b)."""
+    return ~difference(~extend(a, width), extend(b, width), width)

@@ -6,7 +6,7 @@ from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .arith import difference
+from .arith import difference, extend, is_negative_difference, total
 from .us_checker import TrainSignature
 
 
@@ -265,7 +265,8 @@ class Capture(wiring.Component):
             low = diff_c[:rw].as_signed()
             m.d.sync += [valid_d.eq(valid_c), sel_d.eq(sel_c), rel_d.eq(low),
                          zeros_d.eq(top == 0), ones_d.eq(top == (1 << len(top)) - 1),
-                         above_d.eq(~Mux(mode, low[-1], (low + window)[-1])), below_d.eq(~(window - low)[-1])]
+                         above_d.eq(~Mux(mode, low[-1], total(low, window, rw + 2)[-1])),
+                         below_d.eq(~is_negative_difference(window, low))]
             with m.If(valid_d):
                 with m.If((zeros_d | ones_d) & above_d & below_d):
                     m.d.sync += [registered.bit_select(sel_d, 1).eq(1), rel[sel_d].eq(rel_d)]
@@ -294,7 +295,7 @@ class Capture(wiring.Component):
         best = Signal(range(n))
         best_rel = Signal(signed(rw))
         reference = Signal(signed(rw))
-        first_back = Signal(self.timestamp_width)    # minus the first arrival's offset
+        first_offset = Signal(self.timestamp_width)  # the first arrival's, sign-extended
 
         # The close condition, a cycle late: when it holds, nothing can come in any more (the
         # window is over, or every channel is registered).
@@ -367,7 +368,7 @@ class Capture(wiring.Component):
             with m.If(~scan[0]):
                 m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel.eq(rel[k])]
             with m.Else():
-                m.d.sync += [compared.eq(cand_ok), before.eq((cand_rel - best_rel)[-1])]
+                m.d.sync += [compared.eq(cand_ok), before.eq(is_negative_difference(cand_rel, best_rel))]
             with m.If(abort):
                 goto("SCAN", "GUARD")
             with m.Elif(scan == 2 * n):
@@ -380,7 +381,7 @@ class Capture(wiring.Component):
                 m.d.sync += reference.eq(rel[0])
             with m.Else():
                 m.d.sync += reference.eq(best_rel)
-            m.d.sync += first_back.eq(Mux(registered.any(), -best_rel, 0))
+            m.d.sync += first_offset.eq(Mux(registered.any(), best_rel, 0))
             with m.If(abort):
                 goto("REFER", "GUARD")
             with m.Else():
@@ -389,7 +390,8 @@ class Capture(wiring.Component):
         with m.If(phase["PUBLISH"]):
             for k in range(n):
                 m.d.sync += [
-                    self.measure.delay[k].eq(Mux(registered[k], rel[k] - reference, 0)),
+                    self.measure.delay[k].eq(Mux(registered[k], difference(extend(rel[k], rw + 1),
+                                                                           extend(reference, rw + 1), rw + 1), 0)),
                     self.measure.pulses[k].eq(Mux(registered[k], counts[k], 0)),
                 ]
             m.d.sync += [
@@ -397,7 +399,7 @@ class Capture(wiring.Component):
                 self.measure.mode.eq(mode),
                 self.measure.valid.eq(registered),
                 self.measure.first.eq(best),
-                self.measure.t_first.eq(difference(anchor, first_back, tw)),
+                self.measure.t_first.eq(total(anchor, first_offset, tw)),
                 self.measure.timeout.eq(~registered.all()),
                 self.measure.rejected.eq(rejected),
                 self.measure.incomplete.eq(incomplete),

@@ -1,10 +1,10 @@
 """The carry-select subtractor against Python's modular arithmetic."""
 
-from amaranth import Module, Signal
+from amaranth import Module, Signal, signed
 from amaranth.sim import Simulator
 from hypothesis import given, settings, strategies as st
 
-from hdl.arith import SplitIncrement, difference
+from hdl.arith import SplitIncrement, difference, is_negative_difference, total
 
 
 @settings(max_examples=30, deadline=None)
@@ -54,3 +54,25 @@ def test_split_increment_counts_like_plus_one(init, enables):
     start = value.init
     want = [(start + sum(enables[:i + 1])) % 2**16 for i in range(len(enables))]
     assert got == want
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.integers(-2**11, 2**11 - 1), st.integers(0, 2**11 - 1)), min_size=1, max_size=20))
+def test_signed_compare_and_sum(pairs):
+    """A signed 12-bit value against an unsigned 11-bit one (as the capture unit's range check)."""
+    a, b = Signal(signed(12)), Signal(11)
+    negative, both = Signal(), Signal(14)
+    m = Module()
+    m.d.comb += [negative.eq(is_negative_difference(a, b)), both.eq(total(a, b, 14))]
+    got = []
+
+    async def bench(ctx):
+        for x, y in pairs:
+            ctx.set(a, x)
+            ctx.set(b, y)
+            got.append((ctx.get(negative), ctx.get(both)))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    assert got == [(int(x < y), (x + y) % 2**14) for x, y in pairs]
