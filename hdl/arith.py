@@ -14,13 +14,15 @@ def difference(a, b, width=32):
     half = width // 2
     low = a[:half] - b[:half]                   # half + 1 bits: the top one is the borrow
     high, high_borrowed = _high_halves(a[half:width], b[half:width])
-    return Cat(low[:half], Mux(low[half], high_borrowed, high)[:width - half])
+    # The pick as and-or rather than a multiplexer: Yosys's opt_share would merge two
+    # operators whose results go through one multiplexer back into a single ripple chain.
+    borrow = low[half].replicate(width - half)
+    return Cat(low[:half], (high_borrowed & borrow) | (high & ~borrow))
 
 
 def _high_halves(a, b):
-    """``a - b`` and ``a - b - 1``, as two carry chains that synthesis cannot share: the
-    second is ``a + ~b``, the first ``~(~a + b)``. (Written as ``a - b`` and ``a - b - 1``,
-    Yosys merges them into one chain whose carry-in is the low borrow: a ripple again.)"""
+    """``a - b`` and ``a - b - 1``, as two carry chains on different operands (the second
+    is ``a + ~b``, the first ``~(~a + b)``), so that synthesis keeps them apart."""
     return ~(~a + b)[:len(a)], (a + ~b)[:len(a)]
 
 
