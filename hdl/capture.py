@@ -220,8 +220,9 @@ class Capture(wiring.Component):
         window_m1, guard_m1 = Signal(ww, init=top - 1), Signal(ww, init=top - 1)
         window_zero, window_one, guard_zero = Signal(), Signal(), Signal()
         m.d.sync += [window.eq(self.window), guard.eq(self.guard),
-                     window_m1.eq(window - 1), window_zero.eq(window == 0), window_one.eq(window == 1),
-                     guard_m1.eq(guard - 1), guard_zero.eq(guard == 0)]
+                     window_m1.eq(difference(window, Const(1, ww), ww)), window_zero.eq(window == 0),
+                     window_one.eq(window == 1),
+                     guard_m1.eq(difference(guard, Const(1, ww), ww)), guard_zero.eq(guard == 0)]
 
         def below(a, b):
             """a < b for counters and settings, as the sign of a carry-select subtraction."""
@@ -306,7 +307,7 @@ class Capture(wiring.Component):
 
         # The phase, one-hot (a flip-flop per phase keeps the transition logic shallow).
         phase = {name: Signal(init=name == "IDLE", name=f"phase_{name.lower()}")
-                 for name in ("IDLE", "OPEN", "DRAIN", "SCAN", "REFER", "PUBLISH", "GUARD")}
+                 for name in ("IDLE", "OPEN", "DRAIN", "SCAN", "REFER", "RESULT", "PUBLISH", "GUARD")}
 
         def goto(current, following):
             m.d.sync += [phase[current].eq(0), phase[following].eq(1)]
@@ -385,13 +386,26 @@ class Capture(wiring.Component):
             with m.If(abort):
                 goto("REFER", "GUARD")
             with m.Else():
-                goto("REFER", "PUBLISH")
+                goto("REFER", "RESULT")
+
+        # The record's arithmetic is done here, next to its operands; PUBLISH only copies
+        # it to the outputs (which sit by the register file).
+        delays = [Signal(self.delay_width, name=f"delay{k}") for k in range(n)]
+        t_first = Signal(tw)
+        with m.If(phase["RESULT"]):
+            for k in range(n):
+                m.d.sync += delays[k].eq(Mux(registered[k], difference(extend(rel[k], rw + 1),
+                                                                       extend(reference, rw + 1), rw + 1), 0))
+            m.d.sync += t_first.eq(total(anchor, first_offset, tw))
+            with m.If(abort):
+                goto("RESULT", "GUARD")
+            with m.Else():
+                goto("RESULT", "PUBLISH")
 
         with m.If(phase["PUBLISH"]):
             for k in range(n):
                 m.d.sync += [
-                    self.measure.delay[k].eq(Mux(registered[k], difference(extend(rel[k], rw + 1),
-                                                                           extend(reference, rw + 1), rw + 1), 0)),
+                    self.measure.delay[k].eq(delays[k]),
                     self.measure.pulses[k].eq(Mux(registered[k], counts[k], 0)),
                 ]
             m.d.sync += [
@@ -399,7 +413,7 @@ class Capture(wiring.Component):
                 self.measure.mode.eq(mode),
                 self.measure.valid.eq(registered),
                 self.measure.first.eq(best),
-                self.measure.t_first.eq(total(anchor, first_offset, tw)),
+                self.measure.t_first.eq(t_first),
                 self.measure.timeout.eq(~registered.all()),
                 self.measure.rejected.eq(rejected),
                 self.measure.incomplete.eq(incomplete),
