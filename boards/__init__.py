@@ -193,8 +193,9 @@ def _platform(board, kind):
     return platform
 
 
-#: nextpnr-ice40 options of the iCEBreaker builds.
-NEXTPNR_OPTS = "--timing-allow-fail --placer-heap-timingweight 30"
+#: nextpnr-ice40 options of the iCEBreaker builds (its default placer and seed: the result
+#: is reproducible for a given netlist).
+NEXTPNR_OPTS = "--timing-allow-fail"
 
 
 def _yowasp_env():
@@ -224,9 +225,7 @@ def build_tree(name, out, *, build=False):
             old = dict(os.environ)
             os.environ.update(env)
             try:
-                # The bitstream is made even if timing fails; the fmax reported says so. The
-                # placer weighs timing three times its default (10): on the UP5K, routing
-                # is most of every path, and this placement closes 52.5 MHz with margin.
+                # The bitstream is made even if timing fails; the fmax reported says so.
                 platform.build(top, name=kind, build_dir=str(directory), do_program=False,
                                nextpnr_opts=NEXTPNR_OPTS)
             finally:
