@@ -235,16 +235,20 @@ class Capture(wiring.Component):
         # C subtracts the anchor (one shared subtractor); stage D checks the range; stage E
         # registers the channel, or flags it rejected. Every channel goes through the same
         # stages, so the extra cycles change no difference.
-        # A taken channel's arrival is kept for the measure (a checker's acceptances are at
-        # least two cycles apart, so the next one finds the channel taken).
         acc_q = Signal(n)
-        taken = Signal(n)
-        pend = Signal(n)
         arr_q = Array(Signal(tw, name=f"arr_q{k}") for k in range(n))
         m.d.sync += acc_q.eq(accept & armed & ~abort.replicate(n))
         for k in range(n):
-            with m.If(accept[k] & ~taken[k]):
+            with m.If(accept[k]):
                 m.d.sync += arr_q[k].eq(self.rx[k].arrival)
+        taken = Signal(n)
+        pend = Signal(n)
+        # A channel's arrival follows stage A until the channel is taken, then it is kept
+        # (stage A may already hold the channel's next acceptance).
+        arrv = Array(Signal(tw, name=f"arrv{k}") for k in range(n))
+        for k in range(n):
+            with m.If(~taken[k]):
+                m.d.sync += arrv[k].eq(arr_q[k])
         valid_b, sel_b, arr_b = Signal(), Signal(range(n)), Signal(tw)
         valid_c, sel_c, diff_c = Signal(), Signal(range(n)), Signal(tw)
         valid_d, sel_d, rel_d = Signal(), Signal(range(n)), Signal(signed(rw))
@@ -257,7 +261,7 @@ class Capture(wiring.Component):
             m.d.sync += valid_b.eq(0)
             for k in reversed(range(n)):
                 with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
-                    m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b.eq(arr_q[k]),
+                    m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b.eq(arrv[k]),
                                  pend.bit_select(k, 1).eq(0)]
             m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(difference(arr_b, anchor, tw))]
             # The difference is modular: it is in [-window, window] (or [0, window] in TOA

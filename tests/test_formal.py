@@ -15,9 +15,11 @@ CHANNELS = 3
 #: Small widths keep the state space searchable; the logic is the same at every width.
 WIDTHS = dict(timestamp_width=8, window_width=4, pulse_width=3)
 #: Bounded model check depth, cycles: enough for two complete measures with a window and a
-#: guard of up to 3 cycles (the front-end pipeline 3, open + window, drain, scan 3, publish,
-#: guard: about 14 cycles each).
-DEPTH = 30
+#: guard of up to 3 cycles (the pipelined front end, open + window, a registered close,
+#: drain, scan of two cycles a channel, reference, result, publish, guard: a second measure
+#: is first reachable at about 34 cycles; `test_a_second_measure_is_within_the_depth`
+#: checks that the guard property is exercised).
+DEPTH = 36
 
 
 class CaptureSpec(Elaboratable):
@@ -53,16 +55,15 @@ class CaptureSpec(Elaboratable):
             for port in (ch.accept, ch.arrival, ch.busy, ch.quiet, ch.ended, ch.pulses, ch.saturated):
                 m.d.comb += port.eq(AnySeq(len(port)))
 
-        # The capture's front end registers acceptances (a pipeline stage): it acts on the
-        # acceptances of the cycle before.
+        # The capture's front end registers acceptances, the trigger's rising edge and the
+        # enable/clear controls (pipeline stages): it acts on those of the cycle before.
         accept_now = Cat(ch.accept for ch in dut.rx)
         accept = Signal(CHANNELS)
         m.d.sync += accept.eq(accept_now)
-        trigger_prev = Signal()
-        m.d.sync += trigger_prev.eq(dut.trigger)
-        go = dut.enable & ~dut.clear
-        cause = go & ~dut.guarding & Mux(dut.mode == Mode.TOA, dut.trigger & ~trigger_prev,
-                                        accept.any())
+        trigger_prev, trigger_rise, go = Signal(), Signal(), Signal()
+        m.d.sync += [trigger_prev.eq(dut.trigger), trigger_rise.eq(dut.trigger & ~trigger_prev),
+                     go.eq(dut.enable & ~dut.clear)]
+        cause = go & ~dut.guarding & Mux(dut.mode == Mode.TOA, trigger_rise, accept.any())
 
         # Shadow state, one cycle behind.
         was_open, had_cause = Signal(), Signal()
@@ -143,5 +144,17 @@ def test_the_check_finds_a_broken_invariant(tmp_path):
     def tighten(m, dut):
         with m.If(dut.measure.done & (dut.measure.mode == Mode.DTOA) & dut.measure.valid[1]):
             m.d.comb += Assert(dut.measure.delay[1] == 0, "deliberately false")
-    result = check(CaptureSpec(mutate=tighten), tmp_path, depth=20)
+    result = check(CaptureSpec(mutate=tighten), tmp_path, depth=30)
+    assert "DONE (FAIL" in result.stdout, result.stdout[-3000:]
+
+
+def test_a_second_measure_is_within_the_depth(tmp_path):
+    """Claiming that no second measure ever comes must fail within DEPTH cycles: the guard
+    invariant (4) is then checked on real pairs of measures."""
+    def one_measure_only(m, dut):
+        seen = Signal()
+        with m.If(dut.measure.done):
+            m.d.sync += seen.eq(1)
+            m.d.comb += Assert(~seen, "deliberately false: a second measure")
+    result = check(CaptureSpec(mutate=one_measure_only), tmp_path)
     assert "DONE (FAIL" in result.stdout, result.stdout[-3000:]
