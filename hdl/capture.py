@@ -93,7 +93,7 @@ class Capture(wiring.Component):
     *Drain*: the guard timer starts when the measure closes. The measure waits for the
     bursts of its registered channels to end so that their pulse counts are known (or for
     the guard time to run out, which sets ``incomplete``), then computes the first channel
-    and the differences (``channels + 1`` cycles) and strobes ``measure.done``.
+    and the differences (``2 * channels + 4`` cycles) and strobes ``measure.done``.
 
     *Guard*: acceptances are ignored until ``guard`` cycles after the close. A channel also
     stays *disarmed* after the guard until its checker has been quiet once: a channel still
@@ -102,11 +102,12 @@ class Capture(wiring.Component):
     Timestamps are compared modulo ``2**timestamp_width``, which is exact while a measure
     spans less than half the counter range (guaranteed by the window width).
 
-    For timing, acceptances go through a pipelined front end: they are registered (the
-    measure opens the cycle after the opening acceptance), then one waiting channel per
-    cycle gets its offset from the anchor (one shared subtractor), its range checked, and
-    is registered. The window and guard compares are computed a cycle ahead. Every channel
-    sees the same latency, so no difference changes.
+    For timing (see README, Boards), acceptances go through a pipelined front end: they are
+    registered (the measure opens the cycle after the opening acceptance), then one waiting
+    channel per cycle is selected, gets its offset from the anchor (one shared subtractor),
+    its range checked, and is registered. The trigger edge, ``enable`` and ``clear`` are
+    registered too, and the settings pass through local registers (a change takes effect
+    two cycles later). Every channel sees the same latency, so no difference changes.
 
     ``enable`` low, or a ``clear`` strobe, abandons (a cycle later) the measure in progress without a record
     and runs a guard time from the cycle enable returns (or clear falls). After reset the
