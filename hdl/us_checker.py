@@ -119,7 +119,7 @@ class USChecker(wiring.Component):
         m.d.sync += rx_prev.eq(self.rx)
         rise = self.rx & ~rx_prev
 
-        # Local copies of the settings (a change takes effect one cycle later), and values
+        # Local copies of the settings (a change takes effect one or two cycles later), and values
         # derived from them: they keep the register file's wiring and the arithmetic on
         # settings out of the timing paths. After reset they start at the most conservative
         # values: nothing is quiet yet.
