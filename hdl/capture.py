@@ -301,7 +301,7 @@ class Capture(wiring.Component):
         best = Signal(range(n))
         best_rel = Signal(signed(rw))
         reference = Signal(signed(rw))
-        first_offset = Signal(self.timestamp_width)  # the first arrival's, sign-extended
+        first_back = Signal(self.timestamp_width)    # minus the first arrival's offset
 
         # The close condition, a cycle late: when it holds, nothing can come in any more (the
         # window is over, or every channel is registered).
@@ -387,7 +387,7 @@ class Capture(wiring.Component):
                 m.d.sync += reference.eq(rel[0])
             with m.Else():
                 m.d.sync += reference.eq(best_rel)
-            m.d.sync += first_offset.eq(Mux(registered.any(), best_rel, 0))
+            m.d.sync += first_back.eq(Mux(registered.any(), difference(Const(0, tw), extend(best_rel, tw), tw), 0))
             with m.If(abort):
                 goto("REFER", "GUARD")
             with m.Else():
@@ -401,7 +401,7 @@ class Capture(wiring.Component):
             for k in range(n):
                 m.d.sync += delays[k].eq(Mux(registered[k], difference(extend(rel[k], rw + 1),
                                                                        extend(reference, rw + 1), rw + 1), 0))
-            m.d.sync += t_first.eq(total(anchor, first_offset, tw))
+            m.d.sync += t_first.eq(difference(anchor, first_back, tw))
             with m.If(abort):
                 goto("RESULT", "GUARD")
             with m.Else():
