@@ -4,7 +4,7 @@ from amaranth import Cat, Const, Mux, Signal
 
 
 __all__ = ["difference", "difference_parts", "DifferenceParts", "SplitIncrement", "extend",
-           "is_negative_difference", "total", "sign_registered"]
+           "is_negative_difference", "total"]
 
 
 def difference(a, b, width=32):
@@ -101,14 +101,3 @@ def total(a, b, width):
     """``(a + b) mod 2**width`` (``b`` extended by its sign), carry-select: a + b = ~(~a - b)."""
     return ~difference(~extend(a, width), extend(b, width), width)
 
-
-def sign_registered(m, a, b, name, width=32):
-    """Bit ``width - 1`` of ``(a - b) mod 2**width``, with the carry-select's parts (the low
-    half's borrow and the top bit of each high result) registered and the pick left to the
-    next cycle: a cycle of latency for the shortest path a sign can have."""
-    half = width // 2
-    borrow, top, top_borrowed = (Signal(name=f"{name}_borrow"), Signal(name=f"{name}_top"),
-                                 Signal(name=f"{name}_top_borrowed"))
-    high, high_borrowed = _high_halves(a[half:width], b[half:width])
-    m.d.sync += [borrow.eq((a[:half] - b[:half])[half]), top.eq(high[-1]), top_borrowed.eq(high_borrowed[-1])]
-    return (top_borrowed & borrow) | (top & ~borrow)

@@ -8,7 +8,7 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from hdl.arith import SplitIncrement, difference_parts, sign_registered
+from hdl.arith import SplitIncrement, difference, difference_parts
 from hdl.capture import MeasureSignature
 from .regmap import Access, RegisterMap
 from .wishbone import WishboneSignature
@@ -258,11 +258,7 @@ class RegisterFile(wiring.Component):
                     for i, reg in enumerate(regs)}
         b_ok = Signal(len(regs))    # the access is a write to setting i that fits it
         b_fits = Signal()           # b_ok.any()
-        # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31; gone if
-        # v is before wseq - (depth - 1) (its slot is being or was rewritten). Computed in
-        # stage B from the stage-A registers, picked in stage C.
-        b_ahead = sign_registered(m, seq, a_dat, "ahead")
-        b_gone = sign_registered(m, a_dat, wseq_low, "gone")
+        b_ahead, b_gone = Signal(), Signal()
 
         request = bus.cyc & bus.stb & ~a_valid & ~b_valid & ~bus.ack & ~bus.err
         m.d.sync += a_valid.eq(request)
@@ -293,6 +289,10 @@ class RegisterFile(wiring.Component):
             b_rdata.eq(Mux(a_we, 0, reduce(operator.or_, readable))),
             b_ok.eq(Cat(Cat(a_hit[i], *a_checks[i]).all() for i in range(len(regs)))),
             b_fits.eq(Cat(Cat(a_hit[i], *a_checks[i]).all() for i in settings).any()),
+            # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
+            # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten).
+            b_ahead.eq(difference(seq, a_dat)[31]),
+            b_gone.eq(difference(a_dat, wseq_low)[31]),
         ]
 
         # Stage C: the answer, and the write.
