@@ -253,9 +253,9 @@ class RegisterFile(wiring.Component):
         a_ring = Signal()
         b_rdata = Signal(32)
         # The range checks of the written value, one flip-flop per check.
-        a_checks = {i: [Signal(name=f"a_check_{reg.name.lower()}_{j}")
-                        for j in range(len(self._write_checks(reg, bus.dat_w)))]
-                    for i, reg in enumerate(regs)}
+        checks = [self._write_checks(reg, bus.dat_w) for reg in regs]
+        a_checks = [[Signal(name=f"a_check_{reg.name.lower()}_{j}") for j in range(len(checks[i]))]
+                    for i, reg in enumerate(regs)]
         b_ok = Signal(len(regs))    # the access is a write to setting i that fits it
         b_fits = Signal()           # b_ok.any()
         b_ahead, b_gone = Signal(), Signal()
@@ -267,14 +267,15 @@ class RegisterFile(wiring.Component):
                          a_whole.eq(bus.sel == 0b1111),
                          a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
                          a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words))]
-            for i, reg in enumerate(regs):
-                m.d.sync += [flag.eq(check) for flag, check in zip(a_checks[i], self._write_checks(reg, bus.dat_w))]
+            for flags, values in zip(a_checks, checks):
+                m.d.sync += [flag.eq(value) for flag, value in zip(flags, values)]
         commit_request = request & (bus.adr == rm.address("ACK") // 4) & bus.we
         m.d.sync += [commit[0].eq(commit_request), hold.eq(Cat(commit_request, *commit[:-1]).any())]
         m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
 
         m.d.comb += rd.addr.eq(a_adr - ring_base)
         readable = [Mux(a_hit[i], read_value(reg), 0) for i, reg in enumerate(regs)]
+        hit_fits = [Cat(a_hit[i], *a_checks[i]).all() for i in range(len(regs))]
         index_of = {reg.name: i for i, reg in enumerate(regs)}
         settings = [index_of[reg.name] for reg in regs if reg.writable and reg.name != "ACK"]
         writable_hit = Cat(a_hit[i] for i, reg in enumerate(regs) if reg.writable).any()
@@ -287,8 +288,8 @@ class RegisterFile(wiring.Component):
             b_setting.eq(a_valid & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
             b_commit.eq(a_valid & a_we & a_whole & a_hit[index_of["ACK"]]),
             b_rdata.eq(Mux(a_we, 0, reduce(operator.or_, readable))),
-            b_ok.eq(Cat(Cat(a_hit[i], *a_checks[i]).all() for i in range(len(regs)))),
-            b_fits.eq(Cat(Cat(a_hit[i], *a_checks[i]).all() for i in settings).any()),
+            b_ok.eq(Cat(*hit_fits)),
+            b_fits.eq(Cat(hit_fits[i] for i in settings).any()),
             # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
             # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten).
             b_ahead.eq(difference(seq, a_dat)[31]),
