@@ -3,8 +3,8 @@
 from amaranth import Cat, Const, Mux, Signal
 
 
-__all__ = ["difference", "difference_parts", "DifferenceParts", "SplitIncrement", "extend",
-           "is_negative_difference", "total"]
+__all__ = ["add", "difference", "difference_parts", "DifferenceParts", "SplitIncrement", "extend",
+           "is_negative_difference", "sign_of_sum"]
 
 
 def difference(a, b, width=32):
@@ -82,6 +82,27 @@ class SplitIncrement:
                      self.low_ones.eq(self.value[:self._half] == (1 << self._half) - 2)]
 
 
+def add(a, b, width, carry=0):
+    """``(a + b + carry) mod 2**width`` (each operand extended by its own signedness) as
+    a single ripple carry chain fed straight from the operands.
+
+    With flip-flop operands nothing stands between them and the chain, and each sum bit's
+    LUT feeds its flip-flop in the same logic cell. A subtraction puts a LUT before the
+    chain to invert an operand (so callers keep the operand complemented instead, and use
+    ``x - y = x + ~y + 1`` or ``~(~x + y)``), and a carry-select pick puts one after it;
+    on an iCE40 either costs more than the longer chain."""
+    a, b = extend(a, width), extend(b, width)
+    if carry:
+        return (Cat(Const(1, 1), a) + Cat(Const(1, 1), b))[1:width + 1]   # 2a+1 + 2b+1 = 2(a+b+1)
+    return (a + b)[:width]
+
+
+def sign_of_sum(a, b, carry=0):
+    """The top bit of :func:`add` in the width of the wider operand."""
+    width = max(len(a), len(b))
+    return add(a, b, width, carry)[width - 1]
+
+
 def extend(value, width):
     """``value`` widened to ``width`` bits, by its sign if it is signed, as unsigned bits."""
     pad = width - len(value)
@@ -95,9 +116,3 @@ def is_negative_difference(a, b):
     one bit wider than both."""
     width = max(len(a), len(b)) + 2
     return difference(extend(a, width), extend(b, width), width)[width - 1]
-
-
-def total(a, b, width):
-    """``(a + b) mod 2**width`` (``b`` extended by its sign), carry-select: a + b = ~(~a - b)."""
-    return ~difference(~extend(a, width), extend(b, width), width)
-

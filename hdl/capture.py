@@ -2,11 +2,11 @@
 
 import enum
 
-from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
+from amaranth import Array, Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .arith import difference, extend, is_negative_difference, total
+from .arith import add, extend, sign_of_sum
 from .us_checker import TrainSignature
 
 
@@ -107,7 +107,8 @@ class Capture(wiring.Component):
     channel per cycle is selected, gets its offset from the anchor (one shared subtractor),
     its range checked, and is registered. The trigger edge, ``enable`` and ``clear`` are
     registered too, and the settings pass through local registers (a change takes effect
-    two cycles later). Every channel sees the same latency, so no difference changes.
+    two cycles later, three for the range check). Every channel sees the same latency, so no
+    difference changes.
 
     ``enable`` low, or a ``clear`` strobe, abandons (a cycle later) the measure in progress without a record
     and runs a guard time from the cycle enable returns (or clear falls). After reset the
@@ -216,19 +217,25 @@ class Capture(wiring.Component):
         # The settings are first registered here (the register file is far away on the chip),
         # then the values the compares need are derived: a change takes effect two cycles
         # later.
+        # The compares against them are additions (see `sign_of_sum`): the derived values
+        # are kept complemented, ~x = -x - 1, in ww + 2 bits. Their initial values are the
+        # longest window and guard with no one bit below the two constant top bits: an
+        # iCE40 flip-flop starts at 0, so one that starts at 1 costs an inverter LUT, here
+        # in front of a carry chain.
         top = (1 << ww) - 1
         window, guard = Signal(ww, init=top), Signal(ww, init=top)
-        window_m1, guard_m1 = Signal(ww, init=top - 1), Signal(ww, init=top - 1)
+        start_n = 3 << ww
+        window_n, window_m1_n, guard_m1_n = (Signal(ww + 2, init=start_n) for _ in range(3))
         window_zero, window_one, guard_zero = Signal(), Signal(), Signal()
         m.d.sync += [window.eq(self.window), guard.eq(self.guard),
-                     window_m1.eq(difference(window, Const(1, ww), ww)), window_zero.eq(window == 0),
+                     window_n.eq(~extend(window, ww + 2)),
+                     window_m1_n.eq(~extend((window - 1)[:ww], ww + 2)), window_zero.eq(window == 0),
                      window_one.eq(window == 1),
-                     guard_m1.eq(difference(guard, Const(1, ww), ww)), guard_zero.eq(guard == 0)]
+                     guard_m1_n.eq(~extend((guard - 1)[:ww], ww + 2)), guard_zero.eq(guard == 0)]
 
-        def below(a, b):
-            """a < b for counters and settings, as the sign of a carry-select subtraction."""
-            w = ww + 2
-            return difference(Cat(a, Const(0, w - len(a))), Cat(b, Const(0, w - len(b))), w)[w - 1]
+        # The range check's lower addend (see stage D), from the window and the measure's mode.
+        lower_add = Signal(rw + 1)
+        m.d.sync += lower_add.eq(Mux(mode, 0, window))
 
         # Front end, pipelined for timing. Stage A registers each acceptance and its
         # arrival; a channel accepted while the window is open is *taken* (once per measure)
@@ -250,7 +257,7 @@ class Capture(wiring.Component):
         for k in range(n):
             with m.If(~taken[k]):
                 m.d.sync += arrv[k].eq(arr_q[k])
-        valid_b, sel_b, arr_b = Signal(), Signal(range(n)), Signal(tw)
+        valid_b, sel_b, arr_b_n = Signal(), Signal(range(n)), Signal(tw)   # arr_b_n: ~arrival
         valid_c, sel_c, diff_c = Signal(), Signal(range(n)), Signal(tw)
         valid_d, sel_d, rel_d = Signal(), Signal(range(n)), Signal(signed(rw))
         zeros_d, ones_d, above_d, below_d = Signal(), Signal(), Signal(), Signal()
@@ -262,17 +269,20 @@ class Capture(wiring.Component):
             m.d.sync += valid_b.eq(0)
             for k in reversed(range(n)):
                 with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
-                    m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b.eq(arrv[k]),
+                    m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b_n.eq(~arrv[k]),
                                  pend.bit_select(k, 1).eq(0)]
-            m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(difference(arr_b, anchor, tw))]
+            m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(~add(arr_b_n, anchor, tw))]    # ~(~x + a) = x - a
             # The difference is modular: it is in [-window, window] (or [0, window] in TOA
             # mode) if its high bits are a sign extension and a narrow compare says so.
+            # The bounds are additions with registered addends: low >= -window is
+            # low + window >= 0 (low >= 0 in TOA mode) and low <= window is
+            # low + ~window < 0, in rw + 1 bits.
             top = diff_c[rw - 1:]
             low = diff_c[:rw].as_signed()
             m.d.sync += [valid_d.eq(valid_c), sel_d.eq(sel_c), rel_d.eq(low),
                          zeros_d.eq(top == 0), ones_d.eq(top == (1 << len(top)) - 1),
-                         above_d.eq(~Mux(mode, low[-1], total(low, window, rw + 2)[-1])),
-                         below_d.eq(~is_negative_difference(window, low))]
+                         above_d.eq(~sign_of_sum(extend(low, rw + 1), lower_add)),
+                         below_d.eq(sign_of_sum(extend(low, rw + 1), window_n))]
             with m.If(valid_d):
                 with m.If((zeros_d | ones_d) & above_d & below_d):
                     m.d.sync += [registered.bit_select(sel_d, 1).eq(1), rel[sel_d].eq(rel_d)]
@@ -294,14 +304,14 @@ class Capture(wiring.Component):
         # The scan that finds the first channel (pipelined: a candidate, then its compare),
         # and the record's reference offsets.
         scan = Signal(range(2 * n + 1))
-        cand_ok, cand_k, cand_rel = Signal(), Signal(range(n)), Signal(signed(rw))
+        cand_ok, cand_k, cand_rel_n = Signal(), Signal(range(n)), Signal(signed(rw))   # ~offset
         compared = Signal()     # the candidate was compared with the best so far: ...
         before = Signal()       # ... and its offset is smaller
         found = Signal()
         best = Signal(range(n))
         best_rel = Signal(signed(rw))
-        reference = Signal(signed(rw))
-        first_back = Signal(self.timestamp_width)    # minus the first arrival's offset
+        reference_n = Signal(signed(rw))             # ~reference
+        first_off = Signal(self.timestamp_width)     # the first arrival's offset, extended
 
         # The close condition, a cycle late: when it holds, nothing can come in any more (the
         # window is over, or every channel is registered).
@@ -372,9 +382,11 @@ class Capture(wiring.Component):
             k = scan[1:][:max(1, (n - 1).bit_length())]
             m.d.sync += scan.eq(scan + 1)
             with m.If(~scan[0]):
-                m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel.eq(rel[k])]
+                m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel_n.eq(~rel[k])]
             with m.Else():
-                m.d.sync += [compared.eq(cand_ok), before.eq(is_negative_difference(cand_rel, best_rel))]
+                # cand < best: ~cand + best = best - cand - 1 is negative unless so.
+                m.d.sync += [compared.eq(cand_ok),
+                             before.eq(~sign_of_sum(extend(cand_rel_n, rw + 1), extend(best_rel, rw + 1)))]
             with m.If(abort):
                 goto("SCAN", "GUARD")
             with m.Elif(scan == 2 * n):
@@ -382,12 +394,12 @@ class Capture(wiring.Component):
 
         with m.If(phase["REFER"]):
             with m.If(mode == 1):
-                m.d.sync += reference.eq(0)
+                m.d.sync += reference_n.eq(~0)
             with m.Elif(registered[0]):
-                m.d.sync += reference.eq(rel[0])
+                m.d.sync += reference_n.eq(~rel[0])
             with m.Else():
-                m.d.sync += reference.eq(best_rel)
-            m.d.sync += first_back.eq(Mux(registered.any(), difference(Const(0, tw), extend(best_rel, tw), tw), 0))
+                m.d.sync += reference_n.eq(~best_rel)
+            m.d.sync += first_off.eq(Mux(registered.any(), extend(best_rel, tw), 0))
             with m.If(abort):
                 goto("REFER", "GUARD")
             with m.Else():
@@ -399,9 +411,11 @@ class Capture(wiring.Component):
         t_first = Signal(tw)
         with m.If(phase["RESULT"]):
             for k in range(n):
-                m.d.sync += delays[k].eq(Mux(registered[k], difference(extend(rel[k], rw + 1),
-                                                                       extend(reference, rw + 1), rw + 1), 0))
-            m.d.sync += t_first.eq(difference(anchor, first_back, tw))
+                # rel - reference = rel + ~reference + 1 (a missing channel's is zeroed in
+                # PUBLISH: a condition here could become some bits' flip-flop reset, and
+                # flip-flops of one carry chain's tile must share their controls).
+                m.d.sync += delays[k].eq(add(rel[k], reference_n, rw + 1, carry=1))
+            m.d.sync += t_first.eq(add(anchor, first_off, tw))
             with m.If(abort):
                 goto("RESULT", "GUARD")
             with m.Else():
@@ -410,7 +424,7 @@ class Capture(wiring.Component):
         with m.If(phase["PUBLISH"]):
             for k in range(n):
                 m.d.sync += [
-                    self.measure.delay[k].eq(delays[k]),
+                    self.measure.delay[k].eq(Mux(registered[k], delays[k], 0)),
                     self.measure.pulses[k].eq(Mux(registered[k], counts[k], 0)),
                 ]
             m.d.sync += [
@@ -434,7 +448,7 @@ class Capture(wiring.Component):
             m.d.sync += self.measure.done.eq(0)
         # The scan's update, outside the FSM: `compared` is only set in SCAN.
         with m.If(compared & (~found | before)):
-            m.d.sync += [found.eq(1), best.eq(cand_k), best_rel.eq(cand_rel)]
+            m.d.sync += [found.eq(1), best.eq(cand_k), best_rel.eq(~cand_rel_n)]
         # The counters run by state, so that no transition has to set them: elapsed counts
         # the cycles of OPEN from 1; guard_cnt the cycles since the close, or since the
         # release of an abort (abandoning a measure, or disabling, also runs a guard time,
@@ -445,8 +459,10 @@ class Capture(wiring.Component):
         # elapsed + 1 <= window is elapsed < window; elapsed + 1 >= window is elapsed >=
         # window - 1 (for window >= 1); the same for the guard.
         next_ok, next_over, next_guard_over = Signal(), Signal(), Signal()
-        m.d.sync += [next_ok.eq(below(elapsed, window)), next_over.eq(~below(elapsed, window_m1)),
-                     next_guard_over.eq(~below(guard_cnt, guard_m1))]
+        # x < y as the sign of x + ~y + 1.
+        m.d.sync += [next_ok.eq(sign_of_sum(elapsed, window_n, carry=1)),
+                     next_over.eq(~sign_of_sum(elapsed, window_m1_n, carry=1)),
+                     next_guard_over.eq(~sign_of_sum(guard_cnt, guard_m1_n, carry=1))]
         first_open, first_guard = Signal(), Signal()    # the count is at its first cycle
         with m.If(~phase["OPEN"]):
             m.d.sync += elapsed.eq(1)

@@ -8,7 +8,7 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from hdl.arith import SplitIncrement, difference, difference_parts
+from hdl.arith import SplitIncrement, difference_parts, sign_of_sum
 from hdl.capture import MeasureSignature
 from .regmap import Access, RegisterMap
 from .wishbone import WishboneSignature
@@ -118,7 +118,6 @@ class RegisterFile(wiring.Component):
 
         seq = Signal(32)        # newest complete record
         wseq = Signal(32)       # newest record whose writing has started
-        wseq_low = Signal(32, init=(1 - depth) % (1 << 32))   # wseq - (depth - 1), kept with it
         acked = store["ACK", "SEQ"]
         overflows = Signal(32)
         # STATUS.FILL = min(seq - acked, depth), pipelined (a status read may be 2 cycles old).
@@ -196,7 +195,7 @@ class RegisterFile(wiring.Component):
         hold = Signal()         # Cat(*commit).any(), from its own flip-flop
         deferred = Signal()
 
-        wseq_step, wseq_low_step = SplitIncrement(wseq), SplitIncrement(wseq_low)
+        wseq_step = SplitIncrement(wseq)
         new_seq = Signal(32)
         m.d.comb += new_seq.eq(wseq_step.next)
         lost = Signal()        # a record lost this cycle (dropped or overwritten unread)
@@ -230,7 +229,6 @@ class RegisterFile(wiring.Component):
                          slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
                          busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1)]
             wseq_step.step(m)
-            wseq_low_step.step(m)
         lost_q = Signal()
         overflows_full = Signal()
         m.d.sync += [lost_q.eq(lost), overflows_full.eq(overflows == 0xFFFF_FFFF)]
@@ -249,6 +247,8 @@ class RegisterFile(wiring.Component):
         a_adr = Signal.like(bus.adr)
         a_we, a_whole = Signal(), Signal()
         a_dat = Signal(32)
+        # ~a_dat and ~(a_dat + depth - 1), so that the commit compares are plain additions.
+        a_dat_n, a_dat_low_n = Signal(32), Signal(32)
         a_hit = Signal(len(regs))
         a_ring = Signal()
         b_rdata = Signal(32)
@@ -263,7 +263,8 @@ class RegisterFile(wiring.Component):
         request = bus.cyc & bus.stb & ~a_valid & ~b_valid & ~bus.ack & ~bus.err
         m.d.sync += a_valid.eq(request)
         with m.If(request):
-            m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w),
+            m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w), a_dat_n.eq(~bus.dat_w),
+                         a_dat_low_n.eq(~(bus.dat_w + depth - 1)[:32]),
                          a_whole.eq(bus.sel == 0b1111),
                          a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
                          a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words))]
@@ -291,9 +292,12 @@ class RegisterFile(wiring.Component):
             b_ok.eq(Cat(*hit_fits)),
             b_fits.eq(Cat(hit_fits[i] for i in settings).any()),
             # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
-            # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten).
-            b_ahead.eq(difference(seq, a_dat)[31]),
-            b_gone.eq(difference(a_dat, wseq_low)[31]),
+            # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten),
+            # (v + depth - 1 - wseq) mod 2**32 >= 2**31. As additions of flip-flops (~x =
+            # -x - 1), one carry chain each and no LUT before it: SEQ - v = SEQ + ~v + 1,
+            # and x - wseq = ~(~x + wseq).
+            b_ahead.eq(sign_of_sum(seq, a_dat_n, carry=1)),
+            b_gone.eq(~sign_of_sum(a_dat_low_n, wseq)),
         ]
 
         # Stage C: the answer, and the write.

@@ -4,7 +4,7 @@ from amaranth import Module, Signal, signed
 from amaranth.sim import Simulator
 from hypothesis import given, settings, strategies as st
 
-from hdl.arith import SplitIncrement, difference, is_negative_difference, total
+from hdl.arith import SplitIncrement, difference, extend, is_negative_difference, sign_of_sum
 
 
 @settings(max_examples=30, deadline=None)
@@ -58,21 +58,45 @@ def test_split_increment_counts_like_plus_one(init, enables):
 
 @settings(max_examples=30, deadline=None)
 @given(st.lists(st.tuples(st.integers(-2**11, 2**11 - 1), st.integers(0, 2**11 - 1)), min_size=1, max_size=20))
-def test_signed_compare_and_sum(pairs):
-    """A signed 12-bit value against an unsigned 11-bit one (as the capture unit's range check)."""
+def test_signed_compare(pairs):
+    """A signed 12-bit value against an unsigned 11-bit one."""
     a, b = Signal(signed(12)), Signal(11)
-    negative, both = Signal(), Signal(14)
+    negative = Signal()
     m = Module()
-    m.d.comb += [negative.eq(is_negative_difference(a, b)), both.eq(total(a, b, 14))]
+    m.d.comb += negative.eq(is_negative_difference(a, b))
     got = []
 
     async def bench(ctx):
         for x, y in pairs:
             ctx.set(a, x)
             ctx.set(b, y)
-            got.append((ctx.get(negative), ctx.get(both)))
+            got.append(ctx.get(negative))
 
     sim = Simulator(m)
     sim.add_testbench(bench)
     sim.run()
-    assert got == [(int(x < y), (x + y) % 2**14) for x, y in pairs]
+    assert got == [int(x < y) for x, y in pairs]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.sampled_from([0, 1]),
+       st.lists(st.tuples(st.integers(-2**11, 2**11 - 1), st.integers(0, 2**13 - 1)), min_size=1, max_size=20))
+def test_sign_of_sum_is_the_top_bit_of_the_modular_sum(carry, pairs):
+    """A signed 12-bit value (extended to 13 bits, as the capture unit's range check does)
+    plus a 13-bit one, with and without a carry in: bit 12 of the sum modulo 2**13."""
+    a, b = Signal(signed(12)), Signal(13)
+    sign = Signal()
+    m = Module()
+    m.d.comb += sign.eq(sign_of_sum(extend(a, 13), b, carry=carry))
+    got = []
+
+    async def bench(ctx):
+        for x, y in pairs:
+            ctx.set(a, x)
+            ctx.set(b, y)
+            got.append(ctx.get(sign))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    assert got == [((x + y + carry) % 2**13) >> 12 for x, y in pairs]
