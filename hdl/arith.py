@@ -3,7 +3,7 @@
 from amaranth import Cat, Const, Mux, Signal
 
 
-__all__ = ["add", "difference", "difference_parts", "DifferenceParts", "SplitIncrement", "extend",
+__all__ = ["add", "at_least", "difference", "difference_parts", "DifferenceParts", "SplitIncrement", "extend",
            "is_negative_difference", "sign_of_sum"]
 
 
@@ -95,6 +95,24 @@ def add(a, b, width, carry=0):
     if carry:
         return (Cat(Const(1, 1), a) + Cat(Const(1, 1), b))[1:width + 1]   # 2a+1 + 2b+1 = 2(a+b+1)
     return (a + b)[:width]
+
+
+def at_least(a, b_n):
+    """``a >= b`` for unsigned ``a`` and ``b``, given ``b_n = ~b`` (as wide as ``b``): the
+    carry out of ``a + ~b + 1``, in the width of the wider operand.
+
+    The chain stops one bit short and the top carry is computed by a LUT from the two top
+    bits and the chain's carry, so that the chain ends in a LUT and the flip-flop it feeds
+    shares that logic cell (a chain whose carry out drives a flip-flop directly needs a
+    pass-out cell and a route to a flip-flop elsewhere, on an iCE40 some 3 ns)."""
+    width = max(len(a), len(b_n))
+    a = extend(a.as_unsigned(), width)
+    b_n = Cat(b_n.as_unsigned(), Const(-1, width - len(b_n))) if width > len(b_n) else b_n  # ~(b zero-extended)
+    if width == 1:
+        return a | b_n
+    top = width - 1
+    carry = (Cat(Const(1, 1), a[:top]) + Cat(Const(1, 1), b_n[:top]))[top + 1]
+    return (a[top] & b_n[top]) | (carry & (a[top] | b_n[top]))
 
 
 def sign_of_sum(a, b, carry=0):

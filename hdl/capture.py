@@ -2,11 +2,11 @@
 
 import enum
 
-from amaranth import Array, Cat, Module, Mux, Signal, signed
+from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .arith import add, extend, sign_of_sum
+from .arith import add, at_least, extend, sign_of_sum
 from .us_checker import TrainSignature
 
 
@@ -217,21 +217,18 @@ class Capture(wiring.Component):
         # The settings are first registered here (the register file is far away on the chip),
         # then the values the compares need are derived: a change takes effect two cycles
         # later.
-        # The compares against them are additions (see `sign_of_sum`): the derived values
-        # are kept complemented, ~x = -x - 1, in ww + 2 bits. Their initial values are the
-        # longest window and guard with no one bit below the two constant top bits: an
+        # The compares against them are additions (see `hdl.arith`): the derived values are
+        # kept complemented, ~x = -x - 1. They start at 0, the longest window and guard: an
         # iCE40 flip-flop starts at 0, so one that starts at 1 costs an inverter LUT, here
         # in front of a carry chain.
         top = (1 << ww) - 1
         window, guard = Signal(ww, init=top), Signal(ww, init=top)
-        start_n = 3 << ww
-        window_n, window_m1_n, guard_m1_n = (Signal(ww + 2, init=start_n) for _ in range(3))
+        window_n, window_m1_n, guard_m1_n = Signal(ww), Signal(ww), Signal(ww)
         window_zero, window_one, guard_zero = Signal(), Signal(), Signal()
         m.d.sync += [window.eq(self.window), guard.eq(self.guard),
-                     window_n.eq(~extend(window, ww + 2)),
-                     window_m1_n.eq(~extend((window - 1)[:ww], ww + 2)), window_zero.eq(window == 0),
+                     window_n.eq(~window), window_m1_n.eq(~(window - 1)[:ww]), window_zero.eq(window == 0),
                      window_one.eq(window == 1),
-                     guard_m1_n.eq(~extend((guard - 1)[:ww], ww + 2)), guard_zero.eq(guard == 0)]
+                     guard_m1_n.eq(~(guard - 1)[:ww]), guard_zero.eq(guard == 0)]
 
         # The range check's lower addend (see stage D), from the window and the measure's mode.
         lower_add = Signal(rw + 1)
@@ -282,7 +279,7 @@ class Capture(wiring.Component):
             m.d.sync += [valid_d.eq(valid_c), sel_d.eq(sel_c), rel_d.eq(low),
                          zeros_d.eq(top == 0), ones_d.eq(top == (1 << len(top)) - 1),
                          above_d.eq(~sign_of_sum(extend(low, rw + 1), lower_add)),
-                         below_d.eq(sign_of_sum(extend(low, rw + 1), window_n))]
+                         below_d.eq(sign_of_sum(extend(low, rw + 1), Cat(window_n, Const(0b11, 2))))]
             with m.If(valid_d):
                 with m.If((zeros_d | ones_d) & above_d & below_d):
                     m.d.sync += [registered.bit_select(sel_d, 1).eq(1), rel[sel_d].eq(rel_d)]
@@ -459,10 +456,8 @@ class Capture(wiring.Component):
         # elapsed + 1 <= window is elapsed < window; elapsed + 1 >= window is elapsed >=
         # window - 1 (for window >= 1); the same for the guard.
         next_ok, next_over, next_guard_over = Signal(), Signal(), Signal()
-        # x < y as the sign of x + ~y + 1.
-        m.d.sync += [next_ok.eq(sign_of_sum(elapsed, window_n, carry=1)),
-                     next_over.eq(~sign_of_sum(elapsed, window_m1_n, carry=1)),
-                     next_guard_over.eq(~sign_of_sum(guard_cnt, guard_m1_n, carry=1))]
+        m.d.sync += [next_ok.eq(~at_least(elapsed, window_n)), next_over.eq(at_least(elapsed, window_m1_n)),
+                     next_guard_over.eq(at_least(guard_cnt, guard_m1_n))]
         first_open, first_guard = Signal(), Signal()    # the count is at its first cycle
         with m.If(~phase["OPEN"]):
             m.d.sync += elapsed.eq(1)

@@ -1,8 +1,10 @@
 """The US checker: recognises a 40 kHz pulse train on one comparator output (seed 002 §4)."""
 
-from amaranth import Module, Mux, Signal, signed
+from amaranth import Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
+
+from .arith import at_least, sign_of_sum
 
 
 __all__ = ["TrainSignature", "USChecker"]
@@ -124,19 +126,21 @@ class USChecker(wiring.Component):
         # settings out of the timing paths. After reset they start at the most conservative
         # values: nothing is quiet yet.
         min_high = Signal(pw, init=1)
-        period_min = Signal(pw)
-        period_max = Signal(pw, init=(1 << pw) - 2)
+        # The compares are additions (see `hdl.arith`), so the periods are kept complemented,
+        # ~x = -x - 1, starting at 0 (the longest period: an iCE40 flip-flop starts at 0,
+        # one that starts at 1 costs an inverter LUT in front of the carry chain).
+        period_min_n, period_max_n = Signal(pw), Signal(pw)
         required = Signal(cw, init=1)
         mh_is1, mh_is2, mh_over2 = Signal(init=1), Signal(), Signal()
         mh_minus1, mh_minus2 = Signal(pw), Signal(signed(pw + 1), init=-1)
         required_is1 = Signal(init=1)
-        required_m1 = Signal(cw)
+        required_m1_n = Signal(cw)     # ~(required - 1)
         m.d.sync += [min_high.eq(Mux(self.min_high == 0, 1, self.min_high)),
-                     period_min.eq(self.period_min), period_max.eq(self.period_max),
+                     period_min_n.eq(~self.period_min), period_max_n.eq(~self.period_max),
                      required.eq(Mux(self.pulses_required == 0, 1, self.pulses_required)),
                      mh_is1.eq(min_high == 1), mh_is2.eq(min_high == 2), mh_over2.eq(min_high > 2),
                      mh_minus1.eq(min_high - 1), mh_minus2.eq(min_high - 2),
-                     required_is1.eq(required == 1), required_m1.eq(required - 1)]
+                     required_is1.eq(required == 1), required_m1_n.eq(~(required - 1)[:cw])]
 
         # togo = min_high - 1 - (length of the current high run, counting this cycle): the
         # run becomes a pulse in the cycle in which it reaches min_high (togo would go from 0
@@ -169,8 +173,10 @@ class USChecker(wiring.Component):
         cand_long, cand_short = Signal(), Signal()     # period >= period_min, <= period_max
         cand_ts = Signal(self.timestamp_width)
         with m.If(rise):
-            m.d.sync += [cand_long.eq(~(since_pulse - period_min)[-1]),
-                         cand_short.eq(~(period_max - since_pulse)[-1]),
+            # since_pulse <= period_max: since_pulse + ~period_max = since_pulse - period_max
+            # - 1 < 0, which fits pw + 1 bits.
+            m.d.sync += [cand_long.eq(at_least(since_pulse, period_min_n)),
+                         cand_short.eq(sign_of_sum(since_pulse, Cat(period_max_n, Const(1, 1)))),
                          cand_ts.eq(self.timestamp)]
         # The train logic works on the pulse one cycle later (a pipeline stage for timing):
         # by then the candidate's registers are set, and no new rising edge can have come
@@ -185,14 +191,14 @@ class USChecker(wiring.Component):
         arrival = Signal(self.timestamp_width)
         # Compares on the count, a cycle ahead: two pulses are at least two cycles apart.
         reaches, full = Signal(), Signal()
-        m.d.sync += [reaches.eq(~(count - required_m1)[-1]), full.eq(count == count_top)]
+        m.d.sync += [reaches.eq(at_least(count, required_m1_n)), full.eq(count == count_top)]
         # since_pulse > period_max, computed a cycle ahead: since_pulse grows by one a cycle
         # (or saturates), so it exceeds period_max next cycle if it reaches it now, unless a
         # pulse restarts it.
         # The silence is registered too, so that it meets the train logic on the same
         # (one cycle late) timeline as pulse_q.
         beyond = Signal()
-        m.d.sync += beyond.eq(~pulse & ~(since_pulse - period_max)[-1])
+        m.d.sync += beyond.eq(~pulse & at_least(since_pulse, period_max_n))
         silent = Signal()
         m.d.sync += silent.eq(beyond & ~pending & ~pulse)
 

@@ -4,7 +4,7 @@ from amaranth import Module, Signal, signed
 from amaranth.sim import Simulator
 from hypothesis import given, settings, strategies as st
 
-from hdl.arith import SplitIncrement, difference, extend, is_negative_difference, sign_of_sum
+from hdl.arith import SplitIncrement, at_least, difference, extend, is_negative_difference, sign_of_sum
 
 
 @settings(max_examples=30, deadline=None)
@@ -100,3 +100,30 @@ def test_sign_of_sum_is_the_top_bit_of_the_modular_sum(carry, pairs):
     sim.add_testbench(bench)
     sim.run()
     assert got == [((x + y + carry) % 2**13) >> 12 for x, y in pairs]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from([(1, 1), (5, 5), (9, 8), (13, 12), (8, 13)]),
+       st.lists(st.tuples(st.integers(0, 2**13 - 1), st.integers(0, 2**13 - 1)), min_size=1, max_size=20))
+def test_at_least_is_the_unsigned_compare(widths, pairs):
+    """a >= b from a and ~b, for operands of equal and of different widths (a counter one bit
+    wider than its setting, as in the checkers and the capture unit), edges included."""
+    wa, wb = widths
+    a, b = Signal(wa), Signal(wb)
+    out = Signal()
+    m = Module()
+    m.d.comb += out.eq(at_least(a, ~b))
+    cases = [(x % 2**wa, y % 2**wb) for x, y in pairs]
+    cases += [(0, 0), (2**wa - 1, 2**wb - 1), (0, 2**wb - 1), (2**wa - 1, 0)]
+    got = []
+
+    async def bench(ctx):
+        for x, y in cases:
+            ctx.set(a, x)
+            ctx.set(b, y)
+            got.append(ctx.get(out))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    assert got == [int(x >= y) for x, y in cases]
