@@ -81,6 +81,11 @@ class SplitIncrement:
         m.d.sync += [self.value.eq(self.next),
                      self.low_ones.eq(self.value[:self._half] == (1 << self._half) - 2)]
 
+    def load(self, m, constant):
+        """Statements (in the current condition) that set the value to ``constant``."""
+        mask = (1 << self._half) - 1
+        m.d.sync += [self.value.eq(constant), self.low_ones.eq((constant & mask) == mask)]
+
 
 def add(a, b, width, carry=0):
     """``(a + b + carry) mod 2**width`` (each operand extended by its own signedness) as

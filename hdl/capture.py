@@ -6,7 +6,7 @@ from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .arith import add, at_least, extend, sign_of_sum
+from .arith import SplitIncrement, add, at_least, extend, sign_of_sum
 from .us_checker import TrainSignature
 
 
@@ -200,6 +200,7 @@ class Capture(wiring.Component):
         # Saturating counters, one bit wider than the settings (the top bit is the saturation).
         elapsed = Signal(ww + 1)    # cycles since the measure opened
         guard_cnt = Signal(ww + 1)  # cycles since the measure closed
+        elapsed_step, guard_step = SplitIncrement(elapsed), SplitIncrement(guard_cnt)
         # The counters' tests: window_ok = elapsed <= window, window_over = elapsed >=
         # window, guard_over = guard_cnt >= guard. A setting change applies to a running
         # window or guard too. For timing, the compares are made on the counter of the
@@ -460,14 +461,14 @@ class Capture(wiring.Component):
                      next_guard_over.eq(at_least(guard_cnt, guard_m1_n))]
         first_open, first_guard = Signal(), Signal()    # the count is at its first cycle
         with m.If(~phase["OPEN"]):
-            m.d.sync += elapsed.eq(1)
+            elapsed_step.load(m, 1)
         with m.Elif(~elapsed[ww]):
-            m.d.sync += elapsed.eq(elapsed + 1)
+            elapsed_step.step(m)
         guard_reset = abort | idle_or_open
         with m.If(guard_reset):
-            m.d.sync += guard_cnt.eq(0)
+            guard_step.load(m, 0)
         with m.Elif(~guard_cnt[ww]):
-            m.d.sync += guard_cnt.eq(guard_cnt + 1)
+            guard_step.step(m)
         m.d.sync += [first_open.eq(~phase["OPEN"]), first_guard.eq(guard_reset)]
         m.d.comb += [
             window_ok.eq(Mux(first_open, ~window_zero, next_ok)),                  # elapsed = 1

@@ -170,13 +170,13 @@ class USChecker(wiring.Component):
         since_pulse = Signal(pw + 1)
         # Whether the period of the current candidate pulse (cycles from the last pulse's
         # rising edge to its own) is in the window, and the timestamp of its rising edge.
-        cand_long, cand_short = Signal(), Signal()     # period >= period_min, <= period_max
+        cand_ok = Signal()      # period_min <= period <= period_max
         cand_ts = Signal(self.timestamp_width)
+        # since_pulse <= period_max: since_pulse + ~period_max = since_pulse - period_max - 1
+        # < 0, which fits pw + 1 bits.
         with m.If(rise):
-            # since_pulse <= period_max: since_pulse + ~period_max = since_pulse - period_max
-            # - 1 < 0, which fits pw + 1 bits.
-            m.d.sync += [cand_long.eq(at_least(since_pulse, period_min_n)),
-                         cand_short.eq(sign_of_sum(since_pulse, Cat(period_max_n, Const(1, 1)))),
+            m.d.sync += [cand_ok.eq(at_least(since_pulse, period_min_n) &
+                                    sign_of_sum(since_pulse, Cat(period_max_n, Const(1, 1)))),
                          cand_ts.eq(self.timestamp)]
         # The train logic works on the pulse one cycle later (a pipeline stage for timing):
         # by then the candidate's registers are set, and no new rising edge can have come
@@ -204,7 +204,7 @@ class USChecker(wiring.Component):
 
         # A pulse that does not extend the current train starts a new one.
         start = Signal()
-        m.d.comb += start.eq(pulse_q & ~(active & cand_long & cand_short))
+        m.d.comb += start.eq(pulse_q & ~(active & cand_ok))
 
         with m.If(pulse):
             # since_pulse counts from this pulse's rising edge, min_high cycles ago.

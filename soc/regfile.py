@@ -260,8 +260,11 @@ class RegisterFile(wiring.Component):
         b_fits = Signal()           # b_ok.any()
         b_ahead, b_gone = Signal(), Signal()
 
-        request = bus.cyc & bus.stb & ~a_valid & ~b_valid & ~bus.ack & ~bus.err
-        m.d.sync += a_valid.eq(request)
+        # An access is in the pipeline (a_valid, b_valid, or answered this cycle), from a
+        # flip-flop of its own: the request enables most of stage A.
+        in_pipeline = Signal()
+        request = bus.cyc & bus.stb & ~in_pipeline
+        m.d.sync += [a_valid.eq(request), in_pipeline.eq(request | a_valid | b_valid)]
         with m.If(request):
             m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w), a_dat_n.eq(~bus.dat_w),
                          a_dat_low_n.eq(~(bus.dat_w + depth - 1)[:32]),
@@ -321,7 +324,7 @@ class RegisterFile(wiring.Component):
         # Sticky status bits: hardware events win over a clear in the same cycle.
         with m.If(complete):
             m.d.sync += store["STATUS", "IRQ_PENDING"].eq(1)
-        with m.If(lost):
+        with m.If(lost_q):      # with the OVERFLOWS count, a cycle after the loss
             m.d.sync += store["STATUS", "OVERFLOW"].eq(1)
         with m.If(write_error):
             m.d.sync += store["STATUS", "WRITE_ERROR"].eq(1)

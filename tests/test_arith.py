@@ -29,21 +29,29 @@ def test_difference_is_modular_subtraction(width, pairs):
     assert got == [(x - y) % 2**width for x, y in pairs]
 
 
-@settings(max_examples=20, deadline=None)
-@given(st.integers(0, 2**16 - 1), st.lists(st.booleans(), min_size=1, max_size=80))
-def test_split_increment_counts_like_plus_one(init, enables):
-    """A 16-bit counter started near its low half's wrap (the carry flip-flop's cases)."""
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**16 - 1),
+       st.lists(st.one_of(st.booleans(), st.sampled_from([0, 1, 0xFE, 0xFF, 0x1FF, 0xFFFF])), min_size=1, max_size=80))
+def test_split_increment_counts_like_plus_one(init, actions):
+    """A 16-bit counter started near its low half's wrap (the carry flip-flop's cases),
+    stepped (True), held (False) or loaded with a constant near a wrap (an int)."""
     value = Signal(16, init=(init & 0xFF00) | 0xF8)
     inc = SplitIncrement(value)
     enable = Signal()
+    load = {c: Signal(name=f"load_{c}") for c in (0, 1, 0xFE, 0xFF, 0x1FF, 0xFFFF)}
     m = Module()
     with m.If(enable):
         inc.step(m)
+    for c, strobe in load.items():
+        with m.If(strobe):
+            inc.load(m, c)
     got = []
 
     async def bench(ctx):
-        for e in enables:
-            ctx.set(enable, e)
+        for action in actions:
+            ctx.set(enable, action is True)
+            for c, strobe in load.items():
+                ctx.set(strobe, action is not True and action is not False and action == c)
             await ctx.tick()
             got.append(ctx.get(value))
 
@@ -51,8 +59,10 @@ def test_split_increment_counts_like_plus_one(init, enables):
     sim.add_clock(1e-6)
     sim.add_testbench(bench)
     sim.run()
-    start = value.init
-    want = [(start + sum(enables[:i + 1])) % 2**16 for i in range(len(enables))]
+    want, v = [], value.init
+    for action in actions:
+        v = (v + 1) % 2**16 if action is True else v if action is False else action
+        want.append(v)
     assert got == want
 
 
