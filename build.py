@@ -142,7 +142,9 @@ def cmd_capture(args):
 def cmd_board(args):
     from boards import build_tree
     out = Path(args.output or BUILD / "boards" / args.name)
-    report = build_tree(args.name, out, build=args.build)
+    if args.seed is not None and not args.build:
+        raise ValueError(f"--seed {args.seed} needs --build (it is nextpnr's placement seed)")
+    report = build_tree(args.name, out, build=args.build, seed=args.seed)
     for kind, entry in report.items():
         line = f"{kind}: build tree in {entry['dir']}"
         if "fmax_mhz" in entry:
@@ -257,6 +259,8 @@ def main(argv=None):
     p.add_argument("-o", "--output", metavar="DIR", help="default: build/boards/NAME")
     p.add_argument("--build", action="store_true",
                    help="run the build: YoWASP for icebreaker (bitstream and fmax), ISE for the others")
+    p.add_argument("--seed", type=int, metavar="N",
+                   help="nextpnr placement seed for the icebreaker build (default: nextpnr's own)")
     p.set_defaults(func=cmd_board)
 
     p = sub.add_parser("synth", help="resource report from Yosys")

@@ -114,7 +114,9 @@ class _ClockFromPLL(Elaboratable):
                                     p_FILTER_RANGE=1, i_PACKAGEPIN=pad.io, i_RESETB=1, i_BYPASS=0,
                                     o_PLLOUTGLOBAL=sync.clk, o_LOCK=lock)
         m.d.comb += sync.rst.eq(~lock)
-        platform.add_clock_constraint(sync.clk, 52.5e6)
+        # No add_clock_constraint here: nextpnr derives the constraint from the PLL's
+        # dividers (52.52 MHz), and one on the sync clock would name a net the netlist
+        # does not have (nextpnr warns and ignores it).
         return m
 
 
@@ -206,14 +208,20 @@ def _yowasp_env():
     return env
 
 
-def build_tree(name, out, *, build=False):
+def build_tree(name, out, *, build=False, seed=None):
     """Write the receiver and beacon build trees of board ``name`` under ``out``.
 
     Returns a dict: per top, the directory and (for ``build``) what happened: the
-    bitstream and nextpnr's fmax for iCE40, or why the Xilinx build did not run.
+    bitstream and nextpnr's fmax for iCE40, or why the Xilinx build did not run. ``seed``
+    is nextpnr's placement seed (iCE40 only; default: nextpnr's own).
     """
     if name not in BOARDS:
         raise ValueError(f"board must be one of {', '.join(BOARDS)}, not {name!r}")
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
+        raise ValueError(f"nextpnr seed must be a non-negative integer, not {seed!r}")
+    if seed is not None and not BOARDS[name].pll:
+        raise ValueError(f"a nextpnr seed applies to the icebreaker build only, not to {name!r}")
+    nextpnr_opts = NEXTPNR_OPTS if seed is None else f"{NEXTPNR_OPTS} --seed {seed}"
     board = BOARDS[name]
     report = {}
     for kind, top in (("receiver", ReceiverTop(board)), ("beacon", BeaconTop(board))):
@@ -227,7 +235,7 @@ def build_tree(name, out, *, build=False):
             try:
                 # The bitstream is made even if timing fails; the fmax reported says so.
                 platform.build(top, name=kind, build_dir=str(directory), do_program=False,
-                               nextpnr_opts=NEXTPNR_OPTS)
+                               nextpnr_opts=nextpnr_opts)
             finally:
                 os.environ.clear()
                 os.environ.update(old)

@@ -3,21 +3,8 @@
 from amaranth import Cat, Const, Mux, Signal
 
 
-__all__ = ["add", "at_least", "difference", "difference_parts", "DifferenceParts", "SplitIncrement", "extend",
-           "is_negative_difference", "sign_of_sum"]
-
-
-def difference(a, b, width=32):
-    """``(a - b) mod 2**width`` as a carry-select subtractor: the low and high halves, and
-    the high half with a borrow, are three carry chains of half the width side by side, and
-    the low half's borrow picks the high result. Both operands are taken as unsigned."""
-    half = width // 2
-    low = a[:half] - b[:half]                   # half + 1 bits: the top one is the borrow
-    high, high_borrowed = _high_halves(a[half:width], b[half:width])
-    # The pick as and-or rather than a multiplexer: Yosys's opt_share would merge two
-    # operators whose results go through one multiplexer back into a single ripple chain.
-    borrow = low[half].replicate(width - half)
-    return Cat(low[:half], (high_borrowed & borrow) | (high & ~borrow))
+__all__ = ["add", "at_least", "sign_of_sum", "difference_parts", "DifferenceParts", "SplitIncrement",
+           "extend"]
 
 
 def _high_halves(a, b):
@@ -132,10 +119,3 @@ def extend(value, width):
     assert pad >= 0
     fill = value[-1].replicate(pad) if value.shape().signed else Const(0, pad)
     return Cat(value.as_unsigned(), fill)
-
-
-def is_negative_difference(a, b):
-    """``a - b < 0`` for values of any signedness, as the sign of a carry-select subtraction
-    one bit wider than both."""
-    width = max(len(a), len(b)) + 2
-    return difference(extend(a, width), extend(b, width), width)[width - 1]

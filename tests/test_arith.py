@@ -1,32 +1,10 @@
-"""The carry-select subtractor against Python's modular arithmetic."""
+"""The timing-shaped arithmetic of `hdl.arith` against Python's."""
 
 from amaranth import Module, Signal, signed
 from amaranth.sim import Simulator
 from hypothesis import given, settings, strategies as st
 
-from hdl.arith import SplitIncrement, at_least, difference, extend, is_negative_difference, sign_of_sum
-
-
-@settings(max_examples=30, deadline=None)
-@given(st.sampled_from([8, 9, 32]), st.lists(st.tuples(st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1)),
-                                            min_size=1, max_size=20))
-def test_difference_is_modular_subtraction(width, pairs):
-    a, b = Signal(width), Signal(width)
-    out = Signal(width)
-    m = Module()
-    m.d.comb += out.eq(difference(a, b, width))
-    got = []
-
-    async def bench(ctx):
-        for x, y in pairs:
-            ctx.set(a, x % 2**width)
-            ctx.set(b, y % 2**width)
-            got.append(ctx.get(out))
-
-    sim = Simulator(m)
-    sim.add_testbench(bench)
-    sim.run()
-    assert got == [(x - y) % 2**width for x, y in pairs]
+from hdl.arith import SplitIncrement, add, at_least, difference_parts, extend, sign_of_sum
 
 
 @settings(max_examples=30, deadline=None)
@@ -64,28 +42,6 @@ def test_split_increment_counts_like_plus_one(init, actions):
         v = (v + 1) % 2**16 if action is True else v if action is False else action
         want.append(v)
     assert got == want
-
-
-@settings(max_examples=30, deadline=None)
-@given(st.lists(st.tuples(st.integers(-2**11, 2**11 - 1), st.integers(0, 2**11 - 1)), min_size=1, max_size=20))
-def test_signed_compare(pairs):
-    """A signed 12-bit value against an unsigned 11-bit one."""
-    a, b = Signal(signed(12)), Signal(11)
-    negative = Signal()
-    m = Module()
-    m.d.comb += negative.eq(is_negative_difference(a, b))
-    got = []
-
-    async def bench(ctx):
-        for x, y in pairs:
-            ctx.set(a, x)
-            ctx.set(b, y)
-            got.append(ctx.get(negative))
-
-    sim = Simulator(m)
-    sim.add_testbench(bench)
-    sim.run()
-    assert got == [int(x < y) for x, y in pairs]
 
 
 @settings(max_examples=30, deadline=None)
@@ -137,3 +93,52 @@ def test_at_least_is_the_unsigned_compare(widths, pairs):
     sim.add_testbench(bench)
     sim.run()
     assert got == [int(x >= y) for x, y in cases]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.sampled_from([0, 1]),
+       st.lists(st.tuples(st.integers(-2**11, 2**11 - 1), st.integers(0, 2**13 - 1)), min_size=1, max_size=20))
+def test_add_is_the_modular_sum_with_sign_extension(carry, pairs):
+    """A signed 12-bit value (extended by its sign) plus an unsigned 13-bit one, modulo 2**14."""
+    a, b = Signal(signed(12)), Signal(13)
+    out = Signal(14)
+    m = Module()
+    m.d.comb += out.eq(add(a, b, 14, carry=carry))
+    got = []
+
+    async def bench(ctx):
+        for x, y in pairs:
+            ctx.set(a, x)
+            ctx.set(b, y)
+            got.append(ctx.get(out))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    assert got == [(x + y + carry) % 2**14 for x, y in pairs]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 2**32 - 1), st.integers(-40, 2**17)), min_size=1, max_size=20))
+def test_difference_parts_give_the_low_half_and_the_threshold(pairs):
+    """The register file's FILL: a - b modulo 2**32 (b near a, as a sequence and its
+    acknowledged number), its low half and whether it is at least 16, a cycle later."""
+    a, b = Signal(32), Signal(32)
+    low, full = Signal(16), Signal()
+    m = Module()
+    parts = difference_parts(m, a, b, "d")
+    m.d.comb += [low.eq(parts.low), full.eq(parts.at_least(16))]
+    got = []
+
+    async def bench(ctx):
+        for x, gap in pairs:
+            ctx.set(a, x)
+            ctx.set(b, (x - gap) % 2**32)
+            await ctx.tick()
+            got.append((ctx.get(low), ctx.get(full)))
+
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    assert got == [(gap % 2**32 & 0xFFFF, int(gap % 2**32 >= 16)) for _, gap in pairs]

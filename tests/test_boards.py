@@ -31,6 +31,13 @@ def test_every_board_tree_is_written(tmp_path, name):
             assert (tree / f"{kind}.v").exists()
 
 
+@pytest.mark.parametrize("name, seed, words", [("icebreaker", -1, "-1"), ("icebreaker", "3", "'3'"),
+                                                ("mercury", 3, "mercury")])
+def test_a_bad_nextpnr_seed_is_refused_by_name(tmp_path, name, seed, words):
+    with pytest.raises(ValueError, match=words):
+        build_tree(name, tmp_path, build=True, seed=seed)
+
+
 def test_xilinx_build_says_when_ise_is_missing(tmp_path):
     report = build_tree("mercury", tmp_path, build=True)
     assert "ISE" in report["receiver"]["build"]
@@ -56,4 +63,7 @@ def test_icebreaker_bitstream_and_fmax(tmp_path):
     report = build_tree("icebreaker", tmp_path, build=True)
     for kind in ("receiver", "beacon"):
         assert Path(report[kind]["bitstream"]).stat().st_size > 100_000   # a UP5K image is 104 kB
-        assert report[kind]["fmax_mhz"] > 0
+        # The PLL runs the design at 52.5 MHz (12 MHz x 70 / 16, the nearest to the paper's
+        # 52 MHz): nextpnr must meet it (its default seed; the spread over seeds is in the
+        # README, Boards).
+        assert report[kind]["fmax_mhz"] >= 52.5, (kind, report[kind]["fmax_mhz"])
