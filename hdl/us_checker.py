@@ -1,10 +1,10 @@
 """The US checker: recognises a 40 kHz pulse train on one comparator output (seed 002 §4)."""
 
-from amaranth import Cat, Const, Module, Mux, Signal, signed
+from amaranth import Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .arith import at_least, sign_of_sum
+from .arith import at_least
 
 
 __all__ = ["TrainSignature", "USChecker"]
@@ -121,7 +121,7 @@ class USChecker(wiring.Component):
         m.d.sync += rx_prev.eq(self.rx)
         rise = self.rx & ~rx_prev
 
-        # Local copies of the settings (a change takes effect one or two cycles later), and values
+        # Local copies of the settings (a change takes effect one to three cycles later), and values
         # derived from them: they keep the register file's wiring and the arithmetic on
         # settings out of the timing paths. After reset they start at the most conservative
         # values: nothing is quiet yet.
@@ -129,14 +129,15 @@ class USChecker(wiring.Component):
         # The compares are additions (see `hdl.arith`), so the periods are kept complemented,
         # ~x = -x - 1, starting at 0 (the longest period: an iCE40 flip-flop starts at 0,
         # one that starts at 1 costs an inverter LUT in front of the carry chain).
-        period_min_n, period_max_n = Signal(pw), Signal(pw)
+        period_min_m1_n, period_min_zero, period_max_n = Signal(pw), Signal(), Signal(pw)  # ~(min - 1)
         required = Signal(cw, init=1)
         mh_is1, mh_is2, mh_over2 = Signal(init=1), Signal(), Signal()
         mh_minus1, mh_minus2 = Signal(pw), Signal(signed(pw + 1), init=-1)
         required_is1 = Signal(init=1)
         required_m1_n = Signal(cw)     # ~(required - 1)
         m.d.sync += [min_high.eq(Mux(self.min_high == 0, 1, self.min_high)),
-                     period_min_n.eq(~self.period_min), period_max_n.eq(~self.period_max),
+                     period_min_m1_n.eq(~(self.period_min - 1)[:pw]), period_min_zero.eq(self.period_min == 0),
+                     period_max_n.eq(~self.period_max),
                      required.eq(Mux(self.pulses_required == 0, 1, self.pulses_required)),
                      mh_is1.eq(min_high == 1), mh_is2.eq(min_high == 2), mh_over2.eq(min_high > 2),
                      mh_minus1.eq(min_high - 1), mh_minus2.eq(min_high - 2),
@@ -172,12 +173,16 @@ class USChecker(wiring.Component):
         # rising edge to its own) is in the window, and the timestamp of its rising edge.
         cand_ok = Signal()      # period_min <= period <= period_max
         cand_ts = Signal(self.timestamp_width)
-        # since_pulse <= period_max: since_pulse + ~period_max = since_pulse - period_max - 1
-        # < 0, which fits pw + 1 bits.
+        # The test of a rising edge in this cycle, made in the cycle before (no pulse can
+        # come just before a rising edge, so since_pulse only steps, or stays saturated):
+        # since_pulse + 1 >= period_min is since_pulse >= period_min - 1, and
+        # since_pulse + 1 <= period_max is since_pulse < period_max (both hold for a
+        # saturated since_pulse as for 2**pw).
+        period_ok = Signal()
+        m.d.sync += period_ok.eq((period_min_zero | at_least(since_pulse, period_min_m1_n)) &
+                                 ~at_least(since_pulse, period_max_n))
         with m.If(rise):
-            m.d.sync += [cand_ok.eq(at_least(since_pulse, period_min_n) &
-                                    sign_of_sum(since_pulse, Cat(period_max_n, Const(1, 1)))),
-                         cand_ts.eq(self.timestamp)]
+            m.d.sync += [cand_ok.eq(period_ok), cand_ts.eq(self.timestamp)]
         # The train logic works on the pulse one cycle later (a pipeline stage for timing):
         # by then the candidate's registers are set, and no new rising edge can have come
         # (the input was high).
@@ -203,8 +208,14 @@ class USChecker(wiring.Component):
         m.d.sync += silent.eq(beyond & ~pending & ~pulse)
 
         # A pulse that does not extend the current train starts a new one.
+        # Whether a pulse now would extend the train, from a flip-flop of its own (it
+        # enables much of the train logic): the values active and cand_ok have in the next
+        # cycle, when the pulse is seen as pulse_q. (Two pulses are at least two cycles
+        # apart, so pulse_q does not set active then; a silence may clear it.)
+        extends = Signal()
+        m.d.sync += extends.eq(active & ~silent & Mux(rise, period_ok, cand_ok))
         start = Signal()
-        m.d.comb += start.eq(pulse_q & ~(active & cand_ok))
+        m.d.comb += start.eq(pulse_q & ~extends)
 
         with m.If(pulse):
             # since_pulse counts from this pulse's rising edge, min_high cycles ago.
