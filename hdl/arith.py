@@ -99,7 +99,8 @@ def at_least(a, b_n):
     pass-out cell and a route to a flip-flop elsewhere, on an iCE40 some 3 ns)."""
     width = max(len(a), len(b_n))
     a = extend(a.as_unsigned(), width)
-    b_n = Cat(b_n.as_unsigned(), Const(-1, width - len(b_n))) if width > len(b_n) else b_n  # ~(b zero-extended)
+    if width > len(b_n):
+        b_n = Cat(b_n.as_unsigned(), Const(-1, width - len(b_n)))     # ~(b zero-extended)
     if width == 1:
         return a | b_n
     top = width - 1

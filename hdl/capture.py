@@ -269,7 +269,8 @@ class Capture(wiring.Component):
                 with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
                     m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b_n.eq(~arrv[k]),
                                  pend.bit_select(k, 1).eq(0)]
-            m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(~add(arr_b_n, anchor, tw))]    # ~(~x + a) = x - a
+            # ~(~x + a) = x - a
+            m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(~add(arr_b_n, anchor, tw))]
             # The difference is modular: it is in [-window, window] (or [0, window] in TOA
             # mode) if its high bits are a sign extension and a narrow compare says so.
             # The bounds are additions with registered addends: low >= -window is
@@ -382,7 +383,7 @@ class Capture(wiring.Component):
             with m.If(~scan[0]):
                 m.d.sync += [cand_ok.eq(registered.bit_select(k, 1)), cand_k.eq(k), cand_rel_n.eq(~rel[k])]
             with m.Else():
-                # cand < best: ~cand + best = best - cand - 1 is negative unless so.
+                # cand < best unless ~cand + best = best - cand - 1 is negative.
                 m.d.sync += [compared.eq(cand_ok),
                              before.eq(~sign_of_sum(extend(cand_rel_n, rw + 1), extend(best_rel, rw + 1)))]
             with m.If(abort):
