@@ -7,6 +7,22 @@ from hypothesis import given, settings, strategies as st
 from hdl.arith import SplitIncrement, add, at_least, difference_parts, extend, sign_of_sum
 
 
+def evaluate(a, b, out, m, cases):
+    """The combinational ``out`` of ``m`` for each ``(a, b)`` of ``cases``."""
+    got = []
+
+    async def bench(ctx):
+        for x, y in cases:
+            ctx.set(a, x)
+            ctx.set(b, y)
+            got.append(ctx.get(out))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    return got
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**16 - 1),
        st.lists(st.one_of(st.booleans(), st.sampled_from([0, 1, 0xFE, 0xFF, 0x1FF, 0xFFFF])), min_size=1, max_size=80))
@@ -54,17 +70,7 @@ def test_sign_of_sum_is_the_top_bit_of_the_modular_sum(carry, pairs):
     sign = Signal()
     m = Module()
     m.d.comb += sign.eq(sign_of_sum(extend(a, 13), b, carry=carry))
-    got = []
-
-    async def bench(ctx):
-        for x, y in pairs:
-            ctx.set(a, x)
-            ctx.set(b, y)
-            got.append(ctx.get(sign))
-
-    sim = Simulator(m)
-    sim.add_testbench(bench)
-    sim.run()
+    got = evaluate(a, b, sign, m, pairs)
     assert got == [((x + y + carry) % 2**13) >> 12 for x, y in pairs]
 
 
@@ -81,17 +87,7 @@ def test_at_least_is_the_unsigned_compare(widths, pairs):
     m.d.comb += out.eq(at_least(a, ~b))
     cases = [(x % 2**wa, y % 2**wb) for x, y in pairs]
     cases += [(0, 0), (2**wa - 1, 2**wb - 1), (0, 2**wb - 1), (2**wa - 1, 0)]
-    got = []
-
-    async def bench(ctx):
-        for x, y in cases:
-            ctx.set(a, x)
-            ctx.set(b, y)
-            got.append(ctx.get(out))
-
-    sim = Simulator(m)
-    sim.add_testbench(bench)
-    sim.run()
+    got = evaluate(a, b, out, m, cases)
     assert got == [int(x >= y) for x, y in cases]
 
 
@@ -104,17 +100,7 @@ def test_add_is_the_modular_sum_with_sign_extension(carry, pairs):
     out = Signal(14)
     m = Module()
     m.d.comb += out.eq(add(a, b, 14, carry=carry))
-    got = []
-
-    async def bench(ctx):
-        for x, y in pairs:
-            ctx.set(a, x)
-            ctx.set(b, y)
-            got.append(ctx.get(out))
-
-    sim = Simulator(m)
-    sim.add_testbench(bench)
-    sim.run()
+    got = evaluate(a, b, out, m, pairs)
     assert got == [(x + y + carry) % 2**14 for x, y in pairs]
 
 
