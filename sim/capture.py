@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hdl.params import ReceiveParams
+from hdl.settings import Settings
 from soc.cpu import SoftCPU
 from soc.regmap import RegisterMap
 
@@ -27,20 +28,10 @@ class CaptureSettings:
     pulses: int = None
 
     def registers(self, params):
-        """Register writes (name -> value in cycles) for ``params``, checked."""
-        if self.mode not in ("dtoa", "toa"):
-            raise ValueError(f"mode must be 'dtoa' or 'toa', not {self.mode!r}")
-        out = {}
-        if self.window_s is not None:
-            out["window"] = params.cycles(self.window_s, "window")
-        if self.guard_s is not None:
-            out["guard"] = params.cycles(self.guard_s, "guard time")
-        if self.pulses is not None:
-            if not isinstance(self.pulses, int) or not 1 <= self.pulses < 1 << params.pulse_width:
-                raise ValueError(f"pulses required must be between 1 and {(1 << params.pulse_width) - 1}, "
-                                 f"not {self.pulses!r}")
-            out["pulses_required"] = self.pulses
-        return out
+        """Register writes (name -> value in cycles) for ``params``, checked (the conversion
+        is :meth:`hdl.settings.Settings.cycles`)."""
+        return Settings(mode=self.mode, window_s=self.window_s, guard_s=self.guard_s,
+                        pulses=self.pulses).cycles(params)
 
     def drain_cycles(self, params):
         """Cycles to keep simulating after the last edge so the last measure is published."""

@@ -199,9 +199,14 @@ class SoftCPU:
         self.last_seq = await self.read_reg("ACK")
         return {"channels": self.channels, "clk_freq": self.clk_freq, "ring_depth": depth}
 
-    async def configure(self, **settings):
-        """Write settings by register name (``window=...``, ``ctrl=...``), in cycles."""
-        for name, value in settings.items():
+    async def configure(self, settings=None, **registers):
+        """Write the settings: a :class:`hdl.settings.Settings` in seconds (converted for this
+        peripheral's clock, and refused with ``ValueError`` if the hardware cannot hold a
+        value), then registers by name in their own unit (``window=...``, ``ctrl=...``)."""
+        if settings is not None:
+            for name, value in settings.cycles(self.map.params).items():
+                await self.write_reg(self.map.setting_location(name)[0], value)
+        for name, value in registers.items():
             await self.write_reg(name.upper(), value)
 
     async def read_record(self, seq):

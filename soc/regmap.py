@@ -5,6 +5,7 @@ import enum
 from dataclasses import dataclass, field as dc_field
 
 from hdl.params import ReceiveParams
+from hdl.settings import SETTINGS
 
 
 __all__ = ["Access", "Field", "Register", "RecordLayout", "RegisterMap", "ID_WORD", "VERSION"]
@@ -198,11 +199,40 @@ class RegisterMap:
         slot = seq % self.ring_depth
         return self.RING_BASE + (slot * self.record.stride + word) * 4
 
+    #: The settings (:data:`hdl.settings.SETTINGS`) with a register of their own:
+    #: name -> (register, byte address, field, title). The others are fields of CTRL.
+    SETTING_REGISTERS = {
+        "pulses_required": ("PULSES_REQUIRED", 0x040, "COUNT", "US checker: pulses required"),
+        "period_min":      ("PERIOD_MIN", 0x044, "CYC", "US checker: shortest period"),
+        "period_max":      ("PERIOD_MAX", 0x048, "CYC", "US checker: longest period"),
+        "min_high":        ("MIN_HIGH", 0x04C, "CYC", "US checker: minimum high time"),
+        "window":          ("WINDOW", 0x050, "CYC", "Measurement window"),
+        "guard":           ("GUARD", 0x054, "CYC", "Guard time"),
+    }
+    #: The fields of CTRL that are settings: name -> field.
+    SETTING_FIELDS = {"enable": "ENABLE", "mode": "MODE", "clear": "CLEAR"}
+
+    def setting_location(self, name):
+        """``(register name, field name)`` of the setting ``name``."""
+        if name in self.SETTING_REGISTERS:
+            register, _, field, _ = self.SETTING_REGISTERS[name]
+            return register, field
+        return "CTRL", self.SETTING_FIELDS[name]
+
+    def _setting_field(self, name, field, offset):
+        """The register field of a setting, from its description."""
+        [setting] = [s for s in SETTINGS if s.name == name]
+        p = self.params
+        width = setting.width_for(p)
+        if setting.unit == "strobe":
+            return Field(field, offset, width, Access.W, 0, f"write 1: {setting.doc}")
+        low, high = setting.range(p)
+        return Field(field, offset, width, Access.RW, setting.default(p), setting.doc, minimum=low, maximum=high)
+
     def _describe(self):
         p = self.params
         R, RW, RW1C, W = Access.R, Access.RW, Access.RW1C, Access.W
         pw, ww = p.period_width, p.window_width
-        period_top = (1 << pw) - 2  # the period counter must be able to exceed period_max
         return [
             Register("ID", 0x000, (Field("ID", 0, 32, R, ID_WORD, "ASCII 'DTOA'"),),
                      "Identification"),
@@ -227,10 +257,9 @@ class RegisterMap:
             Register("RING_BASE", 0x018, (Field("ADDRESS", 0, 32, R, self.RING_BASE, "byte address of slot 0"),),
                      "Ring base address; record with sequence s is in slot s % DEPTH"),
             Register("CTRL", 0x020, (
-                Field("ENABLE", 0, 1, RW, 1, "measure; 0 abandons the measure in progress"),
-                Field("MODE", 1, 1, RW, 0, "0 DTOA (first acceptance opens), 1 TOA (trigger opens)"),
+                self._setting_field("enable", "ENABLE", 0), self._setting_field("mode", "MODE", 1),
                 Field("IRQ_ENABLE", 2, 1, RW, 0, "drive the interrupt output while IRQ_PENDING"),
-                Field("CLEAR", 8, 1, W, 0, "write 1: abandon the measure in progress and run a guard time"),
+                self._setting_field("clear", "CLEAR", 8),
             ), "Control"),
             Register("STATUS", 0x024, (
                 Field("FILL", 0, 16, R, 0, "unread records in the ring: min(SEQ - ACK, DEPTH)"),
@@ -252,20 +281,6 @@ class RegisterMap:
                      "Read acknowledge"),
             Register("TIMESTAMP", 0x034, (Field("CYC", 0, 32, R, 0, "free-running counter, cycles (low 32 bits)"),),
                      "Timestamp now"),
-            Register("PULSES_REQUIRED", 0x040, (Field("COUNT", 0, p.pulse_width, RW, p.default_pulses_required,
-                     "consecutive carrier pulses that accept a burst", minimum=1),), "US checker: pulses required"),
-            Register("PERIOD_MIN", 0x044, (Field("CYC", 0, pw, RW, p.default_period_min_cyc,
-                     "shortest accepted rising-edge-to-rising-edge period, cycles", minimum=1, maximum=period_top),),
-                     "US checker: shortest period"),
-            Register("PERIOD_MAX", 0x048, (Field("CYC", 0, pw, RW, p.default_period_max_cyc,
-                     "longest accepted period, cycles; longer silence ends a train", minimum=1, maximum=period_top),),
-                     "US checker: longest period"),
-            Register("MIN_HIGH", 0x04C, (Field("CYC", 0, pw, RW, p.default_min_high_cyc,
-                     "shortest high time of a pulse, cycles; shorter is a glitch", minimum=1),),
-                     "US checker: minimum high time"),
-            Register("WINDOW", 0x050, (Field("CYC", 0, ww, RW, p.default_window_cyc,
-                     "measurement window after the opening acceptance (TOA: the trigger), cycles"),),
-                     "Measurement window"),
-            Register("GUARD", 0x054, (Field("CYC", 0, ww, RW, p.default_guard_cyc,
-                     "guard time after each measure, cycles"),), "Guard time"),
+            *(Register(register, address, (self._setting_field(name, field, 0),), title)
+              for name, (register, address, field, title) in self.SETTING_REGISTERS.items()),
         ]
