@@ -90,6 +90,9 @@ SETTINGS = (
 )
 
 _BY_NAME = {s.name: s for s in SETTINGS}
+#: How error messages name the settings given in seconds or pulses.
+_WHAT = {"window": "window", "guard": "guard time", "period_min": "shortest period",
+         "period_max": "longest period", "min_high": "minimum high time", "pulses_required": "pulses required"}
 
 
 def group_layout(group, **widths):
@@ -153,18 +156,14 @@ class Settings:
             raise TypeError(f"params must be a ReceiveParams, not {params!r}")
         if self.mode not in ("dtoa", "toa"):
             raise ValueError(f"mode must be 'dtoa' or 'toa', not {self.mode!r}")
-        out = {}
-        for name, seconds, what in (("window", self.window_s, "window"), ("guard", self.guard_s, "guard time"),
-                                    ("period_min", self.period_min_s, "shortest period"),
-                                    ("period_max", self.period_max_s, "longest period"),
-                                    ("min_high", self.min_high_s, "minimum high time")):
-            if seconds is not None:
-                out[name] = params.cycles(seconds, what, _BY_NAME[name].width_for(params))
+        given = {"window": self.window_s, "guard": self.guard_s, "period_min": self.period_min_s,
+                 "period_max": self.period_max_s, "min_high": self.min_high_s}
+        out = {name: params.cycles(seconds, _WHAT[name], _BY_NAME[name].width_for(params))
+               for name, seconds in given.items() if seconds is not None}
         if self.pulses is not None:
             out["pulses_required"] = self.pulses
         for name, value in out.items():
             low, high = _BY_NAME[name].range(params)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-                what = "pulses required" if name == "pulses_required" else name.replace("_", " ")
-                raise ValueError(f"{what} must be between {low} and {high}, not {value!r}")
+                raise ValueError(f"{_WHAT[name]} must be between {low} and {high}, not {value!r}")
         return out

@@ -3,7 +3,6 @@ model, on either backend (Amaranth's simulator or Verilator); both give the same
 
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,19 +18,13 @@ __all__ = ["CaptureSettings", "capture", "quantize_edges", "AUTO_CYCLES"]
 AUTO_CYCLES = 200_000
 
 
-@dataclass
-class CaptureSettings:
-    """Run-time settings in physical units; None keeps the peripheral's reset default."""
-    mode: str = "dtoa"
-    window_s: float = None
-    guard_s: float = None
-    pulses: int = None
+class CaptureSettings(Settings):
+    """:class:`hdl.settings.Settings` for a capture run, which also needs to know how long to
+    simulate after the last edge. None keeps the peripheral's reset default."""
 
     def registers(self, params):
-        """Register writes (name -> value in cycles) for ``params``, checked (the conversion
-        is :meth:`hdl.settings.Settings.cycles`)."""
-        return Settings(mode=self.mode, window_s=self.window_s, guard_s=self.guard_s,
-                        pulses=self.pulses).cycles(params)
+        """Register writes (name -> value in cycles) for ``params``, checked."""
+        return self.cycles(params)
 
     def drain_cycles(self, params):
         """Cycles to keep simulating after the last edge so the last measure is published."""

@@ -43,7 +43,7 @@ def test_seconds_become_cycles_at_the_hardware_widths():
     (Settings(window_s=1.0), r"^window of 1.0 s is 50000000 cycles at 5e\+07 Hz, which does not fit the 23-bit field"),
     (Settings(period_max_s=100e-6), r"^longest period of 0.0001 s is 5000 cycles .* 12-bit field"),
     (Settings(min_high_s=float("nan")), r"^minimum high time must be a finite, non-negative number of seconds, not nan$"),
-    (Settings(period_min_s=0.0), r"^period min must be between 1 and 4094, not 0$"),
+    (Settings(period_min_s=0.0), r"^shortest period must be between 1 and 4094, not 0$"),
     (Settings(pulses=0), r"^pulses required must be between 1 and 255, not 0$"),
     (Settings(pulses=True), r"^pulses required must be between 1 and 255, not True$"),
     (Settings(mode="tdoa"), r"^mode must be 'dtoa' or 'toa', not 'tdoa'$"),
