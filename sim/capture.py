@@ -54,19 +54,15 @@ def quantize_edges(waveform, channels, clk_freq):
     return np.array(cycles, dtype=np.uint64), np.array(levels, dtype=np.uint32)
 
 
-async def _firmware(bus, regmap, writes, ctrl, end_cycle):
+async def _firmware(bus, regmap, writes, ctrl, end_s):
     cpu = SoftCPU(bus, regmap)
     await cpu.boot()
-    await cpu.configure(**writes, ctrl=ctrl | 0b100)        # with IRQ_ENABLE
-    status = regmap.address("STATUS")
+    await cpu.configure(**writes, ctrl=ctrl)
     records = []
-    while bus.now < end_cycle:
-        if await bus.wait_irq(until=end_cycle):
-            await bus.write(status, 1 << 24)                # clear IRQ_PENDING, then read
-            records += await cpu.poll()
-    records += await cpu.poll()
+    await cpu.run(records.append, until_s=end_s, use_irq=True)
     overflows = await cpu.read_reg("OVERFLOWS")
-    return records, {"bus_cycles": bus.cycles, "records": cpu.records_read, "overflows": overflows}
+    return records, {"bus_cycles": round(bus.busy_s * regmap.params.clk_freq), "records": cpu.records_read,
+                     "overflows": overflows}
 
 
 def _drive(coroutine):
@@ -78,7 +74,7 @@ def _drive(coroutine):
     raise RuntimeError("the firmware awaited something the Verilator backend cannot provide")
 
 
-def _run_amaranth(regmap, waveform, writes, ctrl, end_cycle, vcd, timestamp_init):
+def _run_amaranth(regmap, waveform, writes, ctrl, end_s, vcd, timestamp_init):
     from amaranth.sim import Simulator
     from soc.cpu import WishboneMaster
     from soc.peripheral import Peripheral
@@ -99,8 +95,8 @@ def _run_amaranth(regmap, waveform, writes, ctrl, end_cycle, vcd, timestamp_init
             ctx.set(dut.trigger, level >> p.channels & 1)
 
     async def firmware(ctx):
-        master = WishboneMaster(ctx, dut.bus, dut.irq)
-        result["out"] = await _firmware(master, regmap, writes, ctrl, end_cycle)
+        master = WishboneMaster(ctx, dut.bus, dut.irq, clk_freq=p.clk_freq)
+        result["out"] = await _firmware(master, regmap, writes, ctrl, end_s)
 
     sim = Simulator(dut)
     sim.add_clock(1 / p.clk_freq)
@@ -119,14 +115,14 @@ def _run_amaranth(regmap, waveform, writes, ctrl, end_cycle, vcd, timestamp_init
     return result["out"]
 
 
-def _run_verilator(regmap, waveform, writes, ctrl, end_cycle, library):
+def _run_verilator(regmap, waveform, writes, ctrl, end_s, library):
     from .verilator import VerilatedPeripheral, VerilatorBus
 
     p = regmap.params
     model = VerilatedPeripheral(library, p.channels)
     try:
         model.load(*quantize_edges(waveform, p.channels, p.clk_freq))
-        return _drive(_firmware(VerilatorBus(model), regmap, writes, ctrl, end_cycle))
+        return _drive(_firmware(VerilatorBus(model, p.clk_freq), regmap, writes, ctrl, end_s))
     finally:
         model.close()
 
@@ -156,8 +152,9 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
                          f"the peripheral {params.channels}")
     regmap = RegisterMap(params, ring_depth=ring_depth)
     writes = settings.registers(params)
-    ctrl = 0b001 | (0b010 if settings.mode == "toa" else 0)
+    ctrl = regmap.encode("CTRL", ENABLE=1, MODE=settings.mode == "toa")
     end_cycle = math.ceil(waveform.duration_s * params.clk_freq) + settings.drain_cycles(params)
+    end_s = end_cycle / params.clk_freq
     if backend == "auto":
         backend = "verilator" if end_cycle > AUTO_CYCLES and vcd is None else "amaranth"
     if backend not in ("amaranth", "verilator"):
@@ -172,9 +169,9 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
         build_seconds = time.perf_counter() - start
     start = time.perf_counter()
     if backend == "amaranth":
-        records, info = _run_amaranth(regmap, waveform, writes, ctrl, end_cycle, vcd, timestamp_init)
+        records, info = _run_amaranth(regmap, waveform, writes, ctrl, end_s, vcd, timestamp_init)
     else:
-        records, info = _run_verilator(regmap, waveform, writes, ctrl, end_cycle, library)
+        records, info = _run_verilator(regmap, waveform, writes, ctrl, end_s, library)
     info.update(backend=backend, cycles=end_cycle, seconds=time.perf_counter() - start,
                 build_seconds=build_seconds)
     return records, info

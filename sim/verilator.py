@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from soc.wishbone import Transport, cycles_until
 from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, verilator_env
 
 
@@ -115,37 +116,35 @@ class VerilatedPeripheral:
         self.close()
 
 
-class VerilatorBus:
-    """The soft-CPU model's transport over the Verilated peripheral: the same ``read`` /
-    ``write`` / ``idle`` / ``wait_irq`` as :class:`soc.cpu.WishboneMaster`."""
+class VerilatorBus(Transport):
+    """The transport over the Verilated peripheral, with the same bus timing as
+    :class:`soc.cpu.WishboneMaster` (the harness makes the access the same way). Its awaits
+    never suspend: the model runs inside each call.
 
-    def __init__(self, model):
-        self.model = model
+    Attributes
+    ----------
+    cycles : int
+        Clock cycles spent in bus accesses.
+    """
+
+    has_irq = True
+
+    def __init__(self, model, clk_freq):
+        super().__init__()
+        self.model, self.clk_freq = model, clk_freq
         self.cycles = 0
 
-    @property
     def now(self):
-        return self.model.cycle
+        return self.model.cycle / self.clk_freq
 
-    async def _access(self, address, write, value=0):
-        from soc.cpu import BusError
-        if address % 4:
-            raise ValueError(f"bus address must be word-aligned, not {address:#x}")
-        data, err, cycles = self.model.bus(address // 4, write, value)
+    async def _transfer(self, word_address, write, value):
+        data, err, cycles = self.model.bus(word_address, write, value)
         self.cycles += cycles
-        if err:
-            raise BusError(address, write, value if write else None)
-        return data
+        return data, err
 
-    async def read(self, address):
-        return await self._access(address, False)
+    async def idle(self, seconds):
+        self.model.run(self.model.cycle + max(0, cycles_until(seconds, self.clk_freq)))
 
-    async def write(self, address, value):
-        await self._access(address, True, value)
-
-    async def idle(self, cycles=1):
-        self.model.run(self.model.cycle + cycles)
-
-    async def wait_irq(self, until=None):
-        limit = until if until is not None else (1 << 63)
+    async def wait_irq(self, until_s=None):
+        limit = (1 << 63) if until_s is None else cycles_until(until_s, self.clk_freq)
         return self.model.run(limit, stop_on_irq=True)

@@ -6,25 +6,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from .regmap import ID_WORD, VERSION, RecordLayout, RegisterMap
+from .wishbone import BusError, Transport, cycles_until
 
 
-__all__ = ["BusError", "WishboneMaster", "Record", "SoftCPU"]
+__all__ = ["WishboneMaster", "Record", "SoftCPU"]
 
 
-class BusError(Exception):
-    """A bus access ended with ERR."""
-
-    def __init__(self, address, write, value=None):
-        self.address, self.write, self.value = address, write, value
-        what = f"write of {value:#x} to" if write else "read of"
-        super().__init__(f"bus error on {what} address {address:#06x}")
-
-
-class WishboneMaster:
-    """Wishbone B4 classic master driven from an Amaranth 0.5 async testbench.
+class WishboneMaster(Transport):
+    """The transport of an Amaranth 0.5 async testbench: a Wishbone B4 classic master.
 
     Each access takes real bus cycles: the master raises ``cyc``/``stb`` and waits for
-    ``ack`` or ``err``; ``cycles`` counts every clock cycle spent in accesses.
+    ``ack`` or ``err``.
 
     Parameters
     ----------
@@ -32,18 +24,30 @@ class WishboneMaster:
     bus : the master-side view of a :class:`~soc.wishbone.WishboneSignature`
     irq : Value or None
         Interrupt line, for :meth:`wait_irq`.
+    clk_freq : float
+        Hz of the simulation's clock, for times in seconds.
+
+    Attributes
+    ----------
+    cycles : int
+        Clock cycles spent in bus accesses.
+    cycle : int
+        Clock cycles since this master was made (the start of the simulation).
     """
 
-    def __init__(self, ctx, bus, irq=None):
-        self.ctx, self.bus, self.irq = ctx, bus, irq
-        self.cycles = 0      # cycles spent in bus accesses
-        self.now = 0         # cycles since this master was made (the start of the simulation)
+    def __init__(self, ctx, bus, irq=None, *, clk_freq):
+        super().__init__()
+        self.ctx, self.bus, self.irq, self.clk_freq = ctx, bus, irq, clk_freq
+        self.has_irq = irq is not None
+        self.cycles = 0
+        self.cycle = 0
 
-    async def _access(self, address, write, value=0):
-        if address % 4:
-            raise ValueError(f"bus address must be word-aligned, not {address:#x}")
+    def now(self):
+        return self.cycle / self.clk_freq
+
+    async def _transfer(self, word_address, write, value):
         ctx, bus = self.ctx, self.bus
-        ctx.set(bus.adr, address // 4)
+        ctx.set(bus.adr, word_address)
         ctx.set(bus.we, write)
         ctx.set(bus.dat_w, value)
         ctx.set(bus.sel, 0b1111)
@@ -52,38 +56,27 @@ class WishboneMaster:
         while True:
             await ctx.tick()
             self.cycles += 1
-            self.now += 1
+            self.cycle += 1
             if ctx.get(bus.ack) or ctx.get(bus.err):
                 break
         error, data = ctx.get(bus.err), ctx.get(bus.dat_r)
         ctx.set(bus.cyc, 0)
         ctx.set(bus.stb, 0)
-        if error:
-            raise BusError(address, write, value if write else None)
-        return data
+        return data, error
 
-    async def read(self, address):
-        """Read the word at byte ``address``."""
-        return await self._access(address, False)
-
-    async def write(self, address, value):
-        """Write ``value`` to the word at byte ``address``."""
-        await self._access(address, True, value & 0xFFFF_FFFF)
-
-    async def idle(self, cycles=1):
-        """Spend ``cycles`` cycles off the bus (the firmware doing something else)."""
+    async def idle(self, seconds):
+        cycles = cycles_until(seconds, self.clk_freq)
         if cycles > 0:
             await self.ctx.tick().repeat(cycles)
-            self.now += cycles
+            self.cycle += cycles
 
-    async def wait_irq(self, until=None):
-        """Wait until the interrupt line is high, or until cycle ``until``; return whether
-        the interrupt is high."""
+    async def wait_irq(self, until_s=None):
         if self.irq is None:
-            raise RuntimeError("this bus master has no interrupt line")
-        while not self.ctx.get(self.irq) and (until is None or self.now < until):
+            return await super().wait_irq(until_s)
+        until = None if until_s is None else cycles_until(until_s, self.clk_freq)
+        while not self.ctx.get(self.irq) and (until is None or self.cycle < until):
             await self.ctx.tick()
-            self.now += 1
+            self.cycle += 1
         return bool(self.ctx.get(self.irq))
 
 
@@ -146,9 +139,10 @@ def _signed32(word):
 class SoftCPU:
     """The firmware: boot, configure, then poll (or wait for the interrupt) and read records.
 
-    Every address comes from the :class:`RegisterMap`. ``bus`` is any transport with
-    ``async read(address)``, ``async write(address, value)``, a ``cycles`` counter and
-    ``async wait_irq()`` (a :class:`WishboneMaster` in simulation).
+    Every address and bit comes from the :class:`RegisterMap`. ``bus`` is a
+    :class:`soc.wishbone.Transport`: a :class:`WishboneMaster` in an Amaranth simulation,
+    :class:`sim.verilator.VerilatorBus` on the Verilated model, :class:`soc.uart_bridge.UartBus`
+    on a board.
 
     A record is read consistently: its sequence word is checked, its words are read, and
     the read is committed by writing its sequence number to ``ACK``; a commit that ends in
@@ -160,8 +154,8 @@ class SoftCPU:
     records_read : int
     lost_seen : int
         Records the firmware found overwritten (also counted by the peripheral).
-    bus_cycles_per_record : float
-        Bus cycles spent per record read, polling included.
+    bus_time_per_record_s : float
+        Time spent on the bus per record read, polling included.
     """
 
     def __init__(self, bus, regmap=RegisterMap()):
@@ -266,24 +260,36 @@ class SoftCPU:
             seq = (seq + 1) & 0xFFFF_FFFF
         return out
 
-    async def run(self, handler, *, records=None, use_irq=False, poll_gap=8):
-        """The firmware loop: wait for records (by polling SEQ every ``poll_gap`` cycles, or
-        on the interrupt), read them and pass each to ``handler``. Stops after ``records``
-        records if given."""
+    async def run(self, handler, *, records=None, until_s=None, use_irq=False, poll_gap_s=None):
+        """The firmware loop: wait for records (polling SEQ every ``poll_gap_s``, by default
+        8 clock cycles, or on the interrupt, which it enables), read them and pass each to
+        ``handler``. Stops after ``records`` records, or at time ``until_s`` once it has read
+        what is there then. Returns the number of records handled."""
         if use_irq:
-            await self.write_reg("CTRL", (await self.read_reg("CTRL")) | 0b100)
+            ctrl = await self.read_reg("CTRL")
+            await self.write_reg("CTRL", self.map.encode("CTRL", ctrl, IRQ_ENABLE=1))
+        gap = 8 / self.clk_freq if poll_gap_s is None else poll_gap_s
+        clear_irq = self.map.encode("STATUS", IRQ_PENDING=1)
         done = 0
         while records is None or done < records:
+            if until_s is not None and self.bus.now() >= until_s:
+                break
             if use_irq:
-                await self.bus.wait_irq()
-                await self.write_reg("STATUS", 1 << 24)  # clear IRQ_PENDING before reading
+                if not await self.bus.wait_irq(until_s):
+                    continue
+                await self.write_reg("STATUS", clear_irq)   # clear IRQ_PENDING before reading
             batch = await self.poll()
             for record in batch:
                 handler(record)
             done += len(batch)
             if not batch and not use_irq:
-                await self.bus.idle(poll_gap)
+                await self.bus.idle(gap)
+        if until_s is not None:
+            for record in await self.poll():
+                handler(record)
+                done += 1
+        return done
 
     @property
-    def bus_cycles_per_record(self):
-        return self.bus.cycles / self.records_read if self.records_read else float("nan")
+    def bus_time_per_record_s(self):
+        return self.bus.busy_s / self.records_read if self.records_read else float("nan")

@@ -194,6 +194,23 @@ class RegisterMap:
         """Byte address of a register."""
         return self[name].address
 
+    def encode(self, register, word=0, **fields):
+        """``word`` with the named fields of ``register`` set to the values given:
+        ``encode("CTRL", ENABLE=1, MODE=1)``; ``ValueError`` for a value that does not fit."""
+        reg = self[register]
+        for name, value in fields.items():
+            f = reg.field(name)
+            value = int(value)
+            if not 0 <= value < 1 << f.width:
+                raise ValueError(f"{register}.{name} is {f.width} bits wide: {value} does not fit")
+            word = word & ~f.mask | value << f.offset
+        return word
+
+    def decode(self, register, field, word):
+        """The value of field ``field`` of ``register`` in ``word``."""
+        f = self[register].field(field)
+        return (word & f.mask) >> f.offset
+
     def record_address(self, seq, word=0):
         """Byte address of word ``word`` of the record with sequence number ``seq``."""
         slot = seq % self.ring_depth

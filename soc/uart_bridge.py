@@ -16,12 +16,14 @@ Status: 0x00 ACK, 0x01 ERR (the bus access ended in error), 0x02 unknown command
 (no ACK or ERR within 255 cycles). A read that fails still sends 4 data bytes (zeros).
 """
 
+import time
+
 from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.uart import UartRx, UartTx
-from .wishbone import WishboneSignature
+from .wishbone import Transport, WishboneSignature
 
 
 __all__ = ["CMD_READ", "CMD_WRITE", "STATUS", "UartBridge", "UartBus", "BridgeError"]
@@ -148,50 +150,44 @@ class BridgeError(RuntimeError):
     """The bridge answered with a status other than ACK or ERR."""
 
 
-class UartBus:
-    """The soft-CPU model's transport over the UART bridge: ``read``/``write`` like
-    :class:`soc.cpu.WishboneMaster`, raising :class:`soc.cpu.BusError` on ERR.
+class UartBus(Transport):
+    """The transport over the UART bridge, raising :class:`soc.wishbone.BusError` on ERR.
 
-    ``link`` carries bytes: ``async send(data)``, ``async recv(n)`` and ``async idle(n)``
-    — a pyserial port (:class:`SerialLink`) on a board, a UART model in simulation.
-    ``cycles`` counts UART bit times (10 per byte), what the accesses cost on the wire.
-    There is no interrupt line: the firmware polls.
+    ``link`` carries bytes: ``async send(data)``, ``async recv(n)``, ``async idle(seconds)``
+    and ``now()`` in seconds — a pyserial port (:class:`SerialLink`) on a board, a UART
+    model in simulation (:class:`sim.uart_model.SimUartLink`). There is no interrupt line:
+    the firmware polls.
+
+    Attributes
+    ----------
+    bit_times : int
+        UART bit times (10 per byte) the accesses took on the wire.
     """
 
     def __init__(self, link):
+        super().__init__()
         self.link = link
-        self.cycles = 0
-        self.now = 0
+        self.bit_times = 0
 
-    async def _exchange(self, request, reply_len):
+    def now(self):
+        return self.link.now()
+
+    async def _transfer(self, word_address, write, value):
+        address = word_address * 4
+        if write:
+            request, reply_len = [CMD_WRITE, address >> 8 & 0xFF, address & 0xFF, *value.to_bytes(4, "big")], 1
+        else:
+            request, reply_len = [CMD_READ, address >> 8 & 0xFF, address & 0xFF], 5
         await self.link.send(bytes(request))
         reply = await self.link.recv(reply_len)
-        self.cycles += 10 * (len(request) + reply_len)
-        return reply
+        self.bit_times += 10 * (len(request) + reply_len)
+        if reply[0] not in (0x00, 0x01):
+            what = f"a write of {address:#06x}" if write else f"a read of {address:#06x}"
+            raise BridgeError(f"bridge answered {STATUS.get(reply[0], hex(reply[0]))} to {what}")
+        return int.from_bytes(reply[1:5], "big") if not write else 0, reply[0] == 0x01
 
-    async def read(self, address):
-        from .cpu import BusError
-        reply = await self._exchange([CMD_READ, address >> 8 & 0xFF, address & 0xFF], 5)
-        if reply[0] == 0x01:
-            raise BusError(address, False)
-        if reply[0] != 0x00:
-            raise BridgeError(f"bridge answered {STATUS.get(reply[0], hex(reply[0]))} to a read of {address:#06x}")
-        return int.from_bytes(reply[1:5], "big")
-
-    async def write(self, address, value):
-        from .cpu import BusError
-        value &= 0xFFFF_FFFF
-        reply = await self._exchange([CMD_WRITE, address >> 8 & 0xFF, address & 0xFF, *value.to_bytes(4, "big")], 1)
-        if reply[0] == 0x01:
-            raise BusError(address, True, value)
-        if reply[0] != 0x00:
-            raise BridgeError(f"bridge answered {STATUS.get(reply[0], hex(reply[0]))} to a write of {address:#06x}")
-
-    async def idle(self, cycles=1):
-        await self.link.idle(cycles)
-
-    async def wait_irq(self, until=None):
-        return False
+    async def idle(self, seconds):
+        await self.link.idle(seconds)
 
 
 class SerialLink:
@@ -200,6 +196,10 @@ class SerialLink:
     def __init__(self, port, baud=115200, timeout=1.0):
         import serial
         self.port = serial.Serial(port, baud, timeout=timeout)
+        self.start = time.monotonic()
+
+    def now(self):
+        return time.monotonic() - self.start
 
     async def send(self, data):
         self.port.write(data)
@@ -210,6 +210,5 @@ class SerialLink:
             raise BridgeError(f"the board sent {len(data)} of {n} bytes before the timeout")
         return data
 
-    async def idle(self, cycles=1):
-        import time
-        time.sleep(cycles * 1e-6)
+    async def idle(self, seconds):
+        time.sleep(max(0.0, seconds))

@@ -89,3 +89,15 @@ def test_build_regmap_command(tmp_path):
 def test_committed_register_map_document_is_current():
     """docs/regmap.md is `build.py regmap --format md` for the default peripheral."""
     assert (ROOT / "docs" / "regmap.md").read_text() == export(RegisterMap(), "md")
+
+
+def test_field_values_come_from_the_map():
+    rm = RegisterMap()
+    ctrl = rm.encode("CTRL", ENABLE=1, MODE=1)
+    assert ctrl == rm["CTRL"].field("ENABLE").mask | rm["CTRL"].field("MODE").mask == 0b011
+    assert rm.encode("CTRL", ctrl, MODE=0, IRQ_ENABLE=1) == 0b101   # other fields kept
+    assert rm.decode("STATUS", "IRQ_PENDING", rm.encode("STATUS", IRQ_PENDING=1)) == 1
+    with pytest.raises(ValueError, match="CTRL.MODE is 1 bits wide: 2 does not fit"):
+        rm.encode("CTRL", MODE=2)
+    with pytest.raises(KeyError, match="no field 'SPEED'"):
+        rm.encode("CTRL", SPEED=1)

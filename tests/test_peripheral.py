@@ -25,14 +25,14 @@ def run_peripheral(bursts, *, ctrl=0b001, trigger_s=(), records=2, use_irq=False
     got, info = [], {}
 
     async def firmware(ctx):
-        master = WishboneMaster(ctx, dut.bus, dut.irq)
+        master = WishboneMaster(ctx, dut.bus, dut.irq, clk_freq=REGMAP.params.clk_freq)
         cpu = SoftCPU(master, REGMAP)
         info.update(await cpu.boot())
         await cpu.configure(**settings, ctrl=ctrl)
         cycles_before = master.cycles
-        cpu.bus.cycles = 0
+        cpu.bus.busy_s = 0
         await cpu.run(got.append, records=records, use_irq=use_irq)
-        info["cycles_per_record"] = cpu.bus_cycles_per_record
+        info["cycles_per_record"] = round(cpu.bus_time_per_record_s * REGMAP.params.clk_freq, 6)
         info["setup_cycles"] = cycles_before
 
     async def stimulus(ctx):

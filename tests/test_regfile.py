@@ -6,7 +6,8 @@ import pytest
 from amaranth.sim import Simulator
 
 from hdl.params import ReceiveParams
-from soc.cpu import BusError, SoftCPU, WishboneMaster
+from soc.cpu import SoftCPU, WishboneMaster
+from soc.wishbone import BusError
 from soc.regfile import RegisterFile
 from soc.regmap import Access, RegisterMap
 
@@ -19,7 +20,7 @@ def simulate(body, *, regmap=REGMAP, background=()):
     dut = RegisterFile(regmap)
 
     async def testbench(ctx):
-        await body(ctx, dut, WishboneMaster(ctx, dut.bus, dut.irq))
+        await body(ctx, dut, WishboneMaster(ctx, dut.bus, dut.irq, clk_freq=regmap.params.clk_freq))
 
     sim = Simulator(dut)
     sim.add_clock(1e-6)
@@ -271,16 +272,16 @@ def test_torture_no_torn_record_and_every_measure_accounted(seed):
     class BusyCPU(WishboneMaster):
         """A CPU interrupted between bus accesses: records get overwritten while read."""
         async def read(self, address):
-            await self.idle(rng.choice([0, 0, 1, 4, 15]))
+            await self.idle(rng.choice([0, 0, 1, 4, 15]) / self.clk_freq)
             return await super().read(address)
 
     async def body(ctx, dut, master):
-        master = BusyCPU(ctx, dut.bus)
+        master = BusyCPU(ctx, dut.bus, clk_freq=REGMAP.params.clk_freq)
         cpu = SoftCPU(master, REGMAP)
         await cpu.boot()
         while not done:
             read.extend(await cpu.poll())
-            await master.idle(rng.randrange(0, 6))
+            await master.idle(rng.randrange(0, 6) / master.clk_freq)
         await ctx.tick().repeat(20)
         read.extend(await cpu.poll())
         read.append(await master.read(REGMAP.address("OVERFLOWS")))

@@ -59,7 +59,7 @@ def test_the_firmware_configures_in_seconds():
     seen = {}
 
     async def testbench(ctx):
-        cpu = SoftCPU(WishboneMaster(ctx, dut.bus, dut.irq), regmap)
+        cpu = SoftCPU(WishboneMaster(ctx, dut.bus, dut.irq, clk_freq=regmap.params.clk_freq), regmap)
         await cpu.boot()
         await cpu.configure(Settings(window_s=400e-6, guard_s=1.5e-3, pulses=5), ctrl=0b011)
         for name in ("WINDOW", "GUARD", "PULSES_REQUIRED", "CTRL"):

@@ -7,7 +7,8 @@ from amaranth.sim import Simulator
 from hdl.params import ReceiveParams
 from sim.playback import burst_edges, play_edges
 from sim.uart_model import SimUartLink
-from soc.cpu import BusError, SoftCPU
+from soc.cpu import SoftCPU
+from soc.wishbone import BusError
 from soc.receiver import ReceiverCore
 from soc.regmap import RegisterMap
 from soc.uart_bridge import UartBus
@@ -24,7 +25,7 @@ def run_core(body, bursts=None, until_s=0.05):
     result = {}
 
     async def host(ctx):
-        link = SimUartLink(ctx, dut.uart_rx, dut.uart_tx, dut.divisor)
+        link = SimUartLink(ctx, dut.uart_rx, dut.uart_tx, dut.divisor, clk_freq=PARAMS.clk_freq)
         result["value"] = await body(ctx, dut, link)
 
     sim = Simulator(dut)
@@ -62,11 +63,18 @@ def test_register_reads_writes_and_errors_over_the_uart():
         ctx.set(dut.uart_rx, 1)
         framing = await link.recv(5)
         after = await bus.read(REGMAP.address("WINDOW"))   # the bridge takes requests again
-        return ident, window, unknown, framing, after
+        with pytest.raises(RuntimeError, match="UartBus has no interrupt line"):
+            await bus.wait_irq()
+        return ident, window, unknown, framing, after, bus.bit_times, bus.busy_s, bus.now()
 
-    ident, window, unknown, framing, after = run_core(body, until_s=0.03)
+    ident, window, unknown, framing, after, bits, busy, now = run_core(body, until_s=0.03)
     assert ident == 0x44544F41 and window == 321 and unknown == b"\x02"
     assert framing == b"\x03\x00\x00\x00\x00" and after == 321
+    # Six accesses through the transport: four reads (8 bytes each way) and two writes (8).
+    assert bits == 10 * (4 * 8 + 2 * 8)
+    # The transport's clock is the simulation's: each byte takes at least its 10 bit times
+    # at 4 cycles a bit, and the whole test ran in less than its 30 ms.
+    assert bits * 4 / PARAMS.clk_freq <= busy < now < 0.03
 
 
 def test_firmware_over_the_uart_gets_the_same_records_as_over_the_bus():
@@ -79,7 +87,7 @@ def test_firmware_over_the_uart_gets_the_same_records_as_over_the_bus():
         got = []
         while len(got) < 2:
             got += await cpu.poll()
-            await link.idle(200)
+            await link.idle(200 / PARAMS.clk_freq)
         return got
 
     records = run_core(body, bursts)
