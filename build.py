@@ -33,14 +33,10 @@ def _regmap(args):
 
 
 def cmd_verilog(args):
-    from amaranth.back import verilog
-    from soc.peripheral import Peripheral
+    from boards import write_verilog
 
     regmap = _regmap(args)
-    out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "peripheral.v"
-    path.write_text(verilog.convert(Peripheral(regmap), name="peripheral"))
+    path = write_verilog(regmap, args.output)
     p = regmap.params
     print(f"wrote {path} ({p.channels} channels, {p.clk_freq:g} Hz clock, "
           f"{regmap.ring_depth}-record ring)")
@@ -157,7 +153,7 @@ def cmd_board(args):
 def cmd_synth(args):
     import json
     from boards import synthesize
-    result = synthesize(args.family, args.top)
+    result = synthesize(args.family, args.top, blocks=args.blocks)
     if args.json:
         print(json.dumps(result, indent=1))
         return
@@ -167,6 +163,13 @@ def cmd_synth(args):
     print(f"  flip-flops  {result['ffs']:6d}  ({share['ffs']}% of {result['capacity']['ffs']})")
     print(f"  carry cells {result['carry']:6d}")
     print(f"  block RAM   {result['bram']:6d}  ({share['bram']}% of {result['capacity']['bram']})")
+    if result["inv"]:
+        print(f"  inverters   {result['inv']:6d}  (INV cells, not in the LUT count)")
+    if args.blocks:
+        print("per block, its own cells (hierarchy kept, so no optimization across blocks):")
+        print(f"  {'block':40s} {'LUTs':>6s} {'FFs':>6s} {'INV':>6s}")
+        for name, c in result["blocks"].items():
+            print(f"  {name:40s} {c['luts']:6d} {c['ffs']:6d} {c['inv']:6d}")
 
 
 def cmd_bench(args):
@@ -264,9 +267,13 @@ def main(argv=None):
     p.set_defaults(func=cmd_board)
 
     p = sub.add_parser("synth", help="resource report from Yosys")
-    p.add_argument("--family", choices=["xc3sa", "xc6s", "ice40"], default="xc3sa")
-    p.add_argument("--top", choices=["receiver", "beacon", "peripheral"], default="receiver")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--family", choices=["xc3sa", "xc6s", "ice40"], default="xc3sa",
+                   help="device family (default: xc3sa, the paper's xc3s200a)")
+    p.add_argument("--top", choices=["receiver", "beacon", "peripheral"], default="receiver",
+                   help="receiver: the peripheral with the UART bridge (default); peripheral: alone")
+    p.add_argument("--blocks", action="store_true",
+                   help="also a per-block breakdown (a second synthesis with the hierarchy kept)")
+    p.add_argument("--json", action="store_true", help="print the whole report as JSON")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("bench", help="speed, cost and accuracy figures")

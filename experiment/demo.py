@@ -237,8 +237,6 @@ def _write_outputs(out, cfg, table, measures, records, params):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from amaranth.back import verilog
-    from soc.peripheral import Peripheral
     from soc.regmap import RegisterMap
 
     (out / "table.json").write_text(json.dumps(table, indent=1))
@@ -250,10 +248,9 @@ def _write_outputs(out, cfg, table, measures, records, params):
             f.write(",".join("" if v is None else str(v) for v in (
                 m["position"][0], m["position"][1], m["heading_deg"], m["measure"], m["solver"],
                 m["x_m"], m["y_m"], m["heading_est_deg"], m["slip_periods"])) + "\n")
-    vdir = out / "verilog"
-    vdir.mkdir(exist_ok=True)
-    (vdir / "peripheral.v").write_text(verilog.convert(Peripheral(RegisterMap(params)), name="peripheral"))
-    from boards import build_tree
+    # What `build.py verilog` and `build.py board mercury` write, by the same functions.
+    from boards import build_tree, write_verilog
+    write_verilog(RegisterMap(params), out / "verilog")
     build_tree("mercury", out / "board")      # the default board's receiver and beacon trees
 
     fig, ax = plt.subplots(figsize=(9, 9))

@@ -1,4 +1,4 @@
-// C interface to the Verilated peripheral, loaded from Python with ctypes (sim/verilator.py).
+// C interface to the Verilated peripheral, loaded from Python with ctypes (sim/verilator/__init__.py).
 // Inputs change only between clock cycles: an event scheduled for cycle n is applied before
 // the rising edge of cycle n, as the Amaranth backend applies it.
 #include <cstdint>

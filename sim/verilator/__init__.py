@@ -1,5 +1,5 @@
 """The fast backend: the generated Verilog of the peripheral compiled by Verilator into a
-shared library with a small C harness (``sim/verilator/harness.cpp``), driven by ctypes.
+shared library with a small C harness (``harness.cpp`` beside this file), driven by ctypes.
 
 Why not cocotb: here the soft-CPU model's Python code stays in control of one process and
 calls into the model (one call per bus access, one per stretch of idle time), while the
@@ -23,8 +23,8 @@ from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, verilator_env
 
 __all__ = ["build_library", "VerilatedPeripheral", "VerilatorBus"]
 
-HARNESS = Path(__file__).resolve().parent / "verilator" / "harness.cpp"
-CACHE = Path(__file__).resolve().parent.parent / "build" / "verilator"
+HARNESS = Path(__file__).resolve().parent / "harness.cpp"
+CACHE = Path(__file__).resolve().parents[2] / "build" / "verilator"
 
 
 def build_library(regmap, *, timestamp_init=0, cache=CACHE):

@@ -1,0 +1,60 @@
+"""The supported boards: where the comparators, the trigger, the UART, the LEDs and the
+transmitters go, and the clock each design runs at."""
+
+import importlib
+from dataclasses import dataclass
+
+
+__all__ = ["Board", "BOARDS"]
+
+
+@dataclass(frozen=True)
+class Board:
+    """Where things go on a board.
+
+    ``comparators`` and ``trigger``, ``uart`` (tx, rx: None when the board has a UART
+    resource), ``leds`` (None: the board's own LED resources) and ``transmitters`` (the
+    beacon outputs, then the driver enable) are connector pins, ``(connector, number, pin)``.
+    """
+    name: str
+    module: str
+    platform: str
+    clk_freq: float
+    comparators: tuple
+    trigger: tuple
+    uart: tuple
+    leds: tuple
+    transmitters: tuple
+    iostandard: str = "LVCMOS33"
+    pll: bool = False
+
+    def platform_class(self):
+        return getattr(importlib.import_module(f"amaranth_boards.{self.module}"), self.platform)
+
+
+def _pins(conn, *pins):
+    return tuple((conn[0], conn[1], str(p)) for p in pins)
+
+
+BOARDS = {
+    "mercury": Board("mercury", "mercury", "MercuryPlatform", 50e6,
+                     comparators=_pins(("pmod", 0), 1, 2, 3), trigger=_pins(("pmod", 0), 4)[0],
+                     uart=_pins(("pmod", 0), 7, 8), leds=_pins(("led", 0), 1, 2, 3, 4),
+                     transmitters=_pins(("pmod", 0), 1, 2, 3)),
+    "mimas": Board("mimas", "numato_mimas", "NumatoMimasPlatform", 100e6,
+                   comparators=_pins(("p", 2), 3, 4, 5), trigger=_pins(("p", 2), 6)[0],
+                   uart=_pins(("p", 1), 3, 4), leds=None,
+                   transmitters=_pins(("p", 2), 3, 4, 5)),
+    "sk_xc6slx9": Board("sk_xc6slx9", "sk_xc6slx9", "SK_XC6SLX9Platform", 50e6,
+                        comparators=_pins(("x", 7), 3, 5, 6), trigger=_pins(("x", 7), 7)[0],
+                        uart=_pins(("x", 9), 3, 5), leds=(),
+                        transmitters=_pins(("x", 7), 3, 5, 6)),
+    "atlys": Board("atlys", "atlys", "AtlysPlatform", 100e6,
+                   comparators=_pins(("pmod", 0), 1, 2, 3), trigger=_pins(("pmod", 0), 4)[0],
+                   uart=None, leds=None, transmitters=_pins(("pmod", 0), 1, 2, 3)),
+    # 12 MHz in, 52.5 MHz from the PLL (the paper's MicroBlaze ran at 52 MHz).
+    "icebreaker": Board("icebreaker", "icebreaker", "ICEBreakerPlatform", 52.5e6,
+                        comparators=_pins(("pmod", 1), 1, 2, 3), trigger=_pins(("pmod", 1), 4)[0],
+                        uart=None, leds=None, transmitters=_pins(("pmod", 1), 1, 2, 3),
+                        iostandard="SB_LVCMOS", pll=True),
+}

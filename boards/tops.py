@@ -1,0 +1,142 @@
+"""The board tops: the receiver (comparator inputs, the peripheral behind the UART bridge,
+status LEDs) and the beacon (transmitter outputs), on an amaranth-boards platform."""
+
+from amaranth import ClockDomain, Elaboratable, Instance, Module, Signal
+from amaranth.build import Attrs, Pins, Resource
+from amaranth.lib import io
+
+from hdl.beacon import BeaconSequencer
+from hdl.params import ReceiveParams
+from soc.receiver import ReceiverCore
+from soc.regmap import RegisterMap
+
+
+__all__ = ["ReceiverTop", "BeaconTop", "beacon_sequencer", "platform_for"]
+
+
+def _attrs(board):
+    return Attrs(IO_STANDARD=board.iostandard) if board.iostandard.startswith("SB") else Attrs(IOSTANDARD=board.iostandard)
+
+
+def _resources(board, kind):
+    res = []
+    if kind == "receiver":
+        for k, (c, n, p) in enumerate(board.comparators):
+            res.append(Resource("comparator", k, Pins(p, dir="i", conn=(c, n)), _attrs(board)))
+        c, n, p = board.trigger
+        res.append(Resource("rf_trigger", 0, Pins(p, dir="i", conn=(c, n)), _attrs(board)))
+        if board.uart is not None:
+            (c, n, tx), (_, _, rx) = board.uart
+            res.append(Resource("host_uart", 0, Pins(tx, dir="o", conn=(c, n)), _attrs(board)))
+            res.append(Resource("host_uart", 1, Pins(rx, dir="i", conn=(c, n)), _attrs(board)))
+        for k, (c, n, p) in enumerate(board.leds or ()):
+            res.append(Resource("status_led", k, Pins(p, dir="o", conn=(c, n)), _attrs(board)))
+    else:
+        for k, (c, n, p) in enumerate(board.transmitters):
+            res.append(Resource("transmitter", k, Pins(p, dir="o", conn=(c, n)), _attrs(board)))
+    return res
+
+
+class _ClockFromPLL(Elaboratable):
+    """iCE40: the 12 MHz pad straight into SB_PLL40_PAD, out at 52.5 MHz (DIVR 0, DIVF 69,
+    DIVQ 4: a 840 MHz VCO), held in reset until the PLL locks."""
+
+    def __init__(self, domain):
+        self.domain = domain
+
+    def elaborate(self, platform):
+        m = Module()
+        pad = platform.request(platform.default_clk, dir="-")
+        sync = self.domain
+        lock = Signal()
+        m.submodules.pll = Instance("SB_PLL40_PAD", p_FEEDBACK_PATH="SIMPLE", p_DIVR=0, p_DIVF=69, p_DIVQ=4,
+                                    p_FILTER_RANGE=1, i_PACKAGEPIN=pad.io, i_RESETB=1, i_BYPASS=0,
+                                    o_PLLOUTGLOBAL=sync.clk, o_LOCK=lock)
+        m.d.comb += sync.rst.eq(~lock)
+        # No add_clock_constraint here: nextpnr derives the constraint from the PLL's
+        # dividers (52.52 MHz), and one on the sync clock would name a net the netlist
+        # does not have (nextpnr warns and ignores it).
+        return m
+
+
+def _clocking(m, board):
+    """The sync domain from the PLL where the board needs one (else the platform's clock)."""
+    if board.pll:
+        m.domains.sync = sync = ClockDomain("sync")
+        m.submodules.clocking = _ClockFromPLL(sync)
+
+
+def _input(m, platform, name, number):
+    buf = io.Buffer("i", platform.request(name, number, dir="-"))
+    m.submodules[f"{name}_{number}"] = buf
+    return buf.i
+
+
+def _output(m, platform, name, number, value):
+    buf = io.Buffer("o", platform.request(name, number, dir="-"))
+    m.submodules[f"{name}_{number}"] = buf
+    m.d.comb += buf.o.eq(value)
+
+
+class ReceiverTop(Elaboratable):
+    """Comparator inputs on a header, the peripheral behind the UART bridge, status LEDs."""
+
+    def __init__(self, board, *, baud=115200, channels=3):
+        self.board = board
+        self.core = ReceiverCore(RegisterMap(ReceiveParams(clk_freq=board.clk_freq, channels=channels)), baud=baud)
+
+    def elaborate(self, platform):
+        m = Module()
+        _clocking(m, self.board)
+        m.submodules.core = core = self.core
+        for k in range(len(self.board.comparators)):
+            m.d.comb += core.rx[k].eq(_input(m, platform, "comparator", k))
+        m.d.comb += core.trigger.eq(_input(m, platform, "rf_trigger", 0))
+        if self.board.uart is None:
+            uart = platform.request("uart", 0, dir={"tx": "-", "rx": "-"})
+            m.submodules.uart_tx = tx = io.Buffer("o", uart.tx)
+            m.submodules.uart_rx = rx = io.Buffer("i", uart.rx)
+            m.d.comb += [tx.o.eq(core.uart_tx), core.uart_rx.eq(rx.i)]
+        else:
+            _output(m, platform, "host_uart", 0, core.uart_tx)
+            m.d.comb += core.uart_rx.eq(_input(m, platform, "host_uart", 1))
+        if self.board.leds is None:
+            names = [("led", k) for k in range(min(4, len([r for r in platform.resources if r[0] == "led"])))]
+        else:
+            names = [("status_led", k) for k in range(len(self.board.leds))]
+        for k, (name, number) in enumerate(names):
+            _output(m, platform, name, number, core.leds[k])
+        return m
+
+
+def beacon_sequencer(clk_freq, *, pulses=(8, 12), slot_s=0.1):
+    """The beacon's sequencer for a ``clk_freq`` clock: the 40 kHz carrier and a slot of
+    ``slot_s`` seconds in cycles, converted where every other duration is."""
+    params = ReceiveParams(clk_freq=clk_freq)
+    return BeaconSequencer(transmitters=len(pulses), carrier_cyc=params.carrier_cyc,
+                           slot_cyc=params.cycles(slot_s, "beacon slot", width=32), pulses=pulses)
+
+
+class BeaconTop(Elaboratable):
+    """Two transmitter outputs and the driver enable on a header: trains of 8 and 12 pulses
+    in turn every 100 ms."""
+
+    def __init__(self, board, *, pulses=(8, 12), slot_s=0.1):
+        self.board = board
+        self.sequencer = beacon_sequencer(board.clk_freq, pulses=pulses, slot_s=slot_s)
+
+    def elaborate(self, platform):
+        m = Module()
+        _clocking(m, self.board)
+        m.submodules.sequencer = seq = self.sequencer
+        for k in range(seq.transmitters):
+            _output(m, platform, "transmitter", k, seq.tx[k])
+        _output(m, platform, "transmitter", seq.transmitters, seq.driver_en)
+        return m
+
+
+def platform_for(board, kind):
+    """The board's platform with the resources of a ``"receiver"`` or ``"beacon"`` top."""
+    platform = board.platform_class()()
+    platform.add_resources(_resources(board, kind))
+    return platform
