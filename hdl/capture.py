@@ -1,25 +1,15 @@
 """The capture unit: turns the acceptances of N US checkers into measures (seed 002 §4, seed 000 §4–5.2)."""
 
-import enum
-
 from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .arith import SplitIncrement, add, at_least, extend, sign_of_sum
+from .settings import Mode, group_layout
 from .us_checker import TrainSignature
 
 
 __all__ = ["Mode", "MeasureSignature", "Capture"]
-
-
-class Mode(enum.IntEnum):
-    """What opens a measure."""
-    #: The first acceptance opens it; arrivals are reported relative to channel 0 (seed 002).
-    DTOA = 0
-    #: The trigger input (the RF control signal, seed 000 §4) opens it; arrivals are reported
-    #: relative to the trigger.
-    TOA = 1
 
 
 class MeasureSignature(wiring.Signature):
@@ -31,8 +21,8 @@ class MeasureSignature(wiring.Signature):
     -------
     done : Out(1)
         Strobe, one cycle: a new measure is presented.
-    mode : Out(1)
-        The :class:`Mode` the measure was taken in.
+    mode : Out(Mode)
+        The :class:`~hdl.settings.Mode` the measure was taken in.
     valid : Out(channels)
         Bit k is set if channel k was registered in the measure.
     first : Out(range(channels))
@@ -58,10 +48,16 @@ class MeasureSignature(wiring.Signature):
         A registered channel's pulse count saturated.
     """
 
+    @classmethod
+    def of(cls, params):
+        """The signature for a :class:`~hdl.params.ReceiveParams`."""
+        return cls(channels=params.channels, timestamp_width=params.timestamp_width,
+                   delay_width=params.delay_width, pulse_width=params.pulse_width)
+
     def __init__(self, *, channels, timestamp_width, delay_width, pulse_width):
         super().__init__({
             "done":       Out(1),
-            "mode":       Out(1),
+            "mode":       Out(Mode),
             "valid":      Out(channels),
             "first":      Out(range(channels)),
             "t_first":    Out(timestamp_width),
@@ -129,10 +125,10 @@ class Capture(wiring.Component):
         Free-running cycle counter (the same one the checkers see).
     trigger : In(1)
         Synchronized trigger input (TOA mode); its rising edge opens a measure.
-    enable, mode, clear : In(1)
-        Control. ``mode`` is a :class:`Mode`; it is sampled when a measure opens.
-    window, guard : In(window_width)
-        Window and guard time, cycles.
+    settings : In(group_layout("capture", window_width=window_width))
+        The capture unit's run-time settings (:mod:`hdl.settings`): ``enable``, ``mode`` (a
+        :class:`~hdl.settings.Mode`, sampled when a measure opens), the ``clear`` strobe, and
+        ``window`` and ``guard`` in cycles.
     measure : Out(MeasureSignature)
         The last closed measure.
     open, guarding : Out(1)
@@ -159,11 +155,9 @@ class Capture(wiring.Component):
             "rx":        In(train).array(channels),
             "timestamp": In(timestamp_width),
             "trigger":   In(1),
-            "enable":    In(1, init=1),
-            "mode":      In(1),
-            "clear":     In(1),
-            "window":    In(window_width, init=(1 << window_width) - 1),
-            "guard":     In(window_width, init=(1 << window_width) - 1),
+            "settings":  In(group_layout("capture", window_width=window_width),
+                            init={"enable": 1, "window": (1 << window_width) - 1,
+                                  "guard": (1 << window_width) - 1}),
             "measure":   Out(MeasureSignature(channels=channels, timestamp_width=timestamp_width,
                                               delay_width=self.delay_width, pulse_width=pulse_width)),
             "open":      Out(1),
@@ -188,7 +182,7 @@ class Capture(wiring.Component):
                      trigger_ts.eq(self.timestamp)]
 
         # Per-measure state.
-        mode = Signal()
+        mode = Signal(Mode)
         anchor = Signal(self.timestamp_width)
         registered = Signal(n)
         rel = Array(Signal(signed(rw), name=f"rel{k}") for k in range(n))
@@ -211,7 +205,8 @@ class Capture(wiring.Component):
 
         # enable low or clear, registered: it fans out to most of the unit.
         abort = Signal()
-        m.d.sync += abort.eq(~self.enable | self.clear)
+        settings = self.settings
+        m.d.sync += abort.eq(~settings.enable | settings.clear)
 
         tw = self.timestamp_width
 
@@ -226,14 +221,14 @@ class Capture(wiring.Component):
         window, guard = Signal(ww, init=top), Signal(ww, init=top)
         window_n, window_m1_n, guard_m1_n = Signal(ww), Signal(ww), Signal(ww)
         window_zero, window_one, guard_zero = Signal(), Signal(), Signal()
-        m.d.sync += [window.eq(self.window), guard.eq(self.guard),
+        m.d.sync += [window.eq(settings.window), guard.eq(settings.guard),
                      window_n.eq(~window), window_m1_n.eq(~(window - 1)[:ww]), window_zero.eq(window == 0),
                      window_one.eq(window == 1),
                      guard_m1_n.eq(~(guard - 1)[:ww]), guard_zero.eq(guard == 0)]
 
         # The range check's lower addend (see stage D), from the window and the measure's mode.
         lower_add = Signal(rw + 1)
-        m.d.sync += lower_add.eq(Mux(mode, 0, window))
+        m.d.sync += lower_add.eq(Mux(mode == Mode.TOA, 0, window))
 
         # Front end, pipelined for timing. Stage A registers each acceptance and its
         # arrival; a channel accepted while the window is open is *taken* (once per measure)
@@ -340,10 +335,10 @@ class Capture(wiring.Component):
             for k in reversed(range(n)):
                 with m.If(acc_q[k]):
                     m.d.comb += opener.eq(arr_q[k])
-            m.d.sync += [mode.eq(self.mode), anchor.eq(Mux(self.mode, trigger_ts, opener))]
+            m.d.sync += [mode.eq(settings.mode), anchor.eq(Mux(settings.mode == Mode.TOA, trigger_ts, opener))]
             with m.If(abort):
                 goto("IDLE", "GUARD")
-            with m.Elif(self.mode == 1):
+            with m.Elif(settings.mode == Mode.TOA):
                 with m.If(trigger_rise):
                     goto("IDLE", "OPEN")
             with m.Elif(acc_q.any()):
@@ -392,7 +387,7 @@ class Capture(wiring.Component):
                 goto("SCAN", "REFER")
 
         with m.If(phase["REFER"]):
-            with m.If(mode == 1):
+            with m.If(mode == Mode.TOA):
                 m.d.sync += reference_n.eq(~0)
             with m.Elif(registered[0]):
                 m.d.sync += reference_n.eq(~rel[0])

@@ -8,6 +8,7 @@ from amaranth.lib.wiring import In, Out
 from .arith import SplitIncrement
 from .capture import Capture, MeasureSignature
 from .params import ReceiveParams
+from .settings import settings_defaults, settings_layout
 from .us_checker import USChecker
 
 
@@ -21,8 +22,10 @@ class ReceivePath(wiring.Component):
     asynchronous to the clock); the same two-cycle latency on every input cancels out of
     every difference, so an arrival is known to the sampling uncertainty of ±1 cycle.
 
-    The setting inputs carry the defaults of :class:`ReceiveParams` as their reset values
-    (in simulation; in the generated Verilog they are ports driven by the register file).
+    The settings come in one port (:func:`hdl.settings.settings_layout`): the checker group
+    goes to every US checker, the capture group to the capture unit. Its reset value is
+    the defaults of :class:`ReceiveParams` (in simulation; in the generated Verilog it is a
+    port driven by the register file).
 
     Parameters
     ----------
@@ -37,12 +40,8 @@ class ReceivePath(wiring.Component):
         Comparator outputs, asynchronous.
     trigger : In(1)
         RF trigger (TOA mode), asynchronous.
-    enable, mode, clear : In(1)
-        Control; see :class:`Capture`.
-    pulses_required, period_min, period_max, min_high : In
-        US checker settings (pulse count; cycles).
-    window, guard : In(window_width)
-        Measurement window and guard time, cycles.
+    settings : In(settings_layout(params))
+        The run-time settings; see :class:`USChecker` and :class:`Capture`.
     measure : Out(MeasureSignature)
         The last measure.
     timestamp : Out(timestamp_width)
@@ -65,17 +64,8 @@ class ReceivePath(wiring.Component):
         super().__init__({
             "rx":              In(p.channels),
             "trigger":         In(1),
-            "enable":          In(1, init=1),
-            "mode":            In(1),
-            "clear":           In(1),
-            "pulses_required": In(p.pulse_width, init=p.default_pulses_required),
-            "period_min":      In(p.period_width, init=p.default_period_min_cyc),
-            "period_max":      In(p.period_width, init=p.default_period_max_cyc),
-            "min_high":        In(p.period_width, init=p.default_min_high_cyc),
-            "window":          In(p.window_width, init=p.default_window_cyc),
-            "guard":           In(p.window_width, init=p.default_guard_cyc),
-            "measure":         Out(MeasureSignature(channels=p.channels, timestamp_width=p.timestamp_width,
-                                                    delay_width=p.delay_width, pulse_width=p.pulse_width)),
+            "settings":        In(settings_layout(p), init=settings_defaults(p)),
+            "measure":         Out(MeasureSignature.of(p)),
             "timestamp":       Out(p.timestamp_width, init=timestamp_init),
             "open":            Out(1),
             "guarding":        Out(1),
@@ -104,21 +94,14 @@ class ReceivePath(wiring.Component):
             m.d.comb += [
                 checker.rx.eq(self.rx_sync[k]),
                 checker.timestamp.eq(self.timestamp),
-                checker.pulses_required.eq(self.pulses_required),
-                checker.period_min.eq(self.period_min),
-                checker.period_max.eq(self.period_max),
-                checker.min_high.eq(self.min_high),
+                checker.settings.eq(self.settings.checker),
             ]
             wiring.connect(m, checker.train, capture.rx[k])
 
         m.d.comb += [
             capture.timestamp.eq(self.timestamp),
             capture.trigger.eq(trigger_sync),
-            capture.enable.eq(self.enable),
-            capture.mode.eq(self.mode),
-            capture.clear.eq(self.clear),
-            capture.window.eq(self.window),
-            capture.guard.eq(self.guard),
+            capture.settings.eq(self.settings.capture),
             self.open.eq(capture.open),
             self.guarding.eq(capture.guarding),
         ]

@@ -4,12 +4,21 @@ seconds (through :meth:`ReceiveParams.cycles`, the one place where seconds becom
 
 from dataclasses import dataclass
 
-from amaranth.lib import data
+from amaranth.lib import data, enum
 
 from .params import ReceiveParams
 
 
-__all__ = ["Setting", "SETTINGS", "group_layout", "settings_layout", "setting", "settings_defaults", "Settings"]
+__all__ = ["Mode", "Setting", "SETTINGS", "group_layout", "settings_layout", "setting", "settings_defaults", "Settings"]
+
+
+class Mode(enum.IntEnum, shape=1):
+    """What opens a measure (the ``mode`` setting, and the mode a measure was taken in)."""
+    #: The first acceptance opens it; arrivals are reported relative to channel 0 (seed 002).
+    DTOA = 0
+    #: The trigger input (the RF control signal, seed 000 §4) opens it; arrivals are reported
+    #: relative to the trigger.
+    TOA = 1
 
 
 @dataclass(frozen=True)
@@ -34,6 +43,8 @@ class Setting:
         Smallest value the hardware takes (the register map refuses below it).
     maximum : callable or None
         ``maximum(params)``; default: anything that fits the width.
+    shape : ShapeCastable or None
+        The field's shape in the gateware, if not plain bits (``Mode``).
     """
 
     name: str
@@ -44,6 +55,7 @@ class Setting:
     default: object
     minimum: int = 0
     maximum: object = None
+    shape: object = None
 
     def bits(self, **widths):
         """The width, from keyword widths named as in :class:`ReceiveParams`."""
@@ -80,7 +92,7 @@ SETTINGS = (
     Setting("enable", "capture", "flag", "measure; 0 abandons the measure in progress",
             1, lambda p: 1),
     Setting("mode", "capture", "flag", "0 DTOA (first acceptance opens), 1 TOA (trigger opens)",
-            1, lambda p: 0),
+            1, lambda p: 0, shape=Mode),
     Setting("clear", "capture", "strobe", "abandon the measure in progress and run a guard time",
             1, lambda p: 0),
     Setting("window", "capture", "cycles", "measurement window after the opening acceptance (TOA: the trigger), cycles",
@@ -98,7 +110,7 @@ _WHAT = {"window": "window", "guard": "guard time", "period_min": "shortest peri
 def group_layout(group, **widths):
     """The settings of one group as a :class:`amaranth.lib.data.StructLayout`; ``widths``
     are the widths its fields need (``period_width=12, pulse_width=8``)."""
-    return data.StructLayout({s.name: s.bits(**widths) for s in SETTINGS if s.group == group})
+    return data.StructLayout({s.name: s.shape or s.bits(**widths) for s in SETTINGS if s.group == group})
 
 
 def settings_layout(params):
@@ -115,7 +127,8 @@ def settings_defaults(params):
     """Reset value of every setting, as the nested dict a :func:`settings_layout` takes as ``init``."""
     out = {"checker": {}, "capture": {}}
     for s in SETTINGS:
-        out[s.group][s.name] = s.default(params)
+        value = s.default(params)
+        out[s.group][s.name] = s.shape(value) if s.shape is not None else value
     return out
 
 

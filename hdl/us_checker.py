@@ -5,6 +5,7 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .arith import at_least
+from .settings import group_layout
 
 
 __all__ = ["TrainSignature", "USChecker"]
@@ -84,8 +85,9 @@ class USChecker(wiring.Component):
         Comparator output, synchronized to the clock domain.
     timestamp : In(timestamp_width)
         Free-running cycle counter shared by all checkers.
-    pulses_required, period_min, period_max, min_high : In
-        Run-time settings, cycles (pulse count for ``pulses_required``).
+    settings : In(group_layout("checker", ...))
+        The checker's run-time settings (:mod:`hdl.settings`): ``pulses_required``,
+        ``period_min``, ``period_max``, ``min_high`` (cycles but the pulse count).
     train : Out(TrainSignature)
         Acceptance, arrival, train end and pulse count.
     """
@@ -103,10 +105,9 @@ class USChecker(wiring.Component):
         super().__init__({
             "rx":              In(1),
             "timestamp":       In(timestamp_width),
-            "pulses_required": In(pulse_width, init=3),
-            "period_min":      In(period_width),
-            "period_max":      In(period_width, init=(1 << period_width) - 2),
-            "min_high":        In(period_width, init=1),
+            "settings":        In(group_layout("checker", period_width=period_width, pulse_width=pulse_width),
+                                  init={"pulses_required": 3, "period_max": (1 << period_width) - 2,
+                                        "min_high": 1}),
             "train":           Out(TrainSignature(timestamp_width=timestamp_width,
                                                   pulse_width=pulse_width)),
         })
@@ -135,10 +136,11 @@ class USChecker(wiring.Component):
         mh_minus1, mh_minus2 = Signal(pw), Signal(signed(pw + 1), init=-1)
         required_is1 = Signal(init=1)
         required_m1_n = Signal(cw)     # ~(required - 1)
-        m.d.sync += [min_high.eq(Mux(self.min_high == 0, 1, self.min_high)),
-                     period_min_m1_n.eq(~(self.period_min - 1)[:pw]), period_min_zero.eq(self.period_min == 0),
-                     period_max_n.eq(~self.period_max),
-                     required.eq(Mux(self.pulses_required == 0, 1, self.pulses_required)),
+        setting = self.settings
+        m.d.sync += [min_high.eq(Mux(setting.min_high == 0, 1, setting.min_high)),
+                     period_min_m1_n.eq(~(setting.period_min - 1)[:pw]), period_min_zero.eq(setting.period_min == 0),
+                     period_max_n.eq(~setting.period_max),
+                     required.eq(Mux(setting.pulses_required == 0, 1, setting.pulses_required)),
                      mh_is1.eq(min_high == 1), mh_is2.eq(min_high == 2), mh_over2.eq(min_high > 2),
                      mh_minus1.eq(min_high - 1), mh_minus2.eq(min_high - 2),
                      required_is1.eq(required == 1), required_m1_n.eq(~(required - 1)[:cw])]

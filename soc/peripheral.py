@@ -52,11 +52,9 @@ class Peripheral(wiring.Component):
         m = Module()
         m.submodules.receive = rp = self.receive
         m.submodules.regfile = rf = self.regfile
-        m.d.comb += [rp.rx.eq(self.rx), rp.trigger.eq(self.trigger), self.irq.eq(rf.irq)]
-        for name in ("enable", "mode", "clear", "pulses_required", "period_min", "period_max",
-                     "min_high", "window", "guard"):
-            m.d.comb += getattr(rp, name).eq(getattr(rf, name))
-        m.d.comb += [rf.timestamp.eq(rp.timestamp), rf.open.eq(rp.open), rf.guarding.eq(rp.guarding)]
+        m.d.comb += [rp.rx.eq(self.rx), rp.trigger.eq(self.trigger), self.irq.eq(rf.irq),
+                     rp.settings.eq(rf.settings),
+                     rf.timestamp.eq(rp.timestamp), rf.open.eq(rp.open), rf.guarding.eq(rp.guarding)]
         wiring.connect(m, rp.measure, rf.measure)
         wiring.connect(m, wiring.flipped(self.bus), rf.bus)
         return m

@@ -10,6 +10,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.arith import SplitIncrement, difference_parts, sign_of_sum
 from hdl.capture import MeasureSignature
+from hdl.settings import SETTINGS, setting, settings_layout
 from .regmap import Access, RegisterMap
 from .wishbone import WishboneSignature
 
@@ -69,8 +70,8 @@ class RegisterFile(wiring.Component):
     timestamp : In(timestamp_width)
     open, guarding : In(1)
         Capture status.
-    enable, mode, clear, pulses_required, period_min, period_max, min_high, window, guard : Out
-        Control and settings for the receive path.
+    settings : Out(settings_layout(params))
+        The receive path's settings (:mod:`hdl.settings`), from the registers that hold them.
     irq : Out(1)
         ``CTRL.IRQ_ENABLE & STATUS.IRQ_PENDING``.
     """
@@ -82,20 +83,11 @@ class RegisterFile(wiring.Component):
         p = regmap.params
         super().__init__({
             "bus":             In(WishboneSignature(regmap.addr_width)),
-            "measure":         In(MeasureSignature(channels=p.channels, timestamp_width=p.timestamp_width,
-                                                   delay_width=p.delay_width, pulse_width=p.pulse_width)),
+            "measure":         In(MeasureSignature.of(p)),
             "timestamp":       In(p.timestamp_width),
             "open":            In(1),
             "guarding":        In(1),
-            "enable":          Out(1),
-            "mode":            Out(1),
-            "clear":           Out(1),
-            "pulses_required": Out(p.pulse_width),
-            "period_min":      Out(p.period_width),
-            "period_max":      Out(p.period_width),
-            "min_high":        Out(p.period_width),
-            "window":          Out(p.window_width),
-            "guard":           Out(p.window_width),
+            "settings":        Out(settings_layout(p)),
             "irq":             Out(1),
         })
 
@@ -135,18 +127,8 @@ class RegisterFile(wiring.Component):
             ("TIMESTAMP", "CYC"): self.timestamp[:32],
         }
 
-        m.d.comb += [
-            self.enable.eq(store["CTRL", "ENABLE"]),
-            self.mode.eq(store["CTRL", "MODE"]),
-            self.clear.eq(store["CTRL", "CLEAR"]),
-            self.pulses_required.eq(store["PULSES_REQUIRED", "COUNT"]),
-            self.period_min.eq(store["PERIOD_MIN", "CYC"]),
-            self.period_max.eq(store["PERIOD_MAX", "CYC"]),
-            self.min_high.eq(store["MIN_HIGH", "CYC"]),
-            self.window.eq(store["WINDOW", "CYC"]),
-            self.guard.eq(store["GUARD", "CYC"]),
-            self.irq.eq(store["CTRL", "IRQ_ENABLE"] & store["STATUS", "IRQ_PENDING"]),
-        ]
+        m.d.comb += [setting(self.settings, s.name).eq(store[rm.setting_location(s.name)]) for s in SETTINGS]
+        m.d.comb += self.irq.eq(store["CTRL", "IRQ_ENABLE"] & store["STATUS", "IRQ_PENDING"])
 
         def read_value(reg):
             parts = []

@@ -4,6 +4,7 @@ from amaranth.sim import Simulator
 
 from hdl.params import ReceiveParams
 from hdl.receive_path import ReceivePath
+from hdl.settings import setting
 from sim.playback import Burst, burst_edges, merge_edges, play_edges
 
 
@@ -72,12 +73,12 @@ def run(bursts=None, *, edges=(), params=TEST_PARAMS, settings=None, duration_s=
     pins = {k: dut.rx[k] for k in range(params.channels)}
     pins["trig"] = dut.trigger
     for _, name, _ in actions:
-        pins[name] = getattr(dut, name)
+        pins[name] = setting(dut.settings, name)
     measures = []
 
     async def stimulus(ctx):
         for name, value in settings.items():
-            ctx.set(getattr(dut, name), value)
+            ctx.set(setting(dut.settings, name), value)
         await play_edges(ctx, pins, all_edges)
 
     async def collector(ctx):

@@ -10,6 +10,7 @@ from hypothesis import given, settings, strategies as st
 
 from hdl.capture import Capture
 from hdl.params import ReceiveParams
+from hdl.settings import setting
 from sim.playback import Burst, burst_edges, play_edges
 from rxsim import TEST_PARAMS, TEST_SETTINGS, burst, cyc, read_measure, run
 
@@ -167,7 +168,7 @@ def test_reset_in_the_middle_of_a_measure():
 
     async def stimulus(ctx):
         for name, value in TEST_SETTINGS.items():
-            ctx.set(getattr(dut, name), value)
+            ctx.set(setting(dut.settings, name), value)
         await play_edges(ctx, {k: dut.rx[k] for k in range(3)}, edges)
 
     async def resetter(ctx):

@@ -47,8 +47,9 @@ class CaptureSpec(Elaboratable):
         window = AnyConst(WIDTHS["window_width"])
         guard = AnyConst(WIDTHS["window_width"])
         m.d.comb += Assume((window <= 3) & (guard <= 3))
-        m.d.comb += [dut.window.eq(window), dut.guard.eq(guard)]
-        for port in (dut.trigger, dut.enable, dut.mode, dut.clear):
+        settings = dut.settings
+        m.d.comb += [settings.window.eq(window), settings.guard.eq(guard)]
+        for port in (dut.trigger, settings.enable, settings.mode, settings.clear):
             m.d.comb += port.eq(AnySeq(1))
         m.d.sync += dut.timestamp.eq(dut.timestamp + 1)
         for ch in dut.rx:
@@ -62,8 +63,8 @@ class CaptureSpec(Elaboratable):
         m.d.sync += accept.eq(accept_now)
         trigger_prev, trigger_rise, go = Signal(), Signal(), Signal()
         m.d.sync += [trigger_prev.eq(dut.trigger), trigger_rise.eq(dut.trigger & ~trigger_prev),
-                     go.eq(dut.enable & ~dut.clear)]
-        cause = go & ~dut.guarding & Mux(dut.mode == Mode.TOA, trigger_rise, accept.any())
+                     go.eq(settings.enable & ~settings.clear)]
+        cause = go & ~dut.guarding & Mux(settings.mode == Mode.TOA, trigger_rise, accept.any())
 
         # Shadow state, one cycle behind.
         was_open, had_cause = Signal(), Signal()

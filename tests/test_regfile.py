@@ -10,6 +10,7 @@ from soc.cpu import SoftCPU, WishboneMaster
 from soc.wishbone import BusError
 from soc.regfile import RegisterFile
 from soc.regmap import Access, RegisterMap
+from hdl.settings import setting
 
 
 REGMAP = RegisterMap(ReceiveParams(clk_freq=1e6, channels=3, max_window_s=0.01), ring_depth=8)
@@ -94,7 +95,7 @@ def test_setting_range_width_and_rejection(reg):
         for good in (f.minimum, f.maximum):
             await master.write(reg.address, good)
             assert await master.read(reg.address) == good
-            assert ctx.get(getattr(dut, outputs[reg.name])) == good
+            assert ctx.get(setting(dut.settings, outputs[reg.name])) == good
         bad = [f.maximum + 1, 0xFFFF_FFFF] + ([f.minimum - 1] if f.minimum > 0 else [])
         for value in bad:
             with pytest.raises(BusError):
@@ -114,14 +115,14 @@ def test_ctrl_fields_and_clear_strobe():
         async def bench(ctx):
             while True:
                 await ctx.tick()
-                strobes.append(ctx.get(dut.clear))
+                strobes.append(ctx.get(dut.settings.capture.clear))
         return bench
 
     async def body(ctx, dut, master):
         ctrl = REGMAP.address("CTRL")
         await master.write(ctrl, 0b110 | 0xFFFF_0000)   # reserved bits are ignored
         assert await master.read(ctrl) == 0b110
-        assert (ctx.get(dut.enable), ctx.get(dut.mode)) == (0, 1)
+        assert (ctx.get(dut.settings.capture.enable), ctx.get(dut.settings.capture.mode)) == (0, 1)
         await master.write(ctrl, 0b001 | 1 << 8)        # CLEAR: a strobe, reads back 0
         assert await master.read(ctrl) == 0b001
 

@@ -28,7 +28,7 @@ def run_checker(runs, cycles=None, pulse_width=8, **overrides):
 
     async def testbench(ctx):
         for name, value in settings_.items():
-            ctx.set(getattr(dut, name), value)
+            ctx.set(dut.settings[name], value)
         for t in range(cycles):
             ctx.set(dut.rx, level[t])
             ctx.set(dut.timestamp, t)
