@@ -17,10 +17,16 @@ __all__ = ["FAMILIES", "synthesize"]
 
 
 #: Family -> (Yosys command, device, capacities, clock for the design).
+#: Family -> (Yosys command, the same keeping the hierarchy, device, capacities, clock for the
+#: design). The totals are of the flattened design, as a vendor's flow (XST, nextpnr's
+#: Yosys script) synthesizes it: nothing is kept twice across block boundaries.
 FAMILIES = {
-    "xc3sa": ("synth_xilinx -family xc3sa", "xc3s200a (Mercury)", {"luts": 3584, "ffs": 3584, "bram": 16}, 50e6),
-    "xc6s": ("synth_xilinx -family xc6s", "xc6slx9 (Mimas, SK-XC6SLX9)", {"luts": 5720, "ffs": 11440, "bram": 32}, 50e6),
-    "ice40": ("synth_ice40", "iCE40UP5K (iCEBreaker)", {"luts": 5280, "ffs": 5280, "bram": 30}, 52.5e6),
+    "xc3sa": ("synth_xilinx -flatten -family xc3sa", "synth_xilinx -family xc3sa", "xc3s200a (Mercury)",
+              {"luts": 3584, "ffs": 3584, "bram": 16}, 50e6),
+    "xc6s": ("synth_xilinx -flatten -family xc6s", "synth_xilinx -family xc6s", "xc6slx9 (Mimas, SK-XC6SLX9)",
+             {"luts": 5720, "ffs": 11440, "bram": 32}, 50e6),
+    "ice40": ("synth_ice40", "synth_ice40 -noflatten", "iCE40UP5K (iCEBreaker)",
+              {"luts": 5280, "ffs": 5280, "bram": 30}, 52.5e6),
 }
 
 
@@ -76,14 +82,13 @@ def synthesize(family="xc3sa", top="receiver", *, blocks=False):
     counts, the device's capacities and the shares (%).
 
     With ``blocks``, ``result["blocks"]`` gives each block's own cells (without its
-    sub-blocks'), by instance name (``top.receive.checker0``, …). ``synth_xilinx`` keeps the
-    hierarchy anyway, so the blocks add up to the total; ``synth_ice40`` flattens, so for
-    iCE40 the blocks come from a second synthesis with ``-noflatten`` (nothing optimized
-    across blocks there: they add up to a little more than the flat total).
+    sub-blocks'), by instance name (``top.receive.checker0``, …), from a second synthesis
+    that keeps the hierarchy: nothing is optimized across blocks there, so they add up to
+    more than the flat total.
     """
     if family not in FAMILIES:
         raise ValueError(f"family must be one of {', '.join(FAMILIES)}, not {family!r}")
-    command, device, capacity, clk = FAMILIES[family]
+    command, hierarchical, device, capacity, clk = FAMILIES[family]
     stat = _yosys_stat(_top(top, clk), command)
     cells = stat["design"].get("num_cells_by_type", {})
     counts = _classify(cells)
@@ -91,9 +96,7 @@ def synthesize(family="xc3sa", top="receiver", *, blocks=False):
     result = {"family": family, "device": device, "top": top, "clk_freq": clk, **counts,
               "capacity": capacity, "share_percent": share, "cells": cells}
     if blocks:
-        if "synth_ice40" in command:
-            stat = _yosys_stat(_top(top, clk), f"{command} -noflatten")
-        modules = stat["modules"]
+        modules = _yosys_stat(_top(top, clk), hierarchical)["modules"]
         result["blocks"] = {name.lstrip("\\"): _classify(m.get("num_cells_by_type", {}))
                             for name, m in sorted(modules.items())}
     return result

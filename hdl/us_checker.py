@@ -8,7 +8,7 @@ from .arith import at_least
 from .settings import group_layout
 
 
-__all__ = ["TrainSignature", "USChecker"]
+__all__ = ["TrainSignature", "PulseDetector", "USChecker"]
 
 
 class TrainSignature(wiring.Signature):
@@ -45,6 +45,69 @@ class TrainSignature(wiring.Signature):
             "pulses":    Out(pulse_width),
             "saturated": Out(1),
         })
+
+
+class PulseDetector(wiring.Component):
+    """High runs of a comparator output that are pulses: at least ``min_high`` cycles long.
+
+    ``pulse`` is high in the cycle in which a high run reaches ``min_high`` cycles (once a
+    run), ``pending`` while a high run is shorter (it may still become a pulse), ``rise`` on
+    the first cycle of a high run. ``min_high`` is copied into ``min_high_q`` (0 acts as 1;
+    a change takes effect one to two cycles later), where the checker reads it too.
+
+    Members
+    -------
+    rx : In(1)
+    min_high : In(width)
+    rise, pulse, pending : Out(1)
+    min_high_q : Out(width)
+    """
+
+    def __init__(self, width):
+        self.width = width
+        super().__init__({
+            "rx":         In(1),
+            "min_high":   In(width),
+            "rise":       Out(1),
+            "pulse":      Out(1),
+            "pending":    Out(1),
+            "min_high_q": Out(width, init=1),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        pw = self.width
+        rx_prev = Signal()
+        m.d.sync += rx_prev.eq(self.rx)
+        rise = self.rise
+        m.d.comb += rise.eq(self.rx & ~rx_prev)
+        min_high = self.min_high_q
+        mh_is1, mh_is2, mh_over2 = Signal(init=1), Signal(), Signal()
+        mh_minus1, mh_minus2 = Signal(pw), Signal(signed(pw + 1), init=-1)
+        m.d.sync += [min_high.eq(Mux(self.min_high == 0, 1, self.min_high)),
+                     mh_is1.eq(min_high == 1), mh_is2.eq(min_high == 2), mh_over2.eq(min_high > 2),
+                     mh_minus1.eq(min_high - 1), mh_minus2.eq(min_high - 2)]
+
+        # togo = min_high - 1 - (length of the current high run, counting this cycle): the
+        # run becomes a pulse in the cycle in which it reaches min_high (togo would go from 0
+        # to -1), and is pending (may still become one) while shorter. It stops at -1: a run
+        # becomes a pulse once. For timing, the tests on it are made a cycle ahead:
+        # one_short is "togo == 0", under is "togo > 0"; on a rising edge the run is 1 long.
+        togo = Signal(signed(pw + 1))
+        one_short, under = Signal(), Signal()
+        with m.If(~self.rx):
+            m.d.sync += togo.eq(mh_minus1)
+        with m.Elif(rise):
+            m.d.sync += togo.eq(mh_minus2)
+        with m.Elif(~togo[-1]):
+            m.d.sync += togo.eq(togo - 1)
+        m.d.sync += [
+            one_short.eq(Mux(self.rx, Mux(rx_prev, togo == 1, mh_is2), mh_is1)),
+            under.eq(Mux(self.rx, Mux(rx_prev, ~togo[-1] & (togo[1:] != 0), mh_over2), ~mh_is1)),
+        ]
+        m.d.comb += [self.pulse.eq(self.rx & Mux(rise, mh_is1, one_short)),
+                     self.pending.eq(self.rx & Mux(rise, ~mh_is1, under))]
+        return m
 
 
 class USChecker(wiring.Component):
@@ -118,54 +181,26 @@ class USChecker(wiring.Component):
         pw, cw = self.period_width, self.pulse_width
         count_top = (1 << cw) - 1
 
-        rx_prev = Signal()
-        m.d.sync += rx_prev.eq(self.rx)
-        rise = self.rx & ~rx_prev
+        m.submodules.pulses = detector = PulseDetector(self.period_width)
+        m.d.comb += [detector.rx.eq(self.rx), detector.min_high.eq(self.settings.min_high)]
+        rise, pulse, pending, min_high = detector.rise, detector.pulse, detector.pending, detector.min_high_q
 
         # Local copies of the settings (a change takes effect one to three cycles later), and values
         # derived from them: they keep the register file's wiring and the arithmetic on
         # settings out of the timing paths. After reset they start at the most conservative
         # values: nothing is quiet yet.
-        min_high = Signal(pw, init=1)
         # The compares are additions (see `hdl.arith`), so the periods are kept complemented,
         # ~x = -x - 1, starting at 0 (the longest period: an iCE40 flip-flop starts at 0,
         # one that starts at 1 costs an inverter LUT in front of the carry chain).
         period_min_m1_n, period_min_zero, period_max_n = Signal(pw), Signal(), Signal(pw)  # ~(min - 1)
         required = Signal(cw, init=1)
-        mh_is1, mh_is2, mh_over2 = Signal(init=1), Signal(), Signal()
-        mh_minus1, mh_minus2 = Signal(pw), Signal(signed(pw + 1), init=-1)
         required_is1 = Signal(init=1)
         required_m1_n = Signal(cw)     # ~(required - 1)
         setting = self.settings
-        m.d.sync += [min_high.eq(Mux(setting.min_high == 0, 1, setting.min_high)),
-                     period_min_m1_n.eq(~(setting.period_min - 1)[:pw]), period_min_zero.eq(setting.period_min == 0),
+        m.d.sync += [period_min_m1_n.eq(~(setting.period_min - 1)[:pw]), period_min_zero.eq(setting.period_min == 0),
                      period_max_n.eq(~setting.period_max),
                      required.eq(Mux(setting.pulses_required == 0, 1, setting.pulses_required)),
-                     mh_is1.eq(min_high == 1), mh_is2.eq(min_high == 2), mh_over2.eq(min_high > 2),
-                     mh_minus1.eq(min_high - 1), mh_minus2.eq(min_high - 2),
                      required_is1.eq(required == 1), required_m1_n.eq(~(required - 1)[:cw])]
-
-        # togo = min_high - 1 - (length of the current high run, counting this cycle): the
-        # run becomes a pulse in the cycle in which it reaches min_high (togo would go from 0
-        # to -1), and is pending (may still become one) while shorter. It stops at -1: a run
-        # becomes a pulse once. For timing, the tests on it are made a cycle ahead:
-        # one_short is "togo == 0", under is "togo > 0"; on a rising edge the run is 1 long.
-        togo = Signal(signed(pw + 1))
-        one_short, under = Signal(), Signal()
-        with m.If(~self.rx):
-            m.d.sync += togo.eq(mh_minus1)
-        with m.Elif(rise):
-            m.d.sync += togo.eq(mh_minus2)
-        with m.Elif(~togo[-1]):
-            m.d.sync += togo.eq(togo - 1)
-        m.d.sync += [
-            one_short.eq(Mux(self.rx, Mux(rx_prev, togo == 1, mh_is2), mh_is1)),
-            under.eq(Mux(self.rx, Mux(rx_prev, ~togo[-1] & (togo[1:] != 0), mh_over2), ~mh_is1)),
-        ]
-        pulse = Signal()
-        m.d.comb += pulse.eq(self.rx & Mux(rise, mh_is1, one_short))
-        pending = Signal()
-        m.d.comb += pending.eq(self.rx & Mux(rise, ~mh_is1, under))
 
         # Cycles since the rising edge of the last pulse, saturating at 2**pw (one bit
         # wider than the settings: its top bit is the saturation). It starts from 0 at

@@ -34,6 +34,154 @@ def pack(parts):
     return Cat(*pieces)
 
 
+class RecordRing(wiring.Component):
+    """The RAM ring of measure records: the writer, the commit hold and the overflow count.
+
+    When ``measure.done`` is strobed the record is latched (``deferred``) and, unless
+    ``hold``, written to slot ``wseq % depth`` over ``record.words`` cycles, the sequence
+    word last; ``seq`` changes when the whole record is in RAM (``complete`` strobes in the
+    cycle its sequence word is written). A measure that arrives while the previous one is
+    still waiting or being written is dropped; a record that overwrites one not yet
+    acknowledged (``wseq - acked >= depth``) carries its ``OVERFLOW`` flag. Either is
+    counted in ``overflows`` (saturating) and strobed on ``lost``, a cycle later.
+
+    Why a torn record is never taken for a good one. The reader reads a record's words,
+    then writes its sequence number ``v`` to ``ACK``; the bus answers that commit with
+    ``err`` if ``v`` is before ``wseq - (depth - 1)``, i.e. if the writer has started on
+    ``v``'s slot since ``v`` was written, and with ``ack`` otherwise. The bus keeps ``hold``
+    high while a commit is in its pipeline and for two cycles after (at most four cycles),
+    and the writer starts no record while it is high. So no record starts between the
+    commit's compare and its answer: an ``ack`` means that no word of ``v``'s slot was
+    written after the reader's reads, which all came before the commit. And the writer's
+    overwrite decision, pipelined over two cycles, uses a ``wseq`` and an ``acked`` that no
+    commit changes meanwhile: a record that takes the slot of one not acknowledged is
+    counted, and a commit of that record is answered ``err``. Every measure is therefore
+    either read intact or counted in ``overflows`` (``tests/test_regfile.py`` sweeps a
+    record's arrival across a commit, cycle by cycle).
+
+    Parameters
+    ----------
+    regmap : RegisterMap
+
+    Members
+    -------
+    measure : In(MeasureSignature)
+    acked : In(32)
+        The ``ACK`` register.
+    hold : In(1)
+        An ``ACK`` commit is in the bus pipeline or in the two cycles after it.
+    read_addr : In(range(depth * stride)), read_data : Out(32)
+        The bus's read port (a cycle of latency).
+    seq, wseq : Out(32)
+        Newest complete record; newest record whose writing has started.
+    overflows : Out(32)
+    complete, lost : Out(1)
+    """
+
+    def __init__(self, regmap):
+        self.regmap = regmap
+        ring_words = regmap.ring_depth * regmap.record.stride
+        super().__init__({
+            "measure":   In(MeasureSignature.of(regmap.params)),
+            "acked":     In(32),
+            "hold":      In(1),
+            "read_addr": In(range(ring_words)),
+            "read_data": Out(32),
+            "seq":       Out(32),
+            "wseq":      Out(32),
+            "overflows": Out(32),
+            "complete":  Out(1),
+            "lost":      Out(1),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        rm = self.regmap
+        p = rm.params
+        layout = rm.record
+        depth = rm.ring_depth
+        seq, wseq, acked, overflows, hold = self.seq, self.wseq, self.acked, self.overflows, self.hold
+
+        m.submodules.ram = ring = Memory(shape=32, depth=depth * layout.stride, init=[])
+        wr = ring.write_port()
+        rd = ring.read_port()
+        m.d.comb += [rd.addr.eq(self.read_addr), self.read_data.eq(rd.data)]
+
+        staged = [Signal(32, name=f"staged_{name.lower()}") for name in layout.word_names()]
+        busy = Signal()
+        index = Signal(range(layout.words))
+        slot = Signal(range(depth))
+        m.d.comb += [
+            wr.addr.eq(slot * layout.stride + index),
+            wr.data.eq(Cat(staged).word_select(index, 32)),
+            wr.en.eq(busy),
+        ]
+
+        complete = self.complete    # the sequence word of a record is written this cycle
+        last = Signal()        # index == 0, from its own flip-flop
+        with m.If(busy):
+            with m.If(last):
+                m.d.comb += complete.eq(1)
+                m.d.sync += [busy.eq(0), seq.eq(wseq)]
+            with m.Else():
+                m.d.sync += [index.eq(index - 1), last.eq(index == 1)]
+
+        # A record about to be written overwrites one not yet acknowledged, pipelined over
+        # two cycles: wseq and ACK are steady for that long before any record starts (a
+        # record takes more cycles to write; for ACK, see `hold`).
+        assert layout.words >= 4
+        behind = difference_parts(m, wseq, acked, "behind")
+        overwrite = Signal()
+        m.d.sync += overwrite.eq(behind.at_least(depth))
+        # An ACK commit compares its value with wseq while it goes through the bus pipeline,
+        # and its result must agree with the `overwrite` decision of the next record: no
+        # record starts while `hold` (a commit is in the pipeline or in the two cycles after
+        # it). The measure is latched meanwhile (`deferred`) and its record starts after.
+        deferred = Signal()
+
+        wseq_step = SplitIncrement(wseq)
+        new_seq = Signal(32)
+        m.d.comb += new_seq.eq(wseq_step.next)
+        lost = Signal()        # a record lost this cycle (dropped or overwritten unread)
+        meas = self.measure
+        with m.If(meas.done):
+            with m.If(busy | deferred):
+                m.d.comb += lost.eq(1)
+            with m.Else():
+                flags = {
+                    "VALID": meas.valid, "FIRST": meas.first, "TIMEOUT": meas.timeout,
+                    "REJECTED": meas.rejected, "INCOMPLETE": meas.incomplete,
+                    "SATURATED": meas.saturated, "MODE": meas.mode, "OVERFLOW": Const(0),
+                }
+                flag_word = pack([(offset, width, flags[name])
+                                  for name, (offset, width, _) in layout.FLAG_FIELDS.items()])
+                m.d.sync += [
+                    staged[layout.FLAGS].eq(flag_word),
+                    staged[layout.T_FIRST].eq(meas.t_first),
+                    deferred.eq(1),
+                ]
+                for k in range(p.channels):
+                    m.d.sync += staged[layout.DELAY0 + k].eq(meas.delay[k].as_signed())
+                for w in range((p.channels + 3) // 4):
+                    counts = [meas.pulses[k] for k in range(4 * w, min(4 * w + 4, p.channels))]
+                    m.d.sync += staged[layout.pulses0 + w].eq(Cat(*(c[:8] for c in counts)))
+        with m.Elif(deferred & ~hold):
+            overflow_bit = layout.FLAG_FIELDS["OVERFLOW"][0]
+            m.d.comb += lost.eq(overwrite)
+            m.d.sync += [deferred.eq(0), staged[layout.SEQ].eq(new_seq),
+                         staged[layout.FLAGS][overflow_bit].eq(overwrite),
+                         slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
+                         busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1)]
+            wseq_step.step(m)
+        lost_q = self.lost
+        overflows_full = Signal()
+        m.d.sync += [lost_q.eq(lost), overflows_full.eq(overflows == 0xFFFF_FFFF)]
+        with m.If(lost_q & ~overflows_full):    # (lost_q is never high two cycles running)
+            SplitIncrement(overflows).step(m)
+
+        return m
+
+
 class RegisterFile(wiring.Component):
     """Registers and measure ring of the peripheral, behind a Wishbone B4 classic slave.
 
@@ -47,16 +195,9 @@ class RegisterFile(wiring.Component):
     cannot hold (the register keeps its value and ``STATUS.WRITE_ERROR`` is set), and an
     ``ACK`` commit of a record that is gone. ``STATUS.FILL`` may be two cycles old.
 
-    Ring: when ``measure.done`` is strobed the record is latched and written to its slot
-    over ``record.words`` cycles, the sequence word last; ``SEQ`` changes when the whole
-    record is in RAM. A record does not start while an ``ACK`` commit is in the bus pipeline
-    or in the two cycles after it (at most four cycles; the measure waits in the staging
-    registers). A measure that arrives while the previous one is still waiting or being
-    written is dropped and counted, as is a record that overwrites one not yet acknowledged.
-    A reader reads the record, then writes its sequence number to ``ACK``: the write ends
-    with ``ack`` if the record was still in the ring (so the words read before it are
-    intact) and with ``err`` if it has been overwritten since — it is then already counted
-    in ``OVERFLOWS``, so every measure is either read or counted.
+    Ring: the records are written by a :class:`RecordRing`, whose docstring says why a torn
+    record is never taken for a good one. Its ``hold`` comes from here: an ``ACK`` commit
+    is in the bus pipeline, or was answered less than two cycles ago.
 
     Parameters
     ----------
@@ -94,128 +235,24 @@ class RegisterFile(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         rm = self.regmap
-        p = rm.params
         layout = rm.record
         depth = rm.ring_depth
         bus = self.bus
 
-        # --- Storage of RW and RW1C fields, strobes of W fields ----------------------------
-        store = {}
-        for reg in rm.registers:
-            for f in reg.fields:
-                if f.access in (Access.RW, Access.RW1C):
-                    store[reg.name, f.name] = Signal(f.width, init=f.reset, name=f"{reg.name}_{f.name}".lower())
-                elif f.access is Access.W:
-                    store[reg.name, f.name] = Signal(f.width, name=f"{reg.name}_{f.name}".lower())
-
-        seq = Signal(32)        # newest complete record
-        wseq = Signal(32)       # newest record whose writing has started
+        store = self._storage(rm)
         acked = store["ACK", "SEQ"]
-        overflows = Signal(32)
-        # STATUS.FILL = min(seq - acked, depth), pipelined (a status read may be 2 cycles old).
-        unread = difference_parts(m, seq, acked, "unread")
-        unread_low, unread_full = Signal(16), Signal()
-        m.d.sync += [unread_low.eq(unread.low), unread_full.eq(unread.at_least(depth))]
-        fill = Mux(unread_full, depth, unread_low)
+        # The ring, and the commit pipeline that holds its writer (see RecordRing).
+        m.submodules.ring = ring = RecordRing(rm)
+        seq, wseq = ring.seq, ring.wseq
+        commit = [Signal(name=f"commit_{i}") for i in range(4)]
+        hold = Signal()         # Cat(*commit).any(), from its own flip-flop
+        wiring.connect(m, wiring.flipped(self.measure), ring.measure)
+        m.d.comb += [ring.acked.eq(acked), ring.hold.eq(hold)]
 
-        live = {
-            ("STATUS", "FILL"): fill,
-            ("STATUS", "OPEN"): self.open,
-            ("STATUS", "GUARDING"): self.guarding,
-            ("OVERFLOWS", "COUNT"): overflows,
-            ("SEQ", "SEQ"): seq,
-            ("TIMESTAMP", "CYC"): self.timestamp[:32],
-        }
+        live = self._live(m, ring, acked)
 
         m.d.comb += [setting(self.settings, s.name).eq(store[rm.setting_location(s.name)]) for s in SETTINGS]
         m.d.comb += self.irq.eq(store["CTRL", "IRQ_ENABLE"] & store["STATUS", "IRQ_PENDING"])
-
-        def read_value(reg):
-            parts = []
-            for f in reg.fields:
-                if f.access is not Access.W:
-                    source = live.get((reg.name, f.name), store.get((reg.name, f.name)))
-                    parts.append((f.offset, f.width, Const(f.reset, f.width) if source is None else source))
-            return pack(parts)
-
-        # --- The ring ----------------------------------------------------------------------
-        m.submodules.ring = ring = Memory(shape=32, depth=depth * layout.stride, init=[])
-        wr = ring.write_port()
-        rd = ring.read_port()
-
-        staged = [Signal(32, name=f"staged_{name.lower()}") for name in layout.word_names()]
-        busy = Signal()
-        index = Signal(range(layout.words))
-        slot = Signal(range(depth))
-        m.d.comb += [
-            wr.addr.eq(slot * layout.stride + index),
-            wr.data.eq(Cat(staged).word_select(index, 32)),
-            wr.en.eq(busy),
-        ]
-
-        complete = Signal()    # the sequence word of a record is written this cycle
-        last = Signal()        # index == 0, from its own flip-flop
-        with m.If(busy):
-            with m.If(last):
-                m.d.comb += complete.eq(1)
-                m.d.sync += [busy.eq(0), seq.eq(wseq)]
-            with m.Else():
-                m.d.sync += [index.eq(index - 1), last.eq(index == 1)]
-
-        # A record about to be written overwrites one not yet acknowledged, pipelined over
-        # two cycles: wseq and ACK are steady for that long before any record starts (a
-        # record takes more cycles to write; for ACK, see `hold`).
-        assert layout.words >= 4
-        behind = difference_parts(m, wseq, acked, "behind")
-        overwrite = Signal()
-        m.d.sync += overwrite.eq(behind.at_least(depth))
-        # An ACK commit compares its value with wseq while it goes through the bus pipeline,
-        # and its result must agree with the `overwrite` decision of the next record: no
-        # record starts while a commit is in the pipeline or in the two cycles after it.
-        # The measure is latched meanwhile (`deferred`) and its record starts after.
-        commit = [Signal(name=f"commit_{i}") for i in range(4)]
-        hold = Signal()         # Cat(*commit).any(), from its own flip-flop
-        deferred = Signal()
-
-        wseq_step = SplitIncrement(wseq)
-        new_seq = Signal(32)
-        m.d.comb += new_seq.eq(wseq_step.next)
-        lost = Signal()        # a record lost this cycle (dropped or overwritten unread)
-        meas = self.measure
-        with m.If(meas.done):
-            with m.If(busy | deferred):
-                m.d.comb += lost.eq(1)
-            with m.Else():
-                flags = {
-                    "VALID": meas.valid, "FIRST": meas.first, "TIMEOUT": meas.timeout,
-                    "REJECTED": meas.rejected, "INCOMPLETE": meas.incomplete,
-                    "SATURATED": meas.saturated, "MODE": meas.mode, "OVERFLOW": Const(0),
-                }
-                flag_word = pack([(offset, width, flags[name])
-                                  for name, (offset, width, _) in layout.FLAG_FIELDS.items()])
-                m.d.sync += [
-                    staged[layout.FLAGS].eq(flag_word),
-                    staged[layout.T_FIRST].eq(meas.t_first),
-                    deferred.eq(1),
-                ]
-                for k in range(p.channels):
-                    m.d.sync += staged[layout.DELAY0 + k].eq(meas.delay[k].as_signed())
-                for w in range((p.channels + 3) // 4):
-                    counts = [meas.pulses[k] for k in range(4 * w, min(4 * w + 4, p.channels))]
-                    m.d.sync += staged[layout.pulses0 + w].eq(Cat(*(c[:8] for c in counts)))
-        with m.Elif(deferred & ~hold):
-            overflow_bit = layout.FLAG_FIELDS["OVERFLOW"][0]
-            m.d.comb += lost.eq(overwrite)
-            m.d.sync += [deferred.eq(0), staged[layout.SEQ].eq(new_seq),
-                         staged[layout.FLAGS][overflow_bit].eq(overwrite),
-                         slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
-                         busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1)]
-            wseq_step.step(m)
-        lost_q = Signal()
-        overflows_full = Signal()
-        m.d.sync += [lost_q.eq(lost), overflows_full.eq(overflows == 0xFFFF_FFFF)]
-        with m.If(lost_q & ~overflows_full):    # (lost_q is never high two cycles running)
-            SplitIncrement(overflows).step(m)
 
         # --- Bus -----------------------------------------------------------------------------
         # Three stages: A registers the request, its address decode and the range checks of
@@ -259,8 +296,8 @@ class RegisterFile(wiring.Component):
         m.d.sync += [commit[0].eq(commit_request), hold.eq(Cat(commit_request, *commit[:-1]).any())]
         m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
 
-        m.d.comb += rd.addr.eq(a_adr - ring_base)
-        readable = [Mux(a_hit[i], read_value(reg), 0) for i, reg in enumerate(regs)]
+        m.d.comb += ring.read_addr.eq(a_adr - ring_base)
+        readable = [Mux(a_hit[i], self._read_value(reg, live, store), 0) for i, reg in enumerate(regs)]
         hit_fits = [Cat(a_hit[i], *a_checks[i]).all() for i in range(len(regs))]
         index_of = {reg.name: i for i, reg in enumerate(regs)}
         settings = [index_of[reg.name] for reg in regs if reg.writable and reg.name != "ACK"]
@@ -292,11 +329,9 @@ class RegisterFile(wiring.Component):
         m.d.sync += [bus.ack.eq(b_read | setting_ok | (commit_taken & ~b_gone)),
                      bus.err.eq(b_refused | write_error | (commit_taken & b_gone))]
         with m.If(b_valid):
-            m.d.sync += bus.dat_r.eq(Mux(a_ring & ~a_we, rd.data, b_rdata))
-        for reg in regs:
-            for f in reg.fields:
-                if f.access is Access.W:
-                    m.d.sync += store[reg.name, f.name].eq(0)    # strobes last one cycle
+            m.d.sync += bus.dat_r.eq(Mux(a_ring & ~a_we, ring.read_data, b_rdata))
+        m.d.sync += [store[reg.name, f.name].eq(0)                 # strobes last one cycle
+                     for reg in regs for f in reg.fields if f.access is Access.W]
         with m.If(commit_taken):
             m.d.sync += acked.eq(a_dat)
         for i in settings:
@@ -304,13 +339,51 @@ class RegisterFile(wiring.Component):
                 self._write(m, regs[i], a_dat, store)
 
         # Sticky status bits: hardware events win over a clear in the same cycle.
-        with m.If(complete):
+        with m.If(ring.complete):
             m.d.sync += store["STATUS", "IRQ_PENDING"].eq(1)
-        with m.If(lost_q):      # with the OVERFLOWS count, a cycle after the loss
+        with m.If(ring.lost):      # with the OVERFLOWS count, a cycle after the loss
             m.d.sync += store["STATUS", "OVERFLOW"].eq(1)
         with m.If(write_error):
             m.d.sync += store["STATUS", "WRITE_ERROR"].eq(1)
         return m
+
+    def _live(self, m, ring, acked):
+        """The fields read from the hardware, by ``(register, field)``."""
+        # STATUS.FILL = min(seq - acked, depth), pipelined (a status read may be 2 cycles old).
+        depth = self.regmap.ring_depth
+        unread = difference_parts(m, ring.seq, acked, "unread")
+        unread_low, unread_full = Signal(16), Signal()
+        m.d.sync += [unread_low.eq(unread.low), unread_full.eq(unread.at_least(depth))]
+        return {
+            ("STATUS", "FILL"): Mux(unread_full, depth, unread_low),
+            ("STATUS", "OPEN"): self.open,
+            ("STATUS", "GUARDING"): self.guarding,
+            ("OVERFLOWS", "COUNT"): ring.overflows,
+            ("SEQ", "SEQ"): ring.seq,
+            ("TIMESTAMP", "CYC"): self.timestamp[:32],
+        }
+
+    @staticmethod
+    def _storage(regmap):
+        """A flip-flop for every RW and RW1C field, and a strobe for every W field, by
+        ``(register, field)``."""
+        store = {}
+        for reg in regmap.registers:
+            for f in reg.fields:
+                if f.access is not Access.R:
+                    init = f.reset if f.access in (Access.RW, Access.RW1C) else 0
+                    store[reg.name, f.name] = Signal(f.width, init=init, name=f"{reg.name}_{f.name}".lower())
+        return store
+
+    @staticmethod
+    def _read_value(reg, live, store):
+        """What a read of ``reg`` returns: live values, stored fields, constants."""
+        parts = []
+        for f in reg.fields:
+            if f.access is not Access.W:
+                source = live.get((reg.name, f.name), store.get((reg.name, f.name)))
+                parts.append((f.offset, f.width, Const(f.reset, f.width) if source is None else source))
+        return pack(parts)
 
     @staticmethod
     def _write_checks(reg, value):

@@ -34,6 +34,7 @@ class CaptureSpec(Elaboratable):
        the opening one, so differences are within twice the window.
     4. Two measures are always more than the guard time apart: rebounds of one burst
        never make a second measure.
+    5. Exactly one of the capture unit's phase flags is set (its one-hot state machine).
     """
 
     def __init__(self, mutate=None):
@@ -109,6 +110,9 @@ class CaptureSpec(Elaboratable):
             # 4. Guard time between measures.
             with m.If(seen_done):
                 m.d.comb += Assert(since_done >= guard, "two measures within the guard time")
+
+        # 5. One-hot phases.
+        m.d.comb += Assert(dut.phases_one_hot, "the phases are not one-hot")
 
         if self.mutate is not None:
             self.mutate(m, dut)
