@@ -153,7 +153,7 @@ class FrontEnd(wiring.Component):
     Stage A registers each channel's acceptance (of an armed channel, unless the measure is
     being abandoned) and its arrival. While ``run`` (the measure is open), a channel
     accepted within the window (``window_ok``) is *taken*, once per measure, and waits
-    (``take`` takes the opening acceptances directly); stage B picks the lowest-index waiting
+    (while ``clear``, ``take`` takes stage A's acceptances: the opening ones); stage B picks the lowest-index waiting
     channel, one a cycle; stage C subtracts the anchor (one shared subtractor); stage D
     checks that the offset lies in ``[-window, window]`` (``[0, window]`` in TOA mode); the
     caller registers the channel on ``hit`` or flags the measure rejected on ``miss``.
@@ -274,9 +274,9 @@ class ChannelBook(wiring.Component):
 
     ``clear`` (while idle) forgets everything. On ``hit`` channel ``sel`` is registered
     with offset ``rel``; ``miss`` flags the measure rejected. While ``track``, a registered
-    channel's burst end is noted with its pulse count; ``finish`` (the drain ends) takes the
-    count so far of every registered channel whose burst has not ended, and flags the
-    measure incomplete if there is one.
+    channel's burst end is noted with its pulse count; when tracking stops (``finish``, the
+    drain ends) a registered channel whose burst has not ended keeps its count so far, and
+    the measure is flagged incomplete. ``saturated``: a registered channel's count has.
 
     Members
     -------
@@ -322,10 +322,11 @@ class ChannelBook(wiring.Component):
         registered = self.registered
         offset, counts = Array(self.offset), Array(self.pulses)
         drained, saturated = Signal(n), Signal(n)
-        m.d.comb += self.saturated.eq(saturated.any())
+        incomplete = Signal(n)      # per channel, so that each flag's enable is one LUT
+        m.d.comb += [self.saturated.eq((saturated & registered).any()), self.incomplete.eq(incomplete.any())]
         m.d.sync += self.all_drained.eq(drained == registered)   # drained only grows
         with m.If(self.clear):
-            m.d.sync += [registered.eq(0), drained.eq(0), self.rejected.eq(0), self.incomplete.eq(0),
+            m.d.sync += [registered.eq(0), drained.eq(0), self.rejected.eq(0), incomplete.eq(0),
                          saturated.eq(0)]
             m.d.sync += [r.eq(0) for r in offset]
             m.d.sync += [c.eq(0) for c in counts]
@@ -334,12 +335,16 @@ class ChannelBook(wiring.Component):
         with m.If(self.miss):
             m.d.sync += self.rejected.eq(1)
         for k in range(n):
-            with m.If(self.track & registered[k] & ~drained[k] & self.ended[k]):
-                m.d.sync += [drained[k].eq(1), counts[k].eq(self.pulses_in[k]),
-                             saturated[k].eq(self.saturated_in[k])]
             with m.If(self.finish & registered[k] & ~drained[k]):
-                m.d.sync += [counts[k].eq(self.pulses_in[k]), self.incomplete.eq(1),
-                             saturated[k].eq(self.saturated_in[k])]
+                m.d.sync += incomplete[k].eq(1)
+            # A channel's count follows its checker's until its burst has ended (the final
+            # count is presented in the cycle of `ended`), or until tracking stops: after
+            # `finish`, the count so far. (A channel that is not registered follows too;
+            # its count is not published.) One enable, shallow, for timing.
+            with m.If(self.track & ~drained[k]):
+                m.d.sync += [counts[k].eq(self.pulses_in[k]), saturated[k].eq(self.saturated_in[k])]
+                with m.If(registered[k] & self.ended[k]):
+                    m.d.sync += drained[k].eq(1)
         return m
 
 
@@ -507,17 +512,21 @@ class Capture(wiring.Component):
     Timestamps are compared modulo ``2**timestamp_width``, which is exact while a measure
     spans less than half the counter range (guaranteed by the window width).
 
-    For timing (see README, Boards), acceptances go through a pipelined front end: they are
-    registered (the measure opens the cycle after the opening acceptance), then one waiting
-    channel per cycle is selected, gets its offset from the anchor (one shared subtractor),
-    its range checked, and is registered. The trigger edge, ``enable`` and ``clear`` are
-    registered too, and the settings pass through local registers (a change takes effect
-    two cycles later, three for the range check). Every channel sees the same latency, so no
-    difference changes.
+    ``enable`` low, or a ``clear`` strobe, abandons (a cycle later) the measure in progress
+    without a record and runs a guard time from the cycle enable returns (or clear falls).
+    After reset the unit is idle with every channel disarmed until it has been quiet for
+    ``period_max``.
 
-    ``enable`` low, or a ``clear`` strobe, abandons (a cycle later) the measure in progress without a record
-    and runs a guard time from the cycle enable returns (or clear falls). After reset the
-    unit is idle with every channel disarmed until it has been quiet for ``period_max``.
+    The parts, each a component of this module: a :class:`FrontEnd` takes the acceptances
+    through a pipeline (registered, so the measure opens the cycle after the opening
+    acceptance; one waiting channel a cycle gets its offset from the anchor, one shared
+    subtractor, and its range checked); a :class:`ChannelBook` keeps what each channel
+    brought; two :class:`MeasureTimer` time the window and the guard; a
+    :class:`FirstChannel` scan and a :class:`Result` make the record; the phases are a
+    one-hot :class:`~hdl.fsm.OneHotFSM` (``phases_one_hot`` for the formal check). The
+    trigger edge, ``enable`` and ``clear`` are registered too, and the settings pass through
+    local registers (a change takes effect two cycles later, three for the range check).
+    Every channel sees the same latency, so no difference changes.
 
     Parameters
     ----------
@@ -617,7 +626,6 @@ class Capture(wiring.Component):
                 with m.If(trigger_rise):
                     fsm.next("OPEN")
             with m.Elif(front.acc_q.any()):
-                m.d.comb += front.take.eq(1)
                 fsm.next("OPEN")
         with fsm.state("OPEN"):
             with m.If(abort):
@@ -652,6 +660,9 @@ class Capture(wiring.Component):
         with m.Else():
             m.d.sync += armed.eq(armed | Cat(ch.quiet for ch in self.rx))
 
+        # While idle, the front end takes the opening acceptances (none is there in TOA mode
+        # or while abandoning: then nothing opens).
+        m.d.comb += front.take.eq(~abort & (settings.mode == Mode.DTOA))
         m.d.comb += [front.accept.eq(accept), front.armed.eq(armed), front.abort.eq(abort),
                      front.run.eq(opened), front.clear.eq(idle), front.toa.eq(mode == Mode.TOA),
                      front.window_ok.eq(window.within), front.anchor.eq(anchor),

@@ -269,6 +269,7 @@ class RegisterFile(wiring.Component):
         # ~a_dat and ~(a_dat + depth - 1), so that the commit compares are plain additions.
         a_dat_n, a_dat_low_n = Signal(32), Signal(32)
         a_hit = Signal(len(regs))
+        a_read_hit = Signal(len(regs))    # a_hit of a read: the read multiplexer's selects
         a_ring = Signal()
         b_rdata = Signal(32)
         # The range checks of the written value, one flip-flop per check.
@@ -289,6 +290,7 @@ class RegisterFile(wiring.Component):
                          a_dat_low_n.eq(~(bus.dat_w + depth - 1)[:32]),
                          a_whole.eq(bus.sel == 0b1111),
                          a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
+                         a_read_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs) & ~bus.we.replicate(len(regs))),
                          a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words))]
             for flags, values in zip(a_checks, checks):
                 m.d.sync += [flag.eq(value) for flag, value in zip(flags, values)]
@@ -297,7 +299,7 @@ class RegisterFile(wiring.Component):
         m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
 
         m.d.comb += ring.read_addr.eq(a_adr - ring_base)
-        readable = [Mux(a_hit[i], self._read_value(reg, live, store), 0) for i, reg in enumerate(regs)]
+        readable = [Mux(a_read_hit[i], self._read_value(reg, live, store), 0) for i, reg in enumerate(regs)]
         hit_fits = [Cat(a_hit[i], *a_checks[i]).all() for i in range(len(regs))]
         index_of = {reg.name: i for i, reg in enumerate(regs)}
         settings = [index_of[reg.name] for reg in regs if reg.writable and reg.name != "ACK"]
@@ -310,7 +312,7 @@ class RegisterFile(wiring.Component):
             b_refused.eq(a_valid & Mux(a_we, a_ring | ~writable_hit | ~a_whole, ~a_ring & ~a_hit.any())),
             b_setting.eq(a_valid & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
             b_commit.eq(a_valid & a_we & a_whole & a_hit[index_of["ACK"]]),
-            b_rdata.eq(Mux(a_we, 0, reduce(operator.or_, readable))),
+            b_rdata.eq(reduce(operator.or_, readable)),
             b_ok.eq(Cat(*hit_fits)),
             b_fits.eq(Cat(hit_fits[i] for i in settings).any()),
             # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;

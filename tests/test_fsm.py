@@ -1,7 +1,7 @@
 """The one-hot state machine helper: used as m.FSM, its one-hotness flag can fail."""
 
 import pytest
-from amaranth import Module, Signal
+from amaranth import Fragment, Module, Signal
 from amaranth.sim import Simulator
 
 from hdl.fsm import OneHotFSM
@@ -64,3 +64,4 @@ def test_misuse_is_refused():
         with fsm.state("A"):
             with fsm.state("B"):
                 pass
+    Fragment.get(m, None)       # the module itself is still sound
