@@ -1,5 +1,6 @@
 # Set-up is part of every target: the virtual environment is made (or brought up to date
-# with pyproject.toml) before anything runs.
+# with pyproject.toml) before anything runs, and each YoWASP tool is compiled once, one
+# after the other (their cache is not safe to fill from two processes at once).
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 PY     := $(VENV)/bin/python
@@ -11,6 +12,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m toolchain warm
 	touch $(STAMP)
 
 demo: $(STAMP)

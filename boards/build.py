@@ -3,8 +3,10 @@ receiver and beacon trees (placed and routed with YoWASP's nextpnr on iCE40)."""
 
 import os
 import re
+import subprocess
 from pathlib import Path
 
+from toolchain import ToolFailed, check_signal
 from .catalog import BOARDS
 from .tops import BeaconTop, ReceiverTop, platform_for
 
@@ -65,6 +67,10 @@ def build_tree(name, out, *, build=False, seed=None):
                 # The bitstream is made even if timing fails; the fmax reported says so.
                 platform.build(top, name=kind, build_dir=str(directory), do_program=False,
                                nextpnr_opts=nextpnr_opts)
+            except subprocess.CalledProcessError as error:
+                check_signal(error, ["sh", f"build_{kind}.sh"])      # a tool killed: say by what
+                raise ToolFailed(f"the {name} {kind} build failed (exit status {error.returncode}); "
+                                 f"see {directory / (kind + '.rpt')} and {directory / (kind + '.tim')}") from error
             finally:
                 os.environ.clear()
                 os.environ.update(old)

@@ -11,14 +11,13 @@ import ctypes
 import hashlib
 import os
 import shutil
-import subprocess
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from soc.wishbone import Transport, cycles_until
-from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, verilator_env
+from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, run_tool, verilator_env
 
 
 __all__ = ["build_library", "VerilatedPeripheral", "VerilatorBus"]
@@ -49,7 +48,7 @@ def build_library(regmap, *, timestamp_init=0, cache=CACHE):
     obj = work / "obj"
 
     def run(cmd, **kw):
-        result = subprocess.run(cmd, env=env, capture_output=True, text=True, **kw)
+        result = run_tool(cmd, env=env, **kw)
         if result.returncode:
             raise RuntimeError(f"{' '.join(map(str, cmd[:2]))} failed:\n{result.stdout[-2000:]}{result.stderr[-2000:]}")
 
