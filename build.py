@@ -145,6 +145,8 @@ def cmd_board(args):
         line = f"{kind}: build tree in {entry['dir']}"
         if "fmax_mhz" in entry:
             line += f"; bitstream {entry['bitstream']}; nextpnr fmax {entry['fmax_mhz']:.2f} MHz"
+            if entry.get("cached"):
+                line += " (the same design was built before: from build/cache)"
         if "build" in entry:
             line += f"; {entry['build']}"
         print(line)

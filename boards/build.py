@@ -7,6 +7,7 @@ import subprocess
 from pathlib import Path
 
 from toolchain import ToolFailed, check_signal
+from .cache import cached_tree, key_of
 from .catalog import BOARDS
 from .tops import BeaconTop, ReceiverTop, platform_for
 
@@ -43,8 +44,10 @@ def build_tree(name, out, *, build=False, seed=None):
     """Write the receiver and beacon build trees of board ``name`` under ``out``.
 
     Returns a dict: per top, the directory and (for ``build``) what happened: the
-    bitstream and nextpnr's fmax for iCE40, or why the Xilinx build did not run. ``seed``
-    is nextpnr's placement seed (iCE40 only; default: nextpnr's own).
+    bitstream and nextpnr's fmax for iCE40 (and whether the build came from the cache,
+    :mod:`boards.cache`: the same files and tools give the same bitstream), or why the
+    Xilinx build did not run. ``seed`` is nextpnr's placement seed (iCE40 only; default:
+    nextpnr's own).
     """
     if name not in BOARDS:
         raise ValueError(f"board must be one of {', '.join(BOARDS)}, not {name!r}")
@@ -60,20 +63,18 @@ def build_tree(name, out, *, build=False, seed=None):
         directory = Path(out) / kind
         entry = {"dir": str(directory)}
         if build and board.pll:
-            env = _yowasp_env()
-            old = dict(os.environ)
-            os.environ.update(env)
-            try:
-                # The bitstream is made even if timing fails; the fmax reported says so.
-                platform.build(top, name=kind, build_dir=str(directory), do_program=False,
-                               nextpnr_opts=nextpnr_opts)
-            except subprocess.CalledProcessError as error:
-                check_signal(error, ["sh", f"build_{kind}.sh"])      # a tool killed: say by what
-                raise ToolFailed(f"the {name} {kind} build failed (exit status {error.returncode}); "
-                                 f"see {directory / (kind + '.rpt')} and {directory / (kind + '.tim')}") from error
-            finally:
-                os.environ.clear()
-                os.environ.update(old)
+            # The bitstream is made even if timing fails; the fmax reported says so. A
+            # netlist built before (the same files, the same tools) is taken from the cache.
+            plan = platform.prepare(top, name=kind, nextpnr_opts=nextpnr_opts)
+
+            def make(work, plan=plan, kind=kind):
+                try:
+                    plan.execute_local(str(work), env=_yowasp_env())
+                except subprocess.CalledProcessError as error:
+                    check_signal(error, ["sh", f"build_{kind}.sh"])      # a tool killed: say by what
+                    raise ToolFailed(f"the {name} {kind} build failed (exit status {error.returncode}); "
+                                     f"see {work / (kind + '.rpt')} and {work / (kind + '.tim')}") from error
+            entry["cached"] = cached_tree("ice40", key_of(plan.digest().hex()), make, directory)
             entry["bitstream"] = str(directory / f"{kind}.bin")
             entry["fmax_mhz"] = _nextpnr_fmax(directory)
         else:

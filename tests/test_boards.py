@@ -67,3 +67,8 @@ def test_icebreaker_bitstream_and_fmax(tmp_path):
         # 52 MHz): nextpnr must meet it (its default seed; the spread over seeds is in the
         # README, Boards).
         assert report[kind]["fmax_mhz"] >= 52.5, (kind, report[kind]["fmax_mhz"])
+    # The same design again comes from the build cache, the same bitstream and fmax.
+    again = build_tree("icebreaker", tmp_path / "again", build=True)
+    for kind in ("receiver", "beacon"):
+        assert again[kind]["cached"] and again[kind]["fmax_mhz"] == report[kind]["fmax_mhz"]
+        assert Path(again[kind]["bitstream"]).read_bytes() == Path(report[kind]["bitstream"]).read_bytes()

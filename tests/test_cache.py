@@ -1,0 +1,53 @@
+"""The tool-result cache: computed once per key, even by processes that ask at the same time."""
+
+import multiprocessing
+import time
+from pathlib import Path
+
+from boards.cache import cached_json, cached_tree, key_of
+
+
+def test_keys_follow_the_inputs():
+    assert key_of("netlist", "synth_ice40") == key_of("netlist", "synth_ice40")
+    assert key_of("netlist", "synth_ice40") != key_of("netlist ", "synth_ice40")
+
+
+def _slow_count(cache, log):
+    def compute():
+        with open(log, "a") as f:
+            f.write("x")
+        time.sleep(0.5)
+        return {"luts": 42}
+    return cached_json("synth", "k1", compute, cache=cache)
+
+
+def test_two_processes_asking_together_compute_once(tmp_path):
+    log = tmp_path / "computed"
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        results = pool.starmap(_slow_count, [(tmp_path, log), (tmp_path, log)])
+    assert results == [{"luts": 42}, {"luts": 42}]
+    assert log.read_text() == "x"
+
+
+def test_a_tree_is_made_once_and_copied(tmp_path):
+    made = []
+
+    def make(work):
+        made.append(work)
+        (Path(work) / "top.bin").write_bytes(b"\x7e\xaa")
+
+    assert not cached_tree("ice40", "k2", make, tmp_path / "a", cache=tmp_path / "c")
+    assert cached_tree("ice40", "k2", make, tmp_path / "b", cache=tmp_path / "c")
+    assert len(made) == 1 and (tmp_path / "b" / "top.bin").read_bytes() == b"\x7e\xaa"
+
+
+def test_a_failed_make_leaves_no_entry(tmp_path):
+    def broken(work):
+        (Path(work) / "half").write_text("")
+        raise RuntimeError("tool failed")
+
+    try:
+        cached_tree("ice40", "k3", broken, tmp_path / "a", cache=tmp_path / "c")
+    except RuntimeError:
+        pass
+    assert not (tmp_path / "c" / "ice40" / "k3").exists()
