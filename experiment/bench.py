@@ -36,6 +36,23 @@ def _timed(fn, repeat):
     return min(times), statistics.median(times)
 
 
+def _bare_verilator_rate(cycles):
+    """Cycles/s of the Verilated peripheral (default map, 50 MHz) clocked with no input
+    events and no bus access: the generated Verilog's own speed."""
+    from sim.verilator import VerilatedPeripheral, build_library
+    from soc.regmap import RegisterMap
+
+    regmap = RegisterMap()
+    model = VerilatedPeripheral(build_library(regmap), regmap.params.channels)
+    try:
+        model.run(1000)                    # out of reset, caches warm
+        start = time.perf_counter()
+        model.run(1000 + cycles)
+        return cycles / (time.perf_counter() - start)
+    finally:
+        model.close()
+
+
 def _simulation(quick, log):
     out = {}
     w = SCENARIOS["async-bench"].waveform()
@@ -48,12 +65,14 @@ def _simulation(quick, log):
         out[f"sim_{backend}_cycles_per_s"] = rates[backend]
         out["bus_cycles_per_measure"] = info["bus_cycles"] / max(1, info["records"])
     out["sim_verilator_over_amaranth"] = rates["verilator"] / rates["amaranth"]
+    out["sim_verilator_bare_cycles_per_s"] = _bare_verilator_rate(2_000_000 if quick else 20_000_000)
     # Seconds per simulated ALO measure at 50 MHz (a Tx1 + Tx2 pair, 200 ms of signal).
     scenario = SCENARIOS["alo-room"]
     wave = scenario.waveform()
     best, median = _timed(lambda: capture(wave, settings=CaptureSettings(), backend="verilator"), 1 if quick else 3)
     out["seconds_per_alo_measure_pair_verilator"] = median
     log(f"  simulation: Amaranth {rates['amaranth']:.3g} cycles/s, Verilator {rates['verilator']:.3g} cycles/s "
+        f"(bare clock loop of the generated Verilog: {out['sim_verilator_bare_cycles_per_s']:.3g}) "
         f"(× {out['sim_verilator_over_amaranth']:.0f}); an ALO measure pair {median:.2f} s; "
         f"{out['bus_cycles_per_measure']:.0f} bus cycles per record")
     return out
