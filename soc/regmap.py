@@ -55,8 +55,9 @@ class Field:
     def __post_init__(self):
         if self.maximum is None:
             object.__setattr__(self, "maximum", (1 << self.width) - 1)
-        if not 0 <= self.offset and self.offset + self.width <= 32:
-            raise ValueError(f"field {self.name!r} does not fit a 32-bit register")
+        if not (0 <= self.offset and 1 <= self.width and self.offset + self.width <= 32):
+            raise ValueError(f"field {self.name!r} (bits {self.offset} to {self.offset + self.width - 1}) "
+                             f"does not fit a 32-bit register")
         if not self.minimum <= self.reset <= self.maximum:
             raise ValueError(f"field {self.name!r}: reset value {self.reset} outside "
                              f"[{self.minimum}, {self.maximum}]")
@@ -248,7 +249,7 @@ class RegisterMap:
 
     def _describe(self):
         p = self.params
-        R, RW, RW1C, W = Access.R, Access.RW, Access.RW1C, Access.W
+        R, RW, RW1C = Access.R, Access.RW, Access.RW1C
         pw, ww = p.period_width, p.window_width
         return [
             Register("ID", 0x000, (Field("ID", 0, 32, R, ID_WORD, "ASCII 'DTOA'"),),

@@ -101,3 +101,10 @@ def test_field_values_come_from_the_map():
         rm.encode("CTRL", MODE=2)
     with pytest.raises(KeyError, match="no field 'SPEED'"):
         rm.encode("CTRL", SPEED=1)
+
+
+@pytest.mark.parametrize("offset, width", [(30, 8), (-1, 4), (0, 0), (0, 33)])
+def test_a_field_outside_the_register_is_refused(offset, width):
+    from soc.regmap import Access, Field
+    with pytest.raises(ValueError, match="does not fit a 32-bit register"):
+        Field("X", offset, width, Access.RW)
