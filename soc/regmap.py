@@ -285,7 +285,11 @@ class RegisterMap:
                 Field("GUARDING", 17, 1, R, 0, "the guard time is running"),
                 Field("IRQ_PENDING", 24, 1, RW1C, 0, "a record was written since last cleared"),
                 Field("OVERFLOW", 25, 1, RW1C, 0, "a record was lost (see OVERFLOWS) since last cleared"),
-                Field("WRITE_ERROR", 26, 1, RW1C, 0, "a write was rejected since last cleared"),
+                Field("WRITE_ERROR", 26, 1, RW1C, 0,
+                      "a write was refused for its value since last cleared: a setting out of its range, or "
+                      "an ACK ahead of SEQ (the other writes answered ERR, to a read-only register, the ring, "
+                      "an unmapped address, with a partial byte select, or the ACK of an overwritten record, "
+                      "leave it alone)"),
             ), "Status"),
             Register("OVERFLOWS", 0x028, (Field("COUNT", 0, 32, R, 0,
                      "records lost, saturating: overwritten before ACK, or dropped while a record was being written"),),

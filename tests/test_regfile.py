@@ -309,3 +309,47 @@ def test_torture_no_torn_record_and_every_measure_accounted(seed):
 def test_bad_ring_depth():
     with pytest.raises(ValueError, match=r"^ring depth must be a power of two from 2 to 256, not 12$"):
         RegisterMap(ring_depth=12)
+
+
+async def _partial_write(ctx, bus, address, value):
+    ctx.set(bus.adr, address // 4); ctx.set(bus.we, 1); ctx.set(bus.dat_w, value)
+    ctx.set(bus.sel, 0b0011); ctx.set(bus.cyc, 1); ctx.set(bus.stb, 1)
+    await ctx.tick()
+    while not (ctx.get(bus.ack) or ctx.get(bus.err)):
+        await ctx.tick()
+    error = ctx.get(bus.err)
+    ctx.set(bus.cyc, 0); ctx.set(bus.stb, 0); ctx.set(bus.sel, 0b1111)
+    await ctx.tick()
+    return error
+
+
+@pytest.mark.parametrize("case, sets", [
+    ("setting out of range", 1), ("ACK ahead of SEQ", 1),
+    ("read-only register", 0), ("ring", 0), ("unmapped address", 0), ("partial write", 0),
+    ("ACK of an overwritten record", 0),
+])
+def test_write_error_is_set_by_refused_values_only(case, sets):
+    """Every one of these writes is answered ERR; STATUS.WRITE_ERROR says which were refused
+    for their value, as the register map documents (docs/regmap.md, the SVD, the C header)."""
+    status = REGMAP.address("STATUS")
+    flag = REGMAP["STATUS"].field("WRITE_ERROR").mask
+
+    async def body(ctx, dut, master):
+        if case == "ACK of an overwritten record":
+            for ident in range(1, 11):          # 10 records into an 8-record ring: 1, 2 gone
+                await inject(ctx, dut, ident)
+                await ctx.tick().repeat(10)
+        writes = {"setting out of range": (REGMAP.address("PERIOD_MIN"), 0),
+                  "ACK ahead of SEQ": (REGMAP.address("ACK"), 5),
+                  "read-only register": (REGMAP.address("ID"), 1),
+                  "ring": (REGMAP.RING_BASE, 1),
+                  "unmapped address": (0x0FC, 1),
+                  "ACK of an overwritten record": (REGMAP.address("ACK"), 1)}
+        if case == "partial write":
+            assert await _partial_write(ctx, dut.bus, REGMAP.address("WINDOW"), 7)
+        else:
+            with pytest.raises(BusError):
+                await master.write(*writes[case])
+        assert bool(await master.read(status) & flag) == bool(sets)
+
+    simulate(body)
