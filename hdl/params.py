@@ -61,8 +61,9 @@ class ReceiveParams:
         ``2**32 / clk_freq`` seconds (85.9 s at 50 MHz). Arrivals are compared modulo
         ``2**timestamp_width``, which is exact because a measure spans at most the window.
     pulse_width : int
-        Width of the pulse counters, bits. Default 8: bursts of up to 255 pulses are counted;
-        a longer one saturates and is flagged.
+        Width of the pulse counters, bits, 2 to 8 (a record keeps 8 bits of count a channel).
+        Default 8: bursts of up to 255 pulses are counted; a longer one saturates and is
+        flagged.
     max_window_s : float
         Longest measurement window or guard time the hardware can hold, seconds. Default 0.1 s
         (one burst period of seed 002 §4). Sets the width of the window and guard counters.
@@ -90,8 +91,9 @@ class ReceiveParams:
             raise TypeError(f"channel count must be an integer, not {self.channels!r}")
         if not 2 <= self.channels <= 16:
             raise ValueError(f"channel count must be between 2 and 16, not {self.channels!r}")
-        if not isinstance(self.pulse_width, int) or not 2 <= self.pulse_width <= 16:
-            raise ValueError(f"pulse counter width must be between 2 and 16 bits, not {self.pulse_width!r}")
+        if not isinstance(self.pulse_width, int) or not 2 <= self.pulse_width <= 8:
+            raise ValueError(f"pulse counter width must be between 2 and 8 bits (a record keeps 8 bits "
+                             f"of count a channel), not {self.pulse_width!r}")
         if not isinstance(self.max_window_s, (int, float)) or not self.max_window_s > 0:
             raise ValueError(f"maximum window must be a positive number of seconds, not {self.max_window_s!r}")
         if not isinstance(self.timestamp_width, int) or self.timestamp_width > 64:

@@ -213,8 +213,10 @@ def _records(method, fixes):
         values = [None if not np.isfinite(v) else float(v) for v in fixes.xy[k]]
         if method == "alo":
             h = fixes.heading[k]
-            # Degrees counter-clockwise from +x, in [0, 360).
-            values.append(None if not np.isfinite(h) else float(np.degrees(h) % 360.0) + 0.0)
+            # Degrees counter-clockwise from +x, in [0, 360) (a tiny negative angle modulo
+            # 360 rounds to 360.0 in floating point: that is 0).
+            degrees = float(np.degrees(h) % 360.0) + 0.0 if np.isfinite(h) else None
+            values.append(0.0 if degrees == 360.0 else degrees)
         out.append(dict(zip(_columns(method, dim), values + [str(fixes.status[k])])))
     return out
 
@@ -224,9 +226,17 @@ def format_csv(method, fixes):
     records = _records(method, fixes)
     cols = _columns(method, fixes.xy.shape[1])
     lines = [",".join(cols)]
+    def text(column, value):
+        if value is None:
+            return ""
+        if column == "status":
+            return value
+        if column == "heading_deg":            # 359.9999997 prints as 0.000000, not 360.000000
+            value = round(value, 6) % 360.0
+        return f"{value + 0.0:.6f}"
+
     for r in records:
-        lines.append(",".join("" if r[c] is None else (r[c] if c == "status" else f"{r[c] + 0.0:.6f}")
-                              for c in cols))
+        lines.append(",".join(text(c, r[c]) for c in cols))
     return "\n".join(lines) + "\n"
 
 

@@ -118,3 +118,15 @@ def test_receivers_speed_and_3d(tmp_path):
 def test_bad_options_are_named(args, message):
     result = locate(EXAMPLES / "toa.csv" if "toa" in args else EXAMPLES / "alo.csv", *args)
     assert result.returncode == 2 and message in result.stderr
+
+
+def test_headings_print_in_zero_to_360():
+    """A heading a hair below 360° or below 0° prints as 0, never as 360 (the contract is
+    [0, 360))."""
+    from sw.locate import Fixes, format_csv, format_json
+    headings = np.array([2 * np.pi - 1e-9, -1e-17, np.radians(90.0)])
+    fixes = Fixes(xy=np.zeros((3, 2)), heading=headings, status=np.array(["ok"] * 3))
+    rows = format_csv("alo", fixes).splitlines()[1:]
+    assert [row.split(",")[2] for row in rows] == ["0.000000", "0.000000", "90.000000"]
+    values = [r["heading_deg"] for r in json.loads(format_json("alo", fixes))]
+    assert all(0 <= v < 360 for v in values) and values[2] == pytest.approx(90.0)

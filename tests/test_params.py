@@ -36,6 +36,7 @@ def test_seconds_to_cycles_rejects_what_does_not_fit():
     (dict(channels=3.0), "channel count must be an integer, not 3.0"),
     (dict(clk_freq=1e5), "clock frequency must be at least 400 kHz, not 100000.0"),
     (dict(timestamp_width=16), "timestamp width must be at least 25 bits"),
+    (dict(pulse_width=12), r"pulse counter width must be between 2 and 8 bits \(a record keeps 8 bits"),
 ])
 def test_bad_parameters(kwargs, message):
     with pytest.raises((ValueError, TypeError), match=message):

@@ -34,6 +34,8 @@ def test_generated_verilog_passes_verilator_lint(tmp_path, channels, clk):
 @pytest.mark.parametrize("args, message", [
     (["--channels", "1"], "channel count must be between 2 and 16, not 1"),
     (["--channels", "x"], "expected an integer, not 'x'"),
+    (["--ring-depth", "-16"], "expected a positive integer, not '-16'"),
+    (["--ring-depth", "0"], "expected a positive integer, not '0'"),
     (["--clk-freq", "1e3"], "clock frequency must be at least 400 kHz, not 1000.0"),
 ])
 def test_bad_options_are_named(tmp_path, args, message):
