@@ -66,6 +66,8 @@ class Transport:
     ----------
     busy_s : float
         Time spent in accesses since the transport was made (or this was last set to 0).
+    has_irq : bool
+        Whether :meth:`wait_irq` works (else the firmware polls).
     """
 
     has_irq = False
