@@ -190,6 +190,9 @@ def cmd_demo(args):
     from experiment.demo import DemoConfig, run_demo
     if args.measures is not None and args.measures < 1:
         raise ValueError(f"measures per transmitter must be at least 1, not {args.measures}")
+    if args.full and args.measures is not None:
+        raise ValueError(f"give --full (the paper's 45 measures per transmitter) or --measures {args.measures}, "
+                         f"not both")
     measures = 45 if args.full else (args.measures or DemoConfig.measures)
     run_demo(args.out, DemoConfig(measures=measures, seed=args.seed))
 
@@ -228,7 +231,9 @@ def main(argv=None):
 
     p = sub.add_parser("locate", help="positions (and ALO headings) from a CSV of measured times")
     p.add_argument("file", metavar="FILE", help="CSV with a header row, one row per shot, times in seconds")
-    p.add_argument("--method", choices=["toa", "tdoa", "alo"], required=True)
+    p.add_argument("--method", choices=["toa", "tdoa", "alo"], required=True,
+                   help="toa: times of arrival; tdoa: differences to receiver 0; alo: the two-transmitter "
+                        "ALO differences (position and heading)")
     p.add_argument("--receivers", type=_point((2, 3)), nargs="+", metavar="X,Y",
                    help="receiver positions, metres (default: the seed 000 bench of the method)")
     p.add_argument("--transmitters", type=_point((3,)), nargs=2, metavar="X,Y,Z",
@@ -294,7 +299,8 @@ def main(argv=None):
 
     p = sub.add_parser("analyze", help="seed 002's error analysis: error maps and mean error against spacing")
     p.add_argument("--out", default=str(BUILD / "analyze"), metavar="DIR", help="default: build/analyze")
-    p.add_argument("--spacings", type=float, nargs="+", metavar="M", help="receiver spacings, metres")
+    p.add_argument("--spacings", type=float, nargs="+", metavar="M",
+                   help="receiver spacings, metres (default: 13 from 0.005 to 0.30)")
     p.add_argument("--timing-error-s", type=float, metavar="S", help="amplification mismatch (default 500e-9)")
     p.add_argument("--step", type=float, default=0.05, metavar="M", help="grid step, metres (default 0.05)")
     p.set_defaults(func=cmd_analyze)

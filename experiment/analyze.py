@@ -1,6 +1,8 @@
 """`build.py analyze`: seed 002 §5's error maps (Figs. 12–17) and mean error against receiver
 spacing (Fig. 18), for the paper's closed form and for the exact solver."""
 
+import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,18 @@ FIGURES = [(12, "plane-wave", 0.30), (13, "plane-wave", 0.03), (14, "mismatch", 
 DEFAULT_SPACINGS = (0.005, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05, 0.07, 0.10, 0.15, 0.20, 0.30)
 
 
+#: Largest grid the maps are computed on (memory: a few arrays of this many points per solver).
+MAX_POINTS = 1_000_000
+
+
+def _require_fixes(errors, what, timing_error_s):
+    if not np.isfinite(errors).any():
+        raise ValueError(f"no position can be solved anywhere in the area for {what} with a timing "
+                         f"error of {timing_error_s:g} s: the receivers cannot tell the transmitters' "
+                         f"directions apart (the spacing must be small against the distances, and "
+                         f"the timing error small against the spacing's flight time)")
+
+
 def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, temperature_c=20.0, log=print):
     """Compute the maps and curves, write PNGs and a CSV into ``out``; return the results.
 
@@ -36,11 +50,20 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
     from sw.error_analysis import MISMATCH_S
 
     timing_error_s = MISMATCH_S if timing_error_s is None else timing_error_s
-    if not timing_error_s > 0:
+    if not (math.isfinite(timing_error_s) and timing_error_s > 0):
         raise ValueError(f"timing error must be a positive number of seconds, not {timing_error_s!r}")
     spacings = sorted(float(a) for a in spacings)
-    if not spacings or spacings[0] <= 0:
+    if not spacings or not all(math.isfinite(a) and a > 0 for a in spacings):
         raise ValueError(f"spacings must be positive metres, not {spacings!r}")
+    if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
+        raise ValueError(f"grid step must be a positive number of metres, not {step!r}")
+    (x0, x1), (y0, y1) = AREA
+    points = (math.floor((x1 - x0) / step) + 1) * (math.floor((y1 - y0) / step) + 1)
+    if points > MAX_POINTS:
+        smallest = math.sqrt((x1 - x0) * (y1 - y0) / MAX_POINTS)
+        raise ValueError(f"a grid step of {step:g} m makes {points} points over the {x1 - x0:g} m × "
+                         f"{y1 - y0:g} m area; at most {MAX_POINTS} fit in memory (a step of at least "
+                         f"{smallest:.3g} m)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     c = speed_of_sound(temperature_c)
@@ -52,6 +75,7 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
         for ax, (number, source, spacing) in zip(axes.ravel(), FIGURES):
             err = error_map(pts, TRANSMITTERS, spacing, c, source, solver,
                             mismatch_s=timing_error_s).reshape(gx.shape)
+            _require_fixes(err, f"Fig. {number} ({source}, {spacing:g} m spacing)", timing_error_s)
             results["maps"][solver, number] = float(np.nanmean(err))
             im = ax.pcolormesh(gx, gy, err * 100, shading="auto", cmap="viridis")
             ax.plot(TRANSMITTERS[:, 0], TRANSMITTERS[:, 1], "rx", markersize=10, mew=2)
@@ -63,7 +87,12 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
         fig.savefig(out / f"error_maps_{solver}.png", dpi=90)
         plt.close(fig)
 
-        curves = mean_error_vs_spacing(pts, TRANSMITTERS, spacings, c, solver, mismatch_s=timing_error_s)
+        with warnings.catch_warnings():     # a spacing where nothing solves is reported below
+            warnings.simplefilter("ignore", RuntimeWarning)
+            curves = mean_error_vs_spacing(pts, TRANSMITTERS, spacings, c, solver, mismatch_s=timing_error_s)
+        for k, a in enumerate(spacings):
+            for source in SOURCES:
+                _require_fixes(curves[source][k:k + 1], f"a {a:g} m spacing ({source})", timing_error_s)
         results["curves"][solver] = curves
         total = curves["total"]
         best = int(np.nanargmin(total))

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from experiment.analyze import analyze
 from experiment.demo import DemoConfig, run_demo
@@ -60,7 +61,20 @@ def test_coarse_analysis_matches_seed_002(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
 
 
-def test_demo_refuses_bad_options():
-    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "demo", "--measures", "0"],
+@pytest.mark.parametrize("args, message", [
+    (["demo", "--measures", "0"], "measures per transmitter must be at least 1, not 0"),
+    (["demo", "--full", "--measures", "2"], "give --full (the paper's 45 measures per transmitter) or --measures 2"),
+    (["analyze", "--step", "0"], "grid step must be a positive number of metres, not 0.0"),
+    (["analyze", "--step", "nan"], "grid step must be a positive number of metres, not nan"),
+    (["analyze", "--step", "-0.05"], "grid step must be a positive number of metres, not -0.05"),
+    (["analyze", "--step", "1e-4"], "a grid step of 0.0001 m makes 2640104001 points"),
+    (["analyze", "--step", "0.5", "--spacings", "1e6"], "no position can be solved anywhere in the area for a 1e+06 m"),
+    (["analyze", "--step", "0.5", "--timing-error-s", "1"], "with a timing error of 1 s"),
+    (["analyze", "--timing-error-s=-1e-9"], "timing error must be a positive number of seconds, not -1e-09"),
+])
+def test_demo_and_analyze_refuse_bad_options(tmp_path, args, message):
+    """Exit status 2 and one line naming the problem and the value (SYSTEM.md §6), no traceback."""
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), *args, "--out", str(tmp_path / "out")],
                          capture_output=True, text=True)
-    assert run.returncode == 2 and "measures per transmitter must be at least 1, not 0" in run.stderr
+    assert run.returncode == 2 and message in run.stderr, run.stderr[-2000:]
+    assert "Traceback" not in run.stderr and len(run.stderr.strip().splitlines()) == 1, run.stderr
