@@ -97,7 +97,8 @@ def cmd_locate(args):
 
 def _mapping(text):
     if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected NAME=rxK or NAME=trig, not {text!r}")
+        raise argparse.ArgumentTypeError(f"expected NAME=rxK or NAME=trig, not {text!r} (a recording goes "
+                                         f"before --map, or after a -- that ends the mappings)")
     old, new = text.split("=", 1)
     return old, new
 
@@ -117,7 +118,12 @@ def cmd_capture(args):
         waveform = scenario.waveform()
         mode = mode or scenario.mode
     else:
-        waveform = read_waveform(args.file, args.format, dict(args.map or []))
+        mapping = dict(args.map or [])
+        if len(mapping) != len(args.map or []):
+            sources = [old for old, _ in args.map]
+            twice = sorted({name for name in sources if sources.count(name) > 1})
+            raise ValueError(f"--map names {', '.join(twice)} more than once")
+        waveform = read_waveform(args.file, args.format, mapping)
     if args.write_waveform:
         out = Path(args.write_waveform)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -252,7 +258,8 @@ def main(argv=None):
     p.add_argument("file", nargs="?", metavar="FILE", help="VCD, edge CSV or sampled CSV recording")
     p.add_argument("--scenario", metavar="NAME", help="alo-room, sync-bench, async-bench, stations, or a JSON file")
     p.add_argument("--format", choices=["vcd", "edges", "sampled"], help="input format (default: guessed)")
-    p.add_argument("--map", type=_mapping, nargs="+", metavar="NAME=rxK", help="rename signals of the file")
+    p.add_argument("--map", type=_mapping, nargs="+", metavar="NAME=rxK",
+                   help="rename signals of the file (after FILE, or end the list with --)")
     p.add_argument("--clk-freq", type=_frequency, default=50e6, metavar="HZ", help="clock (default: 50e6)")
     p.add_argument("--mode", choices=["dtoa", "toa"], help="default: dtoa (a scenario sets its own)")
     p.add_argument("--window-s", type=float, metavar="S", help="measurement window, seconds (default 5 ms)")

@@ -190,6 +190,10 @@ def read_waveform(path, fmt=None, mapping=None):
     waveform = FORMATS[fmt](text)
     widths = getattr(waveform, "widths", {})
     mapping = dict(mapping or {})
+    targets = list(mapping.values())
+    for target in sorted({t for t in targets if targets.count(t) > 1}):
+        sources = sorted(name for name, t in mapping.items() if t == target)
+        raise WaveformError(f"the mapping sends {' and '.join(sources)} to {target}: one signal per input")
     for name, width in widths.items():
         target = mapping.get(name, name)
         if (target.startswith("rx") or target == "trig") and width != 1:

@@ -119,6 +119,21 @@ def test_vcd_written_by_pyvcd_with_other_names_and_a_map(tmp_path):
         read_waveform(path, mapping={"CH_A": "rx0", "BUS": "rx1"})
     with pytest.raises(WaveformError, match="names signal NOPE that the file does not have"):
         read_waveform(path, mapping={"NOPE": "rx0"})
+    with pytest.raises(WaveformError, match="the mapping sends CH_A and CH_B to rx0: one signal per input"):
+        read_waveform(path, mapping={"CH_A": "rx0", "CH_B": "rx0"})
+
+
+@pytest.mark.parametrize("args, message", [
+    (["examples/alo-room.vcd", "--map", "D0=rx0", "D1=rx0", "D2=rx1"], "the mapping sends D0 and D1 to rx0"),
+    (["examples/alo-room.vcd", "--map", "D0=rx0", "D0=rx1", "D2=rx2"], "--map names D0 more than once"),
+    (["--map", "D0=rx0", "D1=rx1", "examples/alo-room.vcd"],
+     "not 'examples/alo-room.vcd' (a recording goes before --map, or after a -- that ends the mappings)"),
+])
+def test_capture_refuses_a_bad_mapping(args, message):
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "capture", *args], capture_output=True,
+                         text=True, cwd=ROOT)
+    assert run.returncode == 2 and message in run.stderr, run.stderr[-2000:]
+    assert "Traceback" not in run.stderr
 
 
 def test_sigrok_and_saleae_sampled_csv():
