@@ -4,6 +4,7 @@ model (no plane-wave approximation), started from the paper's closed form."""
 import numpy as np
 
 from .alo import OK, closed_form, receiver_positions, wrap_angle
+from .multilateration import solve_batch
 
 
 __all__ = ["exact", "alo_jacobian"]
@@ -59,8 +60,8 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
     -------
     xy : ndarray, shape (n, 2), metres
     heading : ndarray, shape (n,), radians
-    status : ndarray of str: ``"ok"``, ``"non-physical-delay"`` (no start), or
-        ``"no-convergence"``.
+    status : ndarray of str: ``"ok"``, ``"non-physical-delay"`` (no start),
+        ``"no-convergence"``, or ``"bad-input"`` (a measure that is not a finite number).
     """
     dt = np.asarray(dt, dtype=float)
     n = dt.shape[0]
@@ -84,7 +85,7 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
         jtj = np.einsum("nmi,nmj->nij", jm, jm)
         g = np.einsum("nmi,nm->ni", jm, r)
         damp = jtj + lam[:, None, None] * (np.eye(3) * np.maximum(np.diagonal(jtj, axis1=1, axis2=2), 1e-12)[:, None, :])
-        step = -np.linalg.solve(damp, g[..., None])[..., 0]
+        step = -solve_batch(damp, g)
         step[converged] = 0
         trial = theta + step
         t_model, t_jac = alo_jacobian(trial[:, :2], trial[:, 2], transmitters, spacing, c)
@@ -100,6 +101,7 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
         if converged.all():
             break
     status = np.where(alive & ~converged, "no-convergence", status)
+    status = np.where(np.all(np.isfinite(target), axis=-1), status, "bad-input")   # a NaN measure
     xy = np.where(alive[:, None], theta[:, :2], np.nan)
     heading = np.where(alive, wrap_angle(theta[:, 2]), np.nan)
     return xy, heading, status.astype(str)

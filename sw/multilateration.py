@@ -158,7 +158,7 @@ def _gauss_newton(residual_jac, theta, iterations, tolerance):
         g = np.einsum("nmi,nm->ni", j, r)
         diag = np.maximum(np.diagonal(jtj, axis1=1, axis2=2), 1e-12)
         a = jtj + lam[:, None, None] * np.eye(k) * diag[:, None, :]
-        step = -_solve(a, g)
+        step = -solve_batch(a, g)
         step[done] = 0
         trial = theta + step
         tr, tj = residual_jac(trial)
@@ -175,8 +175,9 @@ def _gauss_newton(residual_jac, theta, iterations, tolerance):
     return theta, done
 
 
-def _solve(a, g):
-    """Batched ``a x = g``, least-squares where a row's system is singular."""
+def solve_batch(a, g):
+    """Batched ``a x = g`` (shapes (n, k, k) and (n, k)); least squares for the whole batch
+    when a row's system is singular, so that one degenerate row does not fail the others."""
     try:
         return np.linalg.solve(a, g[..., None])[..., 0]
     except np.linalg.LinAlgError:

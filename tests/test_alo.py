@@ -134,3 +134,18 @@ def test_bad_geometry_is_refused():
         reception_angles(0.0, 0.0, 0, C)
     with pytest.raises(ValueError, match="must not share a projection"):
         closed_form(np.zeros((1, 2, 2)), np.array([[0, 0, 2.8], [0, 0, 2.0]]), 0.03, C)
+
+
+def test_exact_solver_flags_a_nan_measure_and_solves_the_rest():
+    """A NaN measure, even with a starting point given, is "bad-input" (not "ok" with a NaN
+    position), and it does not stop the other rows of the batch."""
+    from sw.alo_exact import exact
+    pts = np.array([[1.0, 1.0], [0.5, -1.0], [2.0, 0.5]])
+    heading = np.array([0.3, 1.2, -2.0])
+    dt = arrival_differences(pts, heading, TX, 0.03, C)
+    dt[1, 0, 0] = np.nan
+    for init in (None, (pts + 0.05, heading + 0.02)):
+        xy, h, status = exact(dt, TX, 0.03, C, init=init)
+        assert list(status) == ["ok", "bad-input", "ok"], (init is None, status)
+        assert np.isnan(xy[1]).all() and np.isnan(h[1])
+        np.testing.assert_allclose(xy[[0, 2]], pts[[0, 2]], atol=1e-6)   # noise-free: micrometres
