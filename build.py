@@ -74,6 +74,9 @@ def cmd_locate(args):
 
     if args.speed is not None and args.temperature is not None:
         raise ValueError("give --speed or --temperature, not both")
+    if args.receivers and len({len(r) for r in args.receivers}) > 1:
+        shown = " ".join(",".join(f"{v:g}" for v in r) for r in args.receivers)
+        raise ValueError(f"receivers must all be X,Y or all X,Y,Z, not a mix: {shown}")
     c = args.speed if args.speed is not None else speed_of_sound(
         20.0 if args.temperature is None else args.temperature)
     path = Path(args.file)
@@ -317,6 +320,9 @@ def main(argv=None):
         args.func(args)
     except (ValueError, TypeError) as error:
         parser.exit(2, f"build.py {args.command}: error: {error}\n")
+    except OSError as error:        # an output (or input) path that cannot be used
+        where = f"{error.filename}: " if error.filename else ""
+        parser.exit(2, f"build.py {args.command}: error: {where}{error.strerror or error}\n")
 
 
 if __name__ == "__main__":

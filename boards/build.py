@@ -58,7 +58,8 @@ def build_tree(name, out, *, build=False, seed=None):
     nextpnr_opts = NEXTPNR_OPTS if seed is None else f"{NEXTPNR_OPTS} --seed {seed}"
     board = BOARDS[name]
     report = {}
-    for kind, top in (("receiver", ReceiverTop(board)), ("beacon", BeaconTop(board))):
+    for kind, make_top in (("receiver", ReceiverTop), ("beacon", BeaconTop)):
+        top = make_top(board)       # made when used: a failure before leaves no top unelaborated
         platform = platform_for(board, kind)
         directory = Path(out) / kind
         entry = {"dir": str(directory)}

@@ -87,6 +87,9 @@ class ReceiveParams:
         # cannot be resolved.
         if self.clk_freq < 400e3:
             raise ValueError(f"clock frequency must be at least 400 kHz, not {self.clk_freq!r}")
+        if round(self.clk_freq) >= 1 << 32:
+            raise ValueError(f"clock frequency must be below 4.295 GHz (the CLK_FREQ register holds it "
+                             f"in 32 bits), not {self.clk_freq!r}")
         if not isinstance(self.channels, int) or isinstance(self.channels, bool):
             raise TypeError(f"channel count must be an integer, not {self.channels!r}")
         if not 2 <= self.channels <= 16:

@@ -35,8 +35,8 @@ def alo_jacobian(xy, heading, transmitters, spacing, c):
     j[..., 0] = (unit[..., 1:, 0] - unit[..., :1, 0]) / c
     j[..., 1] = (unit[..., 1:, 1] - unit[..., :1, 1]) / c
     j[..., 2] = (ddist_dpsi[..., 1:] - ddist_dpsi[..., :1]) / c
-    n = model.shape[0]
-    return model.reshape(n, -1), j.reshape(n, -1, 3)
+    n, m = model.shape[0], model.shape[1] * model.shape[2]      # explicit: n may be 0
+    return model.reshape(n, m), j.reshape(n, m, 3)
 
 
 def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1e-10):
@@ -65,7 +65,7 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
     """
     dt = np.asarray(dt, dtype=float)
     n = dt.shape[0]
-    target = dt.reshape(n, -1)
+    target = dt.reshape(n, dt.shape[1] * dt.shape[2])
     if init is None:
         xy, heading, status = closed_form(dt[:, :2], np.asarray(transmitters)[:2], spacing, c)
     else:

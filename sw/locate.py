@@ -77,7 +77,7 @@ def read_rows(text, columns):
                     v = math.nan
             out.append(v)
         values.append(out)
-    return np.array(values, dtype=float).reshape(-1, len(columns)), problems
+    return np.array(values, dtype=float).reshape(len(values), len(columns)), problems
 
 
 @dataclass

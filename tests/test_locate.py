@@ -114,6 +114,7 @@ def test_receivers_speed_and_3d(tmp_path):
     (["--method", "alo", "--solver", "least-squares"], "solver 'least-squares' does not apply to alo"),
     (["--method", "toa", "--speed", "340", "--temperature", "20"], "give --speed or --temperature, not both"),
     (["--method", "alo", "--spacing", "-1"], "receiver spacing must be positive, not -1.0"),
+    (["--method", "toa", "--receivers", "0,0", "0.6,0,0"], "receivers must all be X,Y or all X,Y,Z, not a mix: 0,0 0.6,0,0"),
 ])
 def test_bad_options_are_named(args, message):
     result = locate(EXAMPLES / "toa.csv" if "toa" in args else EXAMPLES / "alo.csv", *args)
@@ -130,3 +131,13 @@ def test_headings_print_in_zero_to_360():
     assert [row.split(",")[2] for row in rows] == ["0.000000", "0.000000", "90.000000"]
     values = [r["heading_deg"] for r in json.loads(format_json("alo", fixes))]
     assert all(0 <= v < 360 for v in values) and values[2] == pytest.approx(90.0)
+
+
+@pytest.mark.parametrize("method, header", [("alo", "tx1_dt2_s,tx1_dt3_s,tx2_dt2_s,tx2_dt3_s"),
+                                            ("toa", "t1_s,t2_s"), ("tdoa", "t1_s,t2_s,t3_s")])
+def test_a_file_with_only_its_header_gives_only_the_header(tmp_path, method, header):
+    path = tmp_path / "empty.csv"
+    path.write_text(header + "\n")
+    result = locate(path, "--method", method)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines()[0].endswith("status") and len(result.stdout.splitlines()) == 1

@@ -37,9 +37,26 @@ def test_generated_verilog_passes_verilator_lint(tmp_path, channels, clk):
     (["--ring-depth", "-16"], "expected a positive integer, not '-16'"),
     (["--ring-depth", "0"], "expected a positive integer, not '0'"),
     (["--clk-freq", "1e3"], "clock frequency must be at least 400 kHz, not 1000.0"),
+    (["--clk-freq", "5e9"], "clock frequency must be below 4.295 GHz (the CLK_FREQ register holds it in 32 bits)"),
 ])
 def test_bad_options_are_named(tmp_path, args, message):
     result = build("verilog", "-o", str(tmp_path), *args)
     assert result.returncode == 2
     assert message in result.stderr
     assert not (tmp_path / "peripheral.v").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["regmap", "-o", "/dev/full"], "build.py regmap: error: No space left on device"),
+    (["regmap", "-o", "{tmp}"], "build.py regmap: error: {tmp}: Is a directory"),
+    (["verilog", "-o", "{tmp}/file"], "build.py verilog: error: {tmp}/file: File exists"),
+    (["board", "-o", "{tmp}/file"], "build.py board: error: {tmp}/file"),
+])
+def test_unusable_output_paths_are_named(tmp_path, args, message):
+    """An output path that is a directory, a file where a directory goes, or a full disk:
+    exit status 2 and one line naming the path (SYSTEM.md §6), no traceback."""
+    (tmp_path / "file").write_text("")
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    result = build(*args)
+    assert result.returncode == 2 and message.replace("{tmp}", str(tmp_path)) in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
