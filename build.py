@@ -126,7 +126,8 @@ def cmd_capture(args):
             sources = [old for old, _ in args.map]
             twice = sorted({name for name in sources if sources.count(name) > 1})
             raise ValueError(f"--map names {', '.join(twice)} more than once")
-        waveform = read_waveform(args.file, args.format, mapping)
+        waveform = read_waveform(args.file, args.format, mapping,
+                                 log=lambda line: print(f"build.py capture: note: {line}", file=sys.stderr))
     if args.write_waveform:
         out = Path(args.write_waveform)
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -150,6 +150,9 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
     if waveform.channels != params.channels:
         raise ValueError(f"the waveform has {waveform.channels} receiver channels (rx0 … rx{waveform.channels - 1}), "
                          f"the peripheral {params.channels}")
+    if settings.mode == "toa" and "trig" not in waveform.signals:
+        raise ValueError(f"TOA mode needs the trigger signal trig (the RF trigger opens each measure); "
+                         f"the waveform has {', '.join(waveform.signals)}")
     regmap = RegisterMap(params, ring_depth=ring_depth)
     writes = settings.registers(params)
     ctrl = regmap.encode("CTRL", ENABLE=1, MODE=settings.mode == "toa")

@@ -168,9 +168,11 @@ def read_sampled_csv(text):
 FORMATS = {"vcd": read_vcd, "edges": read_edges_csv, "sampled": read_sampled_csv}
 
 
-def read_waveform(path, fmt=None, mapping=None):
+def read_waveform(path, fmt=None, mapping=None, *, log=None):
     """Read a file (format from ``fmt`` or guessed: ``.vcd``; CSV headed ``time_s,channel,value``
-    is edges, other CSV sampled), rename with ``mapping``, keep ``rx0 …`` and ``trig``."""
+    is edges, other CSV sampled), rename with ``mapping``, keep ``rx0 …`` and ``trig``; the
+    signals left out are named through ``log`` (a callable taking one line), and a file
+    with no receiver signal at all is refused with the names it has."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -201,6 +203,14 @@ def read_waveform(path, fmt=None, mapping=None):
             raise WaveformError(f"signal {shown} is {width} bits wide; comparator inputs are one bit")
     if mapping:
         waveform = waveform.renamed(mapping)
+    names = list(waveform.signals)
+    if "rx0" not in names:
+        has = ", ".join(names[:8]) + (" …" if len(names) > 8 else "") if names else "no signals"
+        hint = f" (--map {names[0]}=rx0 {names[1] if len(names) > 1 else 'NAME'}=rx1 …)" if names else ""
+        raise WaveformError(f"{path} has no receiver signal rx0 …; it has {has}: name them with --map{hint}")
+    ignored = [n for n in names if not (n == "trig" or (n.startswith("rx") and n[2:].isdigit()))]
+    if ignored and log is not None:
+        log(f"ignoring signals {', '.join(ignored)} (not rx0 … or trig; --map renames)")
     return waveform.select()
 
 

@@ -251,3 +251,22 @@ def test_capture_command_on_the_example_recording_and_a_scenario(tmp_path):
     assert record["mode"] == "toa" and abs(record["arrivals_s"][0] - 0.5831 / 343.2) < 2e-5
     assert vcd.exists() and (tmp_path / "trace.gtkw").exists()
     assert "amaranth simulated" in run.stderr
+
+
+def test_signals_left_out_are_named_and_a_file_without_receivers_is_refused(tmp_path):
+    path = tmp_path / "la.csv"
+    path.write_text("time_s,channel,value\n1e-6,D0,1\n2e-6,D1,1\n3e-6,CLK,1\n")
+    with pytest.raises(WaveformError, match=r"has no receiver signal rx0 …; it has D0, D1, CLK: name them "
+                                            r"with --map \(--map D0=rx0 D1=rx1 …\)"):
+        read_waveform(path)
+    notes = []
+    w = read_waveform(path, mapping={"D0": "rx0", "D1": "rx1"}, log=notes.append)
+    assert list(w.signals) == ["rx0", "rx1"]
+    assert notes == ["ignoring signals CLK (not rx0 … or trig; --map renames)"]
+
+
+def test_toa_mode_without_a_trigger_is_refused():
+    w = Waveform({"rx0": np.array([1e-3, 1.1e-3]), "rx1": np.array([1e-3, 1.1e-3]),
+                  "rx2": np.array([1e-3, 1.1e-3])}, 2e-3)
+    with pytest.raises(ValueError, match="TOA mode needs the trigger signal trig .* the waveform has rx0, rx1, rx2"):
+        capture(w, settings=CaptureSettings(mode="toa"))
