@@ -89,10 +89,10 @@ def cmd_locate(args):
     else:
         n = len(args.receivers) if args.receivers else len(loc.DEFAULT_RECEIVERS[args.method])
         columns = loc.time_columns(n)
-    values, problems = loc.read_rows(text, columns)
+    values, problems, lines = loc.read_rows(text, columns)
     fixes, unsolved = loc.locate(args.method, values, receivers=args.receivers,
                                  transmitters=args.transmitters, spacing=args.spacing, c=c,
-                                 solver=args.solver)
+                                 solver=args.solver, line_numbers=lines)
     for _, message in sorted(set(problems) | set(unsolved)):
         print(f"build.py locate: {path.name}: {message}", file=sys.stderr)
     sys.stdout.write((loc.format_json if args.json else loc.format_csv)(args.method, fixes))

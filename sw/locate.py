@@ -2,7 +2,6 @@
 `build.py locate`, per-row validation, and the choice of solver."""
 
 import csv
-import io
 import json
 import math
 from dataclasses import dataclass
@@ -39,30 +38,44 @@ def time_columns(n):
 
 
 def read_rows(text, columns):
-    """Parse a CSV with a header row; return ``(values (n, k), problems)``.
+    """Parse a CSV with a header row; return ``(values (n, k), problems, lines)``.
 
     ``problems`` is a list of ``(row_index, message)``; a row with a problem keeps its
-    place with NaN values. Row numbers in messages count the header as line 1.
+    place with NaN values. ``lines`` are the file's line numbers of the rows (for
+    :func:`locate`'s messages): a byte-order mark, comment lines (``#``) and blank lines are
+    skipped, but counted.
 
     Raises
     ------
     LocateError
         If the file is empty or a required column is missing.
     """
-    reader = csv.reader(io.StringIO(text))
+    # A byte-order mark (Excel's "CSV UTF-8") and lines starting with '#' are not data; line
+    # numbers in messages stay those of the file.
+    text = text.removeprefix("\ufeff")
+    numbered = [(k, line) for k, line in enumerate(text.splitlines(), start=1)
+                if not line.lstrip().startswith("#")]
+    rows = ((k, row) for (k, _), row in zip(numbered, csv.reader(line for _, line in numbered)))
     try:
-        header = [h.strip() for h in next(reader)]
+        _, header = next(rows)
     except StopIteration:
         raise LocateError("the file is empty: expected a header row with " + ", ".join(columns)) from None
+    header = [h.strip() for h in header]
     missing = [c for c in columns if c not in header]
     if missing:
         raise LocateError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
                           f"(the header has {', '.join(header) or 'nothing'})")
+    for c in columns:
+        places = [i + 1 for i, h in enumerate(header) if h == c]
+        if len(places) > 1:
+            raise LocateError(f"column {c} appears {len(places)} times in the header (columns "
+                              f"{', '.join(map(str, places))}): which one is meant?")
     index = [header.index(c) for c in columns]
-    values, problems = [], []
-    for line, row in enumerate(reader, start=2):
+    values, problems, lines = [], [], []
+    for line, row in rows:
         if not row or all(not cell.strip() for cell in row):
             continue
+        lines.append(line)
         out = []
         for name, i in zip(columns, index):
             cell = row[i].strip() if i < len(row) else ""
@@ -77,7 +90,7 @@ def read_rows(text, columns):
                     v = math.nan
             out.append(v)
         values.append(out)
-    return np.array(values, dtype=float).reshape(len(values), len(columns)), problems
+    return np.array(values, dtype=float).reshape(len(values), len(columns)), problems, lines
 
 
 @dataclass

@@ -141,3 +141,23 @@ def test_a_file_with_only_its_header_gives_only_the_header(tmp_path, method, hea
     result = locate(path, "--method", method)
     assert result.returncode == 0, result.stderr
     assert result.stdout.splitlines()[0].endswith("status") and len(result.stdout.splitlines()) == 1
+
+
+def test_a_bom_and_comment_lines_are_not_data_and_line_numbers_stay_the_files(tmp_path):
+    rows = (EXAMPLES / "toa.csv").read_text().splitlines()
+    path = tmp_path / "excel.csv"
+    path.write_text("\ufeff# exported by a spreadsheet\n" + rows[0] + "\n# shot 1\n" + rows[1] + "\n"
+                    + rows[1].replace(rows[1].split(",")[1], "x") + "\n", encoding="utf-8")
+    result = locate(path, "--method", "toa")
+    assert result.returncode == 0, result.stderr
+    out = result.stdout.splitlines()
+    assert out[1] == locate(EXAMPLES / "toa.csv", "--method", "toa").stdout.splitlines()[1]
+    assert "line 5, column t2_s: 'x' is not a number" in result.stderr     # the file's own line
+
+
+def test_a_duplicated_column_is_refused(tmp_path):
+    path = tmp_path / "twice.csv"
+    path.write_text("t1_s,t2_s,t1_s\n0.001,0.002,0.003\n")
+    result = locate(path, "--method", "toa")
+    assert result.returncode == 2
+    assert "column t1_s appears 2 times in the header (columns 1, 3): which one is meant?" in result.stderr
