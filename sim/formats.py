@@ -77,33 +77,66 @@ def read_vcd(text):
     return waveform
 
 
-def _csv_rows(lines, what):
-    """csv.reader over ``lines`` whose own errors become WaveformError with the line."""
-    reader = csv.reader(lines)
-    while True:
+def _csv_table(text, what):
+    """``(line number, row)`` pairs of a CSV. A byte-order mark, blank lines and comment
+    lines (``;`` or ``#``, as sigrok writes them) are skipped but counted; the separator is
+    the header line's (``,``, ``;`` as ScanaStudio writes, or a tab); cells are stripped."""
+    text = text.removeprefix("\ufeff")
+    numbered = [(k, line) for k, line in enumerate(text.splitlines(), start=1)
+                if line.strip() and not line.lstrip().startswith((";", "#"))]
+    if not numbered:
+        return []
+    header = numbered[0][1]
+    delimiter = max((",", ";", "\t"), key=header.count) if any(d in header for d in ",;\t") else ","
+    reader = csv.reader((line for _, line in numbered), delimiter=delimiter)
+    table = []
+    for k, _ in numbered:
         try:
-            yield next(reader)
-        except StopIteration:
-            return
+            row = next(reader)
         except csv.Error as error:
-            raise WaveformError(f"{what}: line {reader.line_num}: {error}") from None
+            raise WaveformError(f"{what}: line {k}: {error}") from None
+        table.append((k, [cell.strip().strip('"').strip() for cell in row]))
+    return table
+
+
+def _is_edge_header(text):
+    table = _csv_table(text[:65536].rsplit("\n", 1)[0] if len(text) > 65536 else text, "CSV")
+    return bool(table) and [c.lower() for c in table[0][1][:3]] == ["time_s", "channel", "value"]
+
+
+#: Units of a sampled CSV's time column, as its header names them.
+_TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9, "ps": 1e-12}
+
+
+def _time_scale(name):
+    """Seconds per unit of a time column headed ``name`` (``Time [s]``, ``Time [us]``,
+    ``time_ns``, ``Time (ms)``); a header that does not say its unit is refused: a sigrok
+    export headed ``Time`` counts in a unit set by its sample rate, not in seconds."""
+    match = re.fullmatch(r"time\s*(?:\[\s*(\S+?)\s*\]|\(\s*(\S+?)\s*\)|_(\S+))?", name.strip(), re.IGNORECASE)
+    if match is None:
+        raise WaveformError(f"sampled CSV: the first column must be the time, not {name!r}")
+    unit = next((u for u in match.groups() if u), None)
+    if unit is None:
+        raise WaveformError(f"sampled CSV: the time column {name!r} does not say its unit; head it "
+                            f"'Time [s]' (or [ms], [us], [ns])")
+    if unit.lower() not in {u.lower() for u in _TIME_UNITS}:
+        raise WaveformError(f"sampled CSV: the time column {name!r} is in {unit!r}, not one of "
+                            f"{', '.join(_TIME_UNITS)}")
+    return next(v for u, v in _TIME_UNITS.items() if u.lower() == unit.lower())
 
 
 def read_edges_csv(text):
     """Read ``time_s,channel,value`` rows (a header row first). Channel names are kept;
     a bare number ``k`` means ``rxk``."""
-    rows = _csv_rows(io.StringIO(text, newline=""), "edge CSV")
-    try:
-        header = [h.strip() for h in next(rows)]
-    except StopIteration:
+    table = _csv_table(text, "edge CSV")
+    if not table:
         raise WaveformError("edge CSV: the file is empty") from None
-    if header[:3] != ["time_s", "channel", "value"]:
-        raise WaveformError(f"edge CSV: line 1 must be 'time_s,channel,value', not {','.join(header)!r}")
+    (first, header), rows = table[0], table[1:]
+    if [h.lower() for h in header[:3]] != ["time_s", "channel", "value"]:
+        raise WaveformError(f"edge CSV: line {first} must be 'time_s,channel,value', not {','.join(header)!r}")
     per = {}
     last = -np.inf
-    for line, row in enumerate(rows, start=2):
-        if not row:
-            continue
+    for line, row in rows:
         if len(row) < 3:
             raise WaveformError(f"edge CSV: line {line} has {len(row)} fields, expected 3 (truncated?)")
         try:
@@ -126,34 +159,27 @@ def read_edges_csv(text):
 def read_sampled_csv(text):
     """Read a sampled CSV: a time column (its header contains "time", in seconds) and one
     0/1 column per signal. Lines starting with ``;`` or ``#`` are comments (sigrok)."""
-    lines = [ln for ln in text.splitlines() if not ln.lstrip().startswith((";", "#"))]
-    rows = _csv_rows(lines, "sampled CSV")
-    try:
-        header = [h.strip().strip('"') for h in next(rows)]
-    except StopIteration:
+    table = _csv_table(text, "sampled CSV")
+    if not table:
         raise WaveformError("sampled CSV: the file is empty") from None
-    if not header:
-        raise WaveformError("sampled CSV: line 1 is empty, expected a header with a time column")
-    if "time" not in header[0].lower():
-        raise WaveformError(f"sampled CSV: the first column must be the time, not {header[0]!r}")
-    names = [re.sub(r"\s+", "_", h) for h in header[1:]]
+    (first, header), rows = table[0], table[1:]
+    scale = _time_scale(header[0])
+    names = header[1:]            # as the file names them ("Channel 0": --map "Channel 0=rx0")
     if not names:
-        raise WaveformError("sampled CSV: line 1 has a time column but no signal columns")
+        raise WaveformError(f"sampled CSV: line {first} has a time column but no signal columns")
     times, levels = [], []
     last = -np.inf
-    for line, row in enumerate(rows, start=2):
-        if not row:
-            continue
+    for line, row in rows:
         if len(row) != len(header):
             raise WaveformError(f"sampled CSV: line {line} has {len(row)} fields, expected {len(header)} (truncated?)")
         try:
-            t = float(row[0])
+            t = float(row[0]) * scale
         except ValueError:
             raise WaveformError(f"sampled CSV: line {line}: time {row[0]!r} is not a number") from None
         if not t > last:
             raise WaveformError(f"sampled CSV: line {line}: time {row[0]} is not after the previous one")
         last = t
-        values = [cell.strip() for cell in row[1:]]
+        values = row[1:]
         for name, v in zip(names, values):
             if v not in ("0", "1"):
                 raise WaveformError(f"sampled CSV: line {line}, column {name}: {v!r} is not 0 or 1 "
@@ -183,7 +209,7 @@ def read_waveform(path, fmt=None, mapping=None, *, log=None):
     if fmt is None:
         if path.suffix.lower() == ".vcd" or text.lstrip().startswith("$"):
             fmt = "vcd"
-        elif text.lstrip().lower().startswith("time_s,channel,value"):
+        elif _is_edge_header(text):
             fmt = "edges"
         else:
             fmt = "sampled"
