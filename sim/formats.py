@@ -25,55 +25,77 @@ def _from_levels(times, levels, name):
 
 
 def read_vcd(text):
-    """Read one-bit signals from VCD text; names are the variables' reference names (the
-    innermost scope's, as sigrok writes ``D0``, Amaranth ``rx0``...)."""
+    """Read one-bit signals from VCD text. A signal is named by its reference name (the
+    innermost scope's, as sigrok writes ``D0``, Amaranth ``rx0``...) where that name is
+    unique in the file, and by its scoped name (``top.dut.rx0``) where it is not; every
+    signal can also be named by its scoped name (``waveform.aliases``, for ``--map``)."""
     from vcd.reader import TokenKind, tokenize
     scale = 1e-9
-    ids = {}          # id code -> name
-    widths = {}
-    changes = {}      # name -> list of (time, value)
+    scopes = []
+    declared = []     # (scoped name, reference, id code, width)
+    ids = None        # id code -> keys, made when the definitions end
+    changes = {}      # key -> list of (time, level)
     now = 0
+
+    def make_keys():
+        counts = {}
+        for _, ref, _, _ in declared:
+            counts[ref] = counts.get(ref, 0) + 1
+        table, widths, aliases = {}, {}, {}
+        for scoped, ref, code, width in declared:
+            key = ref if counts[ref] == 1 else scoped
+            if key in widths and aliases.get(scoped) != key:
+                raise WaveformError(f"VCD: two variables are named {scoped!r}")
+            table.setdefault(code, []).append(key)
+            widths[key] = width
+            aliases[scoped] = key
+            changes.setdefault(key, [])
+        return table, widths, aliases
+
     try:
         for token in tokenize(io.BytesIO(text.encode())):
             kind = token.kind
             if kind is TokenKind.TIMESCALE:
                 ts = token.data
                 scale = ts.magnitude.value * _UNITS[ts.unit.value]
+            elif kind is TokenKind.SCOPE:
+                scopes.append(token.data.ident)
+            elif kind is TokenKind.UPSCOPE:
+                scopes = scopes[:-1]
             elif kind is TokenKind.VAR:
                 var = token.data
-                name = var.reference
-                if name in changes and ids.get(var.id_code) != name:
-                    raise WaveformError(f"VCD: two variables are named {name!r}")
-                ids[var.id_code] = name
-                widths[name] = var.size
-                changes.setdefault(name, [])
-            elif kind is TokenKind.CHANGE_TIME:
+                declared.append((".".join([*scopes, var.reference]), var.reference, var.id_code, var.size))
+            elif kind in (TokenKind.ENDDEFINITIONS, TokenKind.CHANGE_TIME, TokenKind.CHANGE_SCALAR,
+                          TokenKind.CHANGE_VECTOR) and ids is None:
+                ids, widths, aliases = make_keys()
+            if kind is TokenKind.CHANGE_TIME:
                 if token.data < now:
                     raise WaveformError(f"VCD: time goes backwards at byte {token.span[0]}: "
                                         f"#{token.data} after #{now}")
                 now = token.data
             elif kind in (TokenKind.CHANGE_SCALAR, TokenKind.CHANGE_VECTOR):
-                name = ids.get(token.data.id_code)
-                if name is None:
+                keys = ids.get(token.data.id_code)
+                if keys is None:
                     raise WaveformError(f"VCD: value change for undeclared id {token.data.id_code!r} "
                                         f"at byte {token.span[0]}")
                 value = token.data.value
                 if kind is TokenKind.CHANGE_VECTOR:
                     value = value if isinstance(value, int) else 0
                 level = 1 if str(value).lower() in ("1", "h") else 0
-                changes[name].append((now * scale, level, token.span[0]))
+                for key in keys:
+                    changes[key].append((now * scale, level))
     except WaveformError:
         raise
     except Exception as error:   # the tokenizer's errors for truncated or garbled files
         raise WaveformError(f"VCD: cannot parse: {error}") from None
+    if ids is None:
+        ids, widths, aliases = make_keys()
     signals = {}
     for name, ch in changes.items():
-        if not ch:
-            signals[name] = np.zeros(0)
-            continue
-        signals[name] = _from_levels([c[0] for c in ch], [c[1] for c in ch], name)
+        signals[name] = _from_levels([c[0] for c in ch], [c[1] for c in ch], name) if ch else np.zeros(0)
     waveform = Waveform(signals, now * scale)
     waveform.widths = widths
+    waveform.aliases = aliases
     return waveform
 
 
@@ -217,7 +239,8 @@ def read_waveform(path, fmt=None, mapping=None, *, log=None):
         raise WaveformError(f"waveform format must be one of {', '.join(FORMATS)}, not {fmt!r}")
     waveform = FORMATS[fmt](text)
     widths = getattr(waveform, "widths", {})
-    mapping = dict(mapping or {})
+    aliases = getattr(waveform, "aliases", {})       # VCD: scoped names (top.dut.rx0) too
+    mapping = {aliases.get(name, name): target for name, target in (mapping or {}).items()}
     targets = list(mapping.values())
     for target in sorted({t for t in targets if targets.count(t) > 1}):
         sources = sorted(name for name, t in mapping.items() if t == target)

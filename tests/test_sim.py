@@ -308,3 +308,23 @@ def test_toa_mode_without_a_trigger_is_refused():
                   "rx2": np.array([1e-3, 1.1e-3])}, 2e-3)
     with pytest.raises(ValueError, match="TOA mode needs the trigger signal trig .* the waveform has rx0, rx1, rx2"):
         capture(w, settings=CaptureSettings(mode="toa"))
+
+
+def test_vcd_with_a_name_in_two_scopes_is_read_and_scoped_names_map(tmp_path):
+    """An Icarus-style dump with a task-local `i` in two scopes (and the same receiver in two
+    scopes, as Amaranth's traces have it): the file is read; the unique names stay short,
+    the repeated ones are scoped, and --map takes scoped names."""
+    from vcd import VCDWriter
+    path = tmp_path / "icarus.vcd"
+    with open(path, "w") as f, VCDWriter(f, timescale="1 ns") as vw:
+        i_a = vw.register_var("top.a", "i", "integer", size=1, init=0)
+        i_b = vw.register_var("top.b", "i", "integer", size=1, init=0)
+        probe0 = vw.register_var("top.dut", "p0", "wire", size=1, init=0)
+        probe1 = vw.register_var("top.dut", "p1", "wire", size=1, init=0)
+        vw.change(i_a, 5, 1); vw.change(i_b, 6, 1)
+        vw.change(probe0, 1000, 1); vw.change(probe1, 1500, 1)
+    w = read_waveform(path, mapping={"top.dut.p0": "rx0", "p1": "rx1"})
+    assert list(w.signals) == ["rx0", "rx1"]
+    np.testing.assert_allclose(w.signals["rx1"], [1.5e-6])
+    raw = read_vcd(path.read_text())
+    assert {"top.a.i", "top.b.i", "p0", "p1"} <= set(raw.signals)
