@@ -139,7 +139,9 @@ def cmd_capture(args):
         Path(args.vcd).parent.mkdir(parents=True, exist_ok=True)
     records, info = capture(waveform, params=params, settings=settings, backend=args.sim, vcd=args.vcd)
     for record in records:
-        print(json.dumps(record.as_dict()))
+        entry = record.as_dict()
+        entry["t_first_s"] += info["start_s"]   # the file's time (a pre-trigger capture starts before 0)
+        print(json.dumps(entry))
     rate = info["cycles"] / info["seconds"] if info["seconds"] else float("inf")
     print(f"build.py capture: {info['backend']} simulated {info['cycles']} cycles "
           f"({info['cycles'] / params.clk_freq:.3f} s at {params.clk_freq:g} Hz) in {info['seconds']:.2f} s "

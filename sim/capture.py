@@ -35,8 +35,11 @@ class CaptureSettings(Settings):
 
 def quantize_edges(waveform, channels, clk_freq):
     """Events ``(cycle, level bitmask)``: an edge at time t is sampled by the first rising
-    clock edge at or after t (rising edges at (k + 0.5) / f, as Amaranth places them);
-    bit k is rx k, bit ``channels`` the trigger. Both backends play these same events."""
+    clock edge at or after t (rising edges at (k + 0.5) / f, as Amaranth places them), the
+    clock starting at the recording's start (``waveform.start_s``, 0 or the first of its
+    pre-trigger edges); bit k is rx k, bit ``channels`` the trigger. Both backends play
+    these same events."""
+    origin = waveform.start_s
     names = [f"rx{k}" for k in range(channels)] + ["trig"]
     level = 0
     cycles, levels = [], []
@@ -45,7 +48,7 @@ def quantize_edges(waveform, channels, clk_freq):
             continue
         bit = names.index(name)
         level = (level | (1 << bit)) if value else (level & ~(1 << bit))
-        k = max(0, math.ceil(t * clk_freq - 0.5))
+        k = max(0, math.ceil((t - origin) * clk_freq - 0.5))
         if cycles and cycles[-1] == k:
             levels[-1] = level
         else:
@@ -144,8 +147,9 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
     -------
     records : list of soc.cpu.Record
     info : dict: ``backend``, ``cycles`` simulated, ``seconds`` of wall time simulating,
-        ``build_seconds`` compiling (Verilator, 0 when cached), bus cycles, records read and
-        the OVERFLOWS count.
+        ``build_seconds`` compiling (Verilator, 0 when cached), bus cycles, records read,
+        the OVERFLOWS count, and ``start_s``: the recording's time at cycle 0 (negative for a
+        pre-trigger capture; add it to a record's ``t_first_s`` for the file's time).
     """
     if waveform.channels != params.channels:
         raise ValueError(f"the waveform has {waveform.channels} receiver channels (rx0 … rx{waveform.channels - 1}), "
@@ -156,7 +160,7 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
     regmap = RegisterMap(params, ring_depth=ring_depth)
     writes = settings.registers(params)
     ctrl = regmap.encode("CTRL", ENABLE=1, MODE=settings.mode == "toa")
-    end_cycle = math.ceil(waveform.duration_s * params.clk_freq) + settings.drain_cycles(params)
+    end_cycle = math.ceil((waveform.duration_s - waveform.start_s) * params.clk_freq) + settings.drain_cycles(params)
     end_s = end_cycle / params.clk_freq
     if backend == "auto":
         backend = "verilator" if end_cycle > AUTO_CYCLES and vcd is None else "amaranth"
@@ -176,5 +180,5 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
     else:
         records, info = _run_verilator(regmap, waveform, writes, ctrl, end_s, library)
     info.update(backend=backend, cycles=end_cycle, seconds=time.perf_counter() - start,
-                build_seconds=build_seconds)
+                build_seconds=build_seconds, start_s=waveform.start_s)
     return records, info

@@ -266,6 +266,9 @@ def read_waveform(path, fmt=None, mapping=None, *, log=None):
 def write_vcd(waveform, path, timescale_ns=1):
     """Write the waveform as VCD (one-bit wires in scope ``top``), for GTKWave or PulseView."""
     from vcd import VCDWriter
+    if waveform.start_s < 0:
+        raise WaveformError(f"the recording starts at {waveform.start_s:g} s, before 0 (pre-trigger "
+                            f"samples): a VCD cannot hold negative times; write it as CSV")
     with open(path, "w") as f, VCDWriter(f, timescale=f"{timescale_ns} ns", date="today") as w:
         handles = {name: w.register_var("top", name, "wire", size=1, init=0) for name in waveform.signals}
         for t, name, value in waveform.edges():

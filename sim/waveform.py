@@ -20,7 +20,8 @@ class Waveform:
     ----------
     signals : dict of str to ndarray
         For each signal (``rx0 … rxN-1``, ``trig``), the sorted times of its edges, seconds.
-        The level is 0 before the first edge and toggles at each one.
+        The level is 0 before the first edge and toggles at each one. Times may be negative
+        (a logic analyzer's pre-trigger samples): the recording then starts at ``start_s``.
     duration_s : float
         Length of the recording, seconds (at least the last edge).
     truth : dict
@@ -42,12 +43,15 @@ class Waveform:
                 k = int(np.argmax(np.diff(t) < 0))
                 raise WaveformError(f"signal {name!r}: edge {k + 2} at {t[k + 1]!r} s comes before "
                                     f"edge {k + 1} at {t[k]!r} s")
-            if len(t) and t[0] < 0:
-                raise WaveformError(f"signal {name!r}: edge at negative time {t[0]!r} s")
             clean[name] = t
         self.signals = clean
         last = max((t[-1] for t in clean.values() if len(t)), default=0.0)
         self.duration_s = max(float(self.duration_s), last)
+
+    @property
+    def start_s(self):
+        """Where the recording starts: 0, or its earliest edge if that is before 0."""
+        return min([0.0] + [float(t[0]) for t in self.signals.values() if len(t)])
 
     @property
     def channels(self):

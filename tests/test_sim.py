@@ -328,3 +328,24 @@ def test_vcd_with_a_name_in_two_scopes_is_read_and_scoped_names_map(tmp_path):
     np.testing.assert_allclose(w.signals["rx1"], [1.5e-6])
     raw = read_vcd(path.read_text())
     assert {"top.a.i", "top.b.i", "p0", "p1"} <= set(raw.signals)
+
+
+def test_a_pre_trigger_recording_is_played_from_its_start_and_keeps_its_times():
+    """A logic analyzer's capture with samples before its trigger (negative times): the
+    same edges 1 ms earlier give the same records, their times 1 ms earlier."""
+    from sim.scenarios import SCENARIOS
+    params = ReceiveParams(clk_freq=2e6, channels=3)
+    settings = CaptureSettings(guard_s=0.002, window_s=0.002)
+    base = SCENARIOS["async-bench"].waveform()
+    trig = np.array([0.0, 1e-6])            # marks the start (ignored in DTOA mode)
+    original = Waveform({**base.signals, "trig": trig}, base.duration_s)
+    shifted = Waveform({name: t - 1e-3 for name, t in original.signals.items()}, base.duration_s - 1e-3)
+    assert shifted.start_s == -1e-3
+    a, info_a = capture(original, params=params, settings=settings, backend="verilator")
+    b, info_b = capture(shifted, params=params, settings=settings, backend="verilator")
+    assert len(a) >= 1 and [r.arrivals_cyc for r in a] == [r.arrivals_cyc for r in b]
+    assert info_a["start_s"] == 0.0 and info_b["start_s"] == -1e-3
+    for ra, rb in zip(a, b):
+        assert rb.t_first_s + info_b["start_s"] == pytest.approx(ra.t_first_s - 1e-3, abs=1e-12)
+    with pytest.raises(WaveformError, match="starts at -0.001 s, before 0 .* write it as CSV"):
+        write_vcd(shifted, "/dev/null")
