@@ -2,6 +2,7 @@
 """The project's command line: `python build.py SUBCOMMAND --help` tells each one's options."""
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -84,6 +85,8 @@ def cmd_locate(args):
         text = path.read_text()
     except OSError as error:
         raise ValueError(f"cannot read {path}: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a text CSV file (it is not UTF-8 text)") from None
     if args.method == "alo":
         columns = loc.alo_columns()
     else:
@@ -191,6 +194,12 @@ def cmd_synth(args):
 def cmd_bench(args):
     import json
     from experiment.bench import run_bench
+    if args.json:       # found out now, not after the minutes of measuring
+        target = Path(args.json)
+        if target.is_dir():
+            raise ValueError(f"--json {target}: is a directory, not a file")
+        if not os.access(target.parent if str(target.parent) else ".", os.W_OK):
+            raise ValueError(f"--json {target}: cannot write in {target.parent or '.'}")
     figures = run_bench(quick=args.quick)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

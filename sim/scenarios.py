@@ -1,6 +1,7 @@
 """Declarative scenarios: the ALO room (seed 002), the benches of seed 000, the station
 triangle of seed 001. Each is a small JSON-able description the command line accepts."""
 
+import dataclasses
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -44,6 +45,47 @@ class Scenario:
     humidity: float = 0.5
     trigger: bool = False
     transducer: dict = field(default_factory=lambda: asdict(Transducer()))
+
+    def __post_init__(self):
+        def fail(field_name, problem):
+            raise ValueError(f"scenario {self.name!r}, field {field_name!r}: {problem}")
+
+        def number(value):
+            return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+
+        def point(value):
+            return isinstance(value, (list, tuple)) and len(value) == 3 and all(map(number, value))
+
+        for name in ("name", "description"):
+            if not isinstance(getattr(self, name), str):
+                fail(name, f"must be text, not {getattr(self, name)!r}")
+        if self.mode not in ("dtoa", "toa"):
+            fail("mode", f"must be 'dtoa' or 'toa', not {self.mode!r}")
+        if not isinstance(self.emitters, list) or not self.emitters:
+            fail("emitters", f"must be a non-empty list of {{time_s, position, pulses}}, not {self.emitters!r}")
+        for k, e in enumerate(self.emitters, start=1):
+            if not isinstance(e, dict) or not number(e.get("time_s")) or not point(e.get("position")):
+                fail("emitters", f"entry {k} needs a number time_s and a position [x, y, z], not {e!r}")
+            pulses = e.get("pulses", 8)
+            if not isinstance(pulses, int) or isinstance(pulses, bool) or pulses < 1:
+                fail("emitters", f"entry {k}: pulses must be a positive integer, not {pulses!r}")
+        if self.robot is None:
+            if not isinstance(self.receivers, list) or not all(map(point, self.receivers)):
+                fail("receivers", f"must be a list of [x, y, z] (or give robot), not {self.receivers!r}")
+        elif not (isinstance(self.robot, dict)
+                  and all(number(self.robot.get(k)) for k in ("x", "y", "heading_deg", "spacing"))):
+            fail("robot", f"must give numbers x, y, heading_deg and spacing, not {self.robot!r}")
+        if self.channels is not None and not (isinstance(self.channels, list)
+                                              and all(isinstance(c, dict) for c in self.channels)):
+            fail("channels", f"must be a list of {{gain, threshold, delay_s, noise}}, not {self.channels!r}")
+        for name in ("temperature_c", "humidity"):
+            if not number(getattr(self, name)):
+                fail(name, f"must be a number, not {getattr(self, name)!r}")
+        if not isinstance(self.trigger, bool):
+            fail("trigger", f"must be true or false, not {self.trigger!r}")
+        for name in ("room", "transducer"):
+            if getattr(self, name) is not None and not isinstance(getattr(self, name), dict):
+                fail(name, f"must be an object, not {getattr(self, name)!r}")
 
     def receiver_positions(self):
         if self.robot is not None:
@@ -110,6 +152,19 @@ def load_scenario(name_or_path):
         raise ValueError(f"no scenario named {name_or_path!r} (known: {', '.join(SCENARIOS)}) "
                          f"and no such JSON file")
     try:
-        return Scenario(**json.loads(path.read_text()))
-    except (json.JSONDecodeError, TypeError) as error:
-        raise ValueError(f"{path}: not a scenario description: {error}") from None
+        fields = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path}: not a scenario description (not JSON: {error})") from None
+    if not isinstance(fields, dict):
+        raise ValueError(f"{path}: not a scenario description (a JSON object of the fields of Scenario)")
+    known = {f.name for f in dataclasses.fields(Scenario)}
+    unknown = sorted(set(fields) - known)
+    missing = sorted({"name", "description", "emitters"} - set(fields))
+    if unknown or missing:
+        raise ValueError(f"{path}: not a scenario description: "
+                         + "; ".join(([f"unknown field{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"] if unknown else [])
+                                     + ([f"missing {', '.join(missing)}"] if missing else [])))
+    try:
+        return Scenario(**fields)
+    except ValueError as error:
+        raise ValueError(f"{path}: {error}") from None

@@ -26,3 +26,10 @@ def test_quick_bench_produces_every_figure(tmp_path):
     for name in expected:
         assert name in figures, name
     assert all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in figures.values()), figures
+
+
+def test_an_unwritable_json_path_is_refused_before_the_work(tmp_path):
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "bench", "--quick", "--json", str(tmp_path)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 2 and f"--json {tmp_path}: is a directory, not a file" in run.stderr
+    assert "bench on" not in run.stdout          # refused before measuring anything

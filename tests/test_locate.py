@@ -161,3 +161,10 @@ def test_a_duplicated_column_is_refused(tmp_path):
     result = locate(path, "--method", "toa")
     assert result.returncode == 2
     assert "column t1_s appears 2 times in the header (columns 1, 3): which one is meant?" in result.stderr
+
+
+def test_a_binary_file_is_named(tmp_path):
+    path = tmp_path / "capture.sr"
+    path.write_bytes(bytes(range(256)) * 4)
+    result = locate(path, "--method", "toa")
+    assert result.returncode == 2 and f"{path} is not a text CSV file" in result.stderr

@@ -349,3 +349,22 @@ def test_a_pre_trigger_recording_is_played_from_its_start_and_keeps_its_times():
         assert rb.t_first_s + info_b["start_s"] == pytest.approx(ra.t_first_s - 1e-3, abs=1e-12)
     with pytest.raises(WaveformError, match="starts at -0.001 s, before 0 .* write it as CSV"):
         write_vcd(shifted, "/dev/null")
+
+
+@pytest.mark.parametrize("text, message", [
+    ('{"mode": 3}', "not a scenario description: missing description, emitters, name"),
+    ('{"name": "x", "description": "d", "emitters": [], "receivers": [], "colour": 1}', "unknown field colour"),
+    ('{"name": "x", "description": "d", "emitters": [{"time_s": "soon", "position": [0, 0, 2.8]}], '
+     '"receivers": [[0, 0, 0]]}', "field 'emitters': entry 1 needs a number time_s"),
+    ('{"name": "x", "description": "d", "emitters": [{"time_s": 0, "position": [0, 0, 2.8]}], '
+     '"receivers": [[0, 0]]}', "field 'receivers': must be a list of [x, y, z]"),
+    ('[1, 2]', "not a scenario description (a JSON object"),
+    ('{"name": ', "not a scenario description (not JSON"),
+])
+def test_a_bad_scenario_file_is_named(tmp_path, text, message):
+    path = tmp_path / "scenario.json"
+    path.write_text(text)
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "capture", "--scenario", str(path)],
+                         capture_output=True, text=True)
+    assert run.returncode == 2 and message in run.stderr, run.stderr[-2000:]
+    assert "Traceback" not in run.stderr
