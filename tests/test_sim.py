@@ -346,6 +346,7 @@ def test_a_pre_trigger_recording_is_played_from_its_start_and_keeps_its_times():
     assert len(a) >= 1 and [r.arrivals_cyc for r in a] == [r.arrivals_cyc for r in b]
     assert info_a["start_s"] == 0.0 and info_b["start_s"] == -1e-3
     for ra, rb in zip(a, b):
+        # The same cycles, so equal but for the rounding of the sum (1 ms + a few ms: ~1e-18 s).
         assert rb.t_first_s + info_b["start_s"] == pytest.approx(ra.t_first_s - 1e-3, abs=1e-12)
     with pytest.raises(WaveformError, match="starts at -0.001 s, before 0 .* write it as CSV"):
         write_vcd(shifted, "/dev/null")
