@@ -22,10 +22,6 @@ class CaptureSettings(Settings):
     """:class:`hdl.settings.Settings` for a capture run, which also needs to know how long to
     simulate after the last edge. None keeps the peripheral's reset default."""
 
-    def registers(self, params):
-        """Register writes (name -> value in cycles) for ``params``, checked."""
-        return self.cycles(params)
-
     def drain_cycles(self, params):
         """Cycles to keep simulating after the last edge so the last measure is published."""
         window = params.cycles(self.window_s, "window") if self.window_s is not None else params.default_window_cyc
@@ -158,7 +154,7 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
         raise ValueError(f"TOA mode needs the trigger signal trig (the RF trigger opens each measure); "
                          f"the waveform has {', '.join(waveform.signals)}")
     regmap = RegisterMap(params, ring_depth=ring_depth)
-    writes = settings.registers(params)
+    writes = settings.cycles(params)
     ctrl = regmap.encode("CTRL", ENABLE=1, MODE=settings.mode == "toa")
     end_cycle = math.ceil((waveform.duration_s - waveform.start_s) * params.clk_freq) + settings.drain_cycles(params)
     end_s = end_cycle / params.clk_freq
