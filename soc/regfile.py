@@ -189,7 +189,10 @@ class RegisterFile(wiring.Component):
     read value, write checks and commit compares; answer), so it ends on the third cycle
     after the one in which ``cyc & stb`` is first seen, with ``ack`` (or ``err``) high for
     exactly one cycle and ``dat_r`` valid with it; a master can start the next access on the
-    cycle after ``ack``, so back-to-back accesses take four cycles each. ``err`` ends an
+    cycle after ``ack``, so back-to-back accesses take four cycles each. An access whose
+    ``cyc`` or ``stb`` is dropped before its answer (an abort) has no effect and no answer
+    (Wishbone B4 RULE 3.35: the answer responds to ``cyc & stb``); it still holds the
+    pipeline for four cycles, as any access does. ``err`` ends an
     access to an unmapped address (``dat_r`` reads 0), a write to a read-only register or
     to the ring, a write with ``sel`` other than ``0b1111``, a write of a value a setting
     cannot hold (the register keeps its value and ``STATUS.WRITE_ERROR`` is set), and an
@@ -215,12 +218,18 @@ class RegisterFile(wiring.Component):
         The receive path's settings (:mod:`hdl.settings`), from the registers that hold them.
     irq : Out(1)
         ``CTRL.IRQ_ENABLE & STATUS.IRQ_PENDING``.
+
+    Attributes
+    ----------
+    ring : RecordRing
+        The ring's writer, a submodule (its ports are what a formal check observes).
     """
 
     def __init__(self, regmap=RegisterMap()):
         if not isinstance(regmap, RegisterMap):
             raise TypeError(f"regmap must be a RegisterMap, not {regmap!r}")
         self.regmap = regmap
+        self.ring = RecordRing(regmap)
         p = regmap.params
         super().__init__({
             "bus":             In(WishboneSignature(regmap.addr_width)),
@@ -242,7 +251,7 @@ class RegisterFile(wiring.Component):
         store = self._storage(rm)
         acked = store["ACK", "SEQ"]
         # The ring, and the commit pipeline that holds its writer (see RecordRing).
-        m.submodules.ring = ring = RecordRing(rm)
+        m.submodules.ring = ring = self.ring
         seq, wseq = ring.seq, ring.wseq
         commit = [Signal(name=f"commit_{i}") for i in range(4)]
         hold = Signal()         # Cat(*commit).any(), from its own flip-flop
@@ -304,14 +313,18 @@ class RegisterFile(wiring.Component):
         index_of = {reg.name: i for i, reg in enumerate(regs)}
         settings = [index_of[reg.name] for reg in regs if reg.writable and reg.name != "ACK"]
         writable_hit = Cat(a_hit[i] for i, reg in enumerate(regs) if reg.writable).any()
-        # What the access is, decided in stage B from the decode alone.
+        # What the access is, decided in stage B from the decode alone, for an access the
+        # master still holds (`a_live`): one it abandoned has no effect and no answer.
+        held = Signal()
+        m.d.comb += held.eq(bus.cyc & bus.stb)
+        a_live = a_valid & held
         b_read, b_refused, b_setting, b_commit = Signal(), Signal(), Signal(), Signal()
         m.d.sync += [
             b_valid.eq(a_valid),
-            b_read.eq(a_valid & ~a_we & (a_ring | a_hit.any())),
-            b_refused.eq(a_valid & Mux(a_we, a_ring | ~writable_hit | ~a_whole, ~a_ring & ~a_hit.any())),
-            b_setting.eq(a_valid & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
-            b_commit.eq(a_valid & a_we & a_whole & a_hit[index_of["ACK"]]),
+            b_read.eq(a_live & ~a_we & (a_ring | a_hit.any())),
+            b_refused.eq(a_live & Mux(a_we, a_ring | ~writable_hit | ~a_whole, ~a_ring & ~a_hit.any())),
+            b_setting.eq(a_live & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
+            b_commit.eq(a_live & a_we & a_whole & a_hit[index_of["ACK"]]),
             b_rdata.eq(reduce(operator.or_, readable)),
             b_ok.eq(Cat(*hit_fits)),
             b_fits.eq(Cat(hit_fits[i] for i in settings).any()),
@@ -324,12 +337,12 @@ class RegisterFile(wiring.Component):
             b_gone.eq(~sign_of_sum(a_dat_low_n, wseq)),
         ]
 
-        # Stage C: the answer, and the write.
-        setting_ok, setting_bad = b_setting & b_fits, b_setting & ~b_fits
-        commit_taken = b_commit & ~b_ahead
-        write_error = setting_bad | (b_commit & b_ahead)
-        m.d.sync += [bus.ack.eq(b_read | setting_ok | (commit_taken & ~b_gone)),
-                     bus.err.eq(b_refused | write_error | (commit_taken & b_gone))]
+        # Stage C: the answer, and the write, if the master still holds the access.
+        setting_ok, setting_bad = b_setting & b_fits & held, b_setting & ~b_fits & held
+        commit_taken = b_commit & ~b_ahead & held
+        write_error = setting_bad | (b_commit & b_ahead & held)
+        m.d.sync += [bus.ack.eq(held & b_read | setting_ok | (commit_taken & ~b_gone)),
+                     bus.err.eq(held & b_refused | write_error | (commit_taken & b_gone))]
         with m.If(b_valid):
             m.d.sync += bus.dat_r.eq(Mux(a_ring & ~a_we, ring.read_data, b_rdata))
         m.d.sync += [store[reg.name, f.name].eq(0)                 # strobes last one cycle
@@ -337,7 +350,7 @@ class RegisterFile(wiring.Component):
         with m.If(commit_taken):
             m.d.sync += acked.eq(a_dat)
         for i in settings:
-            with m.If(b_setting & b_ok[i]):
+            with m.If(b_setting & b_ok[i] & held):
                 self._write(m, regs[i], a_dat, store)
 
         # Sticky status bits: hardware events win over a clear in the same cycle.

@@ -353,3 +353,67 @@ def test_write_error_is_set_by_refused_values_only(case, sets):
         assert bool(await master.read(status) & flag) == bool(sets)
 
     simulate(body)
+
+
+@pytest.mark.parametrize("drop", ["cyc", "stb"])
+@pytest.mark.parametrize("held", [1, 2])
+@pytest.mark.parametrize("case", ["setting", "bad setting", "commit"])
+def test_an_aborted_access_has_no_effect_and_no_answer(case, held, drop):
+    """Wishbone B4 RULE 3.35: the answer responds to CYC & STB. A master that abandons an
+    access (drops CYC, or STB, before the answer: held for 1 or 2 of the 3 cycles the
+    answer takes) gets no ACK or ERR, neither for it nor attached to its next access, and
+    the access changes nothing: no setting, no ACK commit, no WRITE_ERROR."""
+    window, status = REGMAP.address("WINDOW"), REGMAP.address("STATUS")
+    address, value = {"setting": (window, 7), "bad setting": (REGMAP.address("PERIOD_MIN"), 0),
+                      "commit": (REGMAP.address("ACK"), 1)}[case]
+    answers = []
+
+    def monitor(dut):
+        async def bench(ctx):
+            while True:
+                await ctx.tick()
+                answers.append(ctx.get(dut.bus.ack) | ctx.get(dut.bus.err))
+        return bench
+
+    async def body(ctx, dut, master):
+        await inject(ctx, dut, 1)
+        await ctx.tick().repeat(10)
+        before = {reg: await master.read(reg) for reg in (window, status)}
+        bus = dut.bus
+        await ctx.tick()
+        answers.clear()                             # (the last read's answer is behind)
+        ctx.set(bus.adr, address // 4); ctx.set(bus.we, 1); ctx.set(bus.dat_w, value)
+        ctx.set(bus.sel, 0b1111); ctx.set(bus.cyc, 1); ctx.set(bus.stb, 1)
+        await ctx.tick().repeat(held)
+        ctx.set(getattr(bus, drop), 0)
+        await ctx.tick().repeat(5)
+        assert sum(answers) == 0
+        ctx.set(bus.cyc, 0); ctx.set(bus.stb, 0)
+        assert await master.read(REGMAP.address("ID")) == REGMAP["ID"].reset
+        await ctx.tick()
+        assert sum(answers) == 1                    # the read's own answer, and only it
+        assert {reg: await master.read(reg) for reg in (window, status)} == before
+        assert before[status] & REGMAP["STATUS"].field("FILL").mask   # the record still unread
+
+    simulate(body, background=[monitor])
+
+
+def test_a_request_right_after_an_abort_gets_its_own_answer():
+    """The master abandons a read of ID after one cycle and asks for WINDOW in the next:
+    it gets WINDOW's value, once: the aborted access holds the pipeline for the four
+    cycles of any access, then the read takes its own."""
+    window = REGMAP.address("WINDOW")
+
+    async def body(ctx, dut, master):
+        bus = dut.bus
+        ctx.set(bus.adr, REGMAP.address("ID") // 4); ctx.set(bus.we, 0)
+        ctx.set(bus.sel, 0b1111); ctx.set(bus.cyc, 1); ctx.set(bus.stb, 1)
+        await ctx.tick()
+        ctx.set(bus.cyc, 0); ctx.set(bus.stb, 0)
+        await ctx.tick()
+        start = master.cycles
+        assert await master.read(window) == REGMAP["WINDOW"].reset
+        # Requested 2 cycles after the aborted one, taken 4 after it, answered 3 later.
+        assert master.cycles - start == 2 + 3
+
+    simulate(body)

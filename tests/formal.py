@@ -1,0 +1,54 @@
+"""Running a SymbiYosys check of an Amaranth spec, and reading which assertion failed."""
+
+import re
+import textwrap
+from pathlib import Path
+
+from amaranth.back import rtlil
+
+from toolchain import run_sby
+
+
+def run_check(spec, directory, *, mode, depth, name="check"):
+    """Check ``spec`` (every input free, no ports) with SymbiYosys in ``mode`` ("bmc" or
+    "prove": k-induction with k = ``depth``); return the completed process."""
+    directory = Path(directory)
+    (directory / f"{name}.il").write_text(rtlil.convert(spec, ports=[]))
+    (directory / f"{name}.sby").write_text(textwrap.dedent(f"""\
+        [options]
+        mode {mode}
+        depth {depth}
+
+        [engines]
+        smtbmc yices
+
+        [script]
+        read_rtlil {name}.il
+        prep -top top
+
+        [files]
+        {name}.il
+        """))
+    return run_sby(directory / f"{name}.sby", timeout=1200)
+
+
+def proved(result):
+    """Whether the check passed (for ``prove``: by k-induction, unbounded)."""
+    return result.returncode == 0 and "DONE (PASS" in result.stdout
+
+
+def failed_asserts(result):
+    """``(file name, line)`` of every assertion a real counterexample (the base case, not an
+    induction step, whose trace starts from a state that may be unreachable) violates:
+    SymbiYosys's summary gives those with the step of the violation."""
+    found = re.findall(r"failed assertion \S+ at (\S+):(\d+) step \d+", result.stdout)
+    return {(Path(path).name, int(line)) for path, line in found}
+
+
+def line_of(path, text):
+    """The line of ``path`` that makes an assertion (``m.d.comb += Assert(...)``) and holds
+    ``text`` (its message, or its arguments), once."""
+    lines = [n for n, line in enumerate(Path(path).read_text().splitlines(), 1)
+             if line.strip().startswith("m.d.comb += Assert(") and text in line]
+    assert len(lines) == 1, (path, text, lines)
+    return Path(path).name, lines[0]
