@@ -249,6 +249,14 @@ class Capture(wiring.Component):
             "open":      Out(1),
             "guarding":  Out(1),
         })
+        # The parts (attributes, so that a formal check can state invariants on their ports).
+        n, tw, ww, pw = channels, timestamp_width, window_width, pulse_width
+        self.window_timer = MeasureTimer(ww, start=1)     # cycles since the opening
+        self.guard_timer = MeasureTimer(ww, start=0)      # cycles since the close
+        self.front = FrontEnd(channels=n, timestamp_width=tw, window_width=ww)
+        self.book = ChannelBook(channels=n, window_width=ww, pulse_width=pw)
+        self.scan = FirstChannel(channels=n, window_width=ww)
+        self.result = Result(channels=n, timestamp_width=tw, window_width=ww, pulse_width=pw)
 
     def elaborate(self, platform):
         m = Module()
@@ -256,13 +264,12 @@ class Capture(wiring.Component):
         settings = self.settings
         accept = Cat(ch.accept for ch in self.rx)
 
-        m.submodules.window_timer = window = MeasureTimer(ww, start=1)   # cycles since the opening
-        m.submodules.guard_timer = guard = MeasureTimer(ww, start=0)     # cycles since the close
-        m.submodules.front = front = FrontEnd(channels=n, timestamp_width=tw, window_width=ww)
-        m.submodules.book = book = ChannelBook(channels=n, window_width=ww, pulse_width=self.pulse_width)
-        m.submodules.scan = scan = FirstChannel(channels=n, window_width=ww)
-        m.submodules.result = result = Result(channels=n, timestamp_width=tw, window_width=ww,
-                                              pulse_width=self.pulse_width)
+        m.submodules.window_timer = window = self.window_timer
+        m.submodules.guard_timer = guard = self.guard_timer
+        m.submodules.front = front = self.front
+        m.submodules.book = book = self.book
+        m.submodules.scan = scan = self.scan
+        m.submodules.result = result = self.result
 
         # The trigger's rising edge and its timestamp, registered: the checkers' acceptances
         # come through registered outputs too, so the trigger keeps its place among them.

@@ -25,7 +25,8 @@ def to_markdown(rm):
         f"{p.channels} channels, {p.clk_freq:g} Hz clock, ring of {rm.ring_depth} records "
         f"of {rm.record.stride * 4} bytes at {rm.RING_BASE:#06x}. Wishbone B4 classic, 32-bit, "
         "byte addresses below; every access ends with ACK or ERR on the third cycle after the "
-        "one in which STB is first seen (back to back, four cycles an access).",
+        "one in which STB is first seen (back to back, four cycles an access); an access whose "
+        "CYC or STB is dropped before its answer is abandoned: no effect, no answer.",
         "",
         "| address | register | field | bits | access | reset | description |",
         "|---|---|---|---|---|---|---|",

@@ -1,5 +1,6 @@
 """Running a SymbiYosys check of an Amaranth spec, and reading which assertion failed."""
 
+import ast
 import re
 import textwrap
 from pathlib import Path
@@ -46,9 +47,11 @@ def failed_asserts(result):
 
 
 def line_of(path, text):
-    """The line of ``path`` that makes an assertion (``m.d.comb += Assert(...)``) and holds
-    ``text`` (its message, or its arguments), once."""
-    lines = [n for n, line in enumerate(Path(path).read_text().splitlines(), 1)
-             if line.strip().startswith("m.d.comb += Assert(") and text in line]
+    """The line of ``path`` where the one ``Assert(...)`` call whose source holds ``text``
+    (its message, or its arguments) begins: where SymbiYosys says it failed."""
+    source = Path(path).read_text()
+    lines = [node.lineno for node in ast.walk(ast.parse(source))
+             if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "Assert"
+             and text in ast.get_source_segment(source, node)]
     assert len(lines) == 1, (path, text, lines)
     return Path(path).name, lines[0]
