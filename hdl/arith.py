@@ -63,6 +63,12 @@ class SplitIncrement:
         low, high = self.value[:half], self.value[half:]
         return Cat((low + 1)[:half], (high + self.low_ones)[:len(high)])
 
+    @property
+    def consistent(self):
+        """The carry flip-flop agrees with the value (true of every reachable state; an
+        auxiliary invariant for a formal proof)."""
+        return self.low_ones == (self.value[:self._half] == (1 << self._half) - 1)
+
     def step(self, m):
         """Statements (in the current condition) that increment the value."""
         m.d.sync += [self.value.eq(self.next),

@@ -93,6 +93,13 @@ class RecordRing(wiring.Component):
             "complete":  Out(1),
             "lost":      Out(1),
         })
+        # The RAM and the latched record (attributes, for the formal check's invariants).
+        self.ram = Memory(shape=32, depth=ring_words, init=[])
+        self.staged = [Signal(32, name=f"staged_{name.lower()}") for name in regmap.record.word_names()]
+        self.deferred = Signal()
+        self.busy = Signal()        # a record is being written
+        self.wseq_step = SplitIncrement(self.wseq)
+        self.overflows_step = SplitIncrement(self.overflows)
 
     def elaborate(self, platform):
         m = Module()
@@ -102,13 +109,13 @@ class RecordRing(wiring.Component):
         depth = rm.ring_depth
         seq, wseq, acked, overflows, hold = self.seq, self.wseq, self.acked, self.overflows, self.hold
 
-        m.submodules.ram = ring = Memory(shape=32, depth=depth * layout.stride, init=[])
+        m.submodules.ram = ring = self.ram
         wr = ring.write_port()
         rd = ring.read_port()
         m.d.comb += [rd.addr.eq(self.read_addr), self.read_data.eq(rd.data)]
 
-        staged = [Signal(32, name=f"staged_{name.lower()}") for name in layout.word_names()]
-        busy = Signal()
+        staged = self.staged
+        busy = self.busy
         index = Signal(range(layout.words))
         slot = Signal(range(depth))
         m.d.comb += [
@@ -137,9 +144,9 @@ class RecordRing(wiring.Component):
         # and its result must agree with the `overwrite` decision of the next record: no
         # record starts while `hold` (a commit is in the pipeline or in the two cycles after
         # it). The measure is latched meanwhile (`deferred`) and its record starts after.
-        deferred = Signal()
+        deferred = self.deferred
 
-        wseq_step = SplitIncrement(wseq)
+        wseq_step = self.wseq_step
         new_seq = Signal(32)
         m.d.comb += new_seq.eq(wseq_step.next)
         lost = Signal()        # a record lost this cycle (dropped or overwritten unread)
@@ -173,11 +180,16 @@ class RecordRing(wiring.Component):
                          slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
                          busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1)]
             wseq_step.step(m)
+        # The count of losses, saturating. Losses can come in consecutive cycles (a drop,
+        # then an overwrite), so whether the count is full is known from the last cycle's
+        # compares (registered, for timing) and whether it stepped then.
         lost_q = self.lost
-        overflows_full = Signal()
-        m.d.sync += [lost_q.eq(lost), overflows_full.eq(overflows == 0xFFFF_FFFF)]
-        with m.If(lost_q & ~overflows_full):    # (lost_q is never high two cycles running)
-            SplitIncrement(overflows).step(m)
+        was_full, was_near, stepped = Signal(), Signal(), Signal()
+        step = lost_q & ~(was_full | (was_near & stepped))
+        m.d.sync += [lost_q.eq(lost), was_full.eq(overflows == 0xFFFF_FFFF),
+                     was_near.eq(overflows == 0xFFFF_FFFE), stepped.eq(step)]
+        with m.If(step):
+            self.overflows_step.step(m)
 
         return m
 

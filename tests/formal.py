@@ -47,11 +47,12 @@ def failed_asserts(result):
 
 
 def line_of(path, text):
-    """The line of ``path`` where the one ``Assert(...)`` call whose source holds ``text``
-    (its message, or its arguments) begins: where SymbiYosys says it failed."""
+    """The line of ``path`` where the one ``Assert(...)`` (or ``check(...)``, a spec's
+    wrapper that asserts at its caller's line) call whose source holds ``text`` (its
+    message, or its arguments) begins: where SymbiYosys says it failed."""
     source = Path(path).read_text()
     lines = [node.lineno for node in ast.walk(ast.parse(source))
-             if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "Assert"
+             if isinstance(node, ast.Call) and getattr(node.func, "id", None) in ("Assert", "check")
              and text in ast.get_source_segment(source, node)]
     assert len(lines) == 1, (path, text, lines)
     return Path(path).name, lines[0]
