@@ -16,7 +16,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_small_demo_reproduces_the_experiment(tmp_path):
-    table = run_demo(tmp_path, DemoConfig(measures=2), trace=False, log=lambda *a: None)
+    # At 25 MHz rather than the paper's 50 (half the cycles to simulate): the clock is not in
+    # the error budget, its 40 ns steps are 14 µm of path against the ±500 ns mismatch.
+    table = run_demo(tmp_path, DemoConfig(measures=2, clk_freq=25e6), trace=False, log=lambda *a: None)
     assert len(table) == 12
     for row in table:
         for solver in ("paper", "best"):
@@ -36,7 +38,9 @@ def test_small_demo_reproduces_the_experiment(tmp_path):
 def test_demo_without_error_sources_is_exact(tmp_path):
     """With mismatch, tilt and noise off and matched gains, the whole chain (physics →
     gateware → CPU model → exact solver) lands within a centimetre and a degree."""
-    cfg = DemoConfig(measures=1, mismatch_s=0.0, tilt_m=0.0, noise=0.0, gains=(1.0, 1.0, 1.0))
+    # At 10 MHz (the logic is the same at any clock; 5 times fewer cycles to simulate) the
+    # clock's 100 ns steps are 34 µm of path: about 5 mm on the floor at the worst position.
+    cfg = DemoConfig(measures=1, mismatch_s=0.0, tilt_m=0.0, noise=0.0, gains=(1.0, 1.0, 1.0), clk_freq=10e6)
     table = run_demo(tmp_path, cfg, trace=False, log=lambda *a: None)
     for row in table:
         assert row["best"]["median_cm"] < 1.0 and row["best"]["heading_deg"] < 1.0

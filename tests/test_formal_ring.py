@@ -21,10 +21,9 @@ LAYOUT = REGMAP.record
 #: Induction depth: a record is written in 6 cycles after at most 4 of commit hold.
 DEPTH = 16
 #: Every mutant's counterexample is shorter.
-MUTANT_DEPTH = 36
+MUTANT_DEPTH = 24
 
-SEQ_WORD = "a committed record's sequence word is not its number"
-TORN = "a committed record is torn"
+WHOLE = "a committed record is not record v whole: another sequence word, or torn"
 GONE = "the commit of an overwritten record answered ACK"
 REPLACED = "a measure not dropped is not the next record published"
 UNCOUNTED = "a record overwritten before its commit was not counted"
@@ -124,10 +123,7 @@ class RingSpec(Elaboratable):
         with m.If(commit_acked & ready):
             check(~gone, GONE)
             (seq_word, got_seq), (t_first, got_t), (delay0, got_d) = kept.values()
-            with m.If(got_seq):
-                check(seq_word == v, SEQ_WORD)
-            with m.If(got_t & got_d):
-                check(tag(t_first) == tag(delay0), TORN)
+            check((~got_seq | (seq_word == v)) & (~(got_t & got_d) | (tag(t_first) == tag(delay0))), WHOLE)
 
         # --- Accounting for measure T -----------------------------------------------------
         target = AnyConst(tag_width)
@@ -193,12 +189,12 @@ class RewiredRing(RecordRing):
         setattr(self, self.port, Signal.like(real))
         try:
             m = super().elaborate(platform)
-            self.rewire(m, getattr(self, self.port))
+            self.rewire(m, getattr(self, self.port), real)
         finally:
             setattr(self, self.port, real)
         return m
 
-    def rewire(self, m, replacement):
+    def rewire(self, m, replacement, real):
         pass
 
 
@@ -216,18 +212,29 @@ class BelievesAllCommitted(RewiredRing):
     """Takes every record as committed (ACK = the newest record): overwrites go uncounted."""
     port = "acked"
 
-    def rewire(self, m, replacement):
+    def rewire(self, m, replacement, real):
         m.d.comb += replacement.eq(self.wseq)
+
+
+class ReadsTheOtherSlot(RewiredRing):
+    """Decodes the bus's ring address into the wrong record slot."""
+    port = "read_addr"
+
+    def rewire(self, m, replacement, real):
+        m.d.comb += replacement.eq(real ^ LAYOUT.stride)
 
 
 def mutant_register_file(mutant):
     if mutant == "deeper compare":      # the commit compare believes in a ring of 4 records
         dut = RegisterFile(RegisterMap(REGMAP.params, ring_depth=4))
+        dut.ring._MustUse__silence = True      # (replaced: never elaborated, by design)
         dut.ring = RecordRing(REGMAP)
         return dut
     dut = RegisterFile(REGMAP)
+    dut.ring._MustUse__silence = True
     dut.ring = {"ignores commits": IgnoresCommits, "silent drops": SilentDrops,
-                "believes all committed": BelievesAllCommitted}[mutant](REGMAP)
+                "believes all committed": BelievesAllCommitted,
+                "reads the other slot": ReadsTheOtherSlot}[mutant](REGMAP)
     return dut
 
 
@@ -237,7 +244,7 @@ def test_the_ring_is_consistent(tmp_path):
 
 
 @pytest.mark.parametrize("mutant, name", [
-    ("deeper compare", "GONE"), ("deeper compare", "SEQ_WORD"), ("deeper compare", "TORN"),
+    ("deeper compare", "GONE"), ("reads the other slot", "WHOLE"),
     ("ignores commits", "GONE"),
     ("silent drops", "REPLACED"), ("silent drops", "COUNT"),
     ("believes all committed", "UNCOUNTED"),
