@@ -217,6 +217,12 @@ class Capture(wiring.Component):
         The last closed measure.
     open, guarding : Out(1)
         Status: a measure is open (or draining); the guard time is running.
+
+    Attributes
+    ----------
+    window_timer, guard_timer, front, book, scan, result
+        The parts, made with the unit (``tests/test_formal.py`` states its auxiliary
+        invariants on their ports).
     """
 
     def __init__(self, *, channels=3, timestamp_width=32, window_width=23, pulse_width=8):

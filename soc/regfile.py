@@ -76,6 +76,17 @@ class RecordRing(wiring.Component):
         Newest complete record; newest record whose writing has started.
     overflows : Out(32)
     complete, lost : Out(1)
+
+    Attributes
+    ----------
+    ram : Memory
+    staged : list of Signal
+        The latched record, by word.
+    deferred, busy : Signal
+        A record is latched and waits to start; a record is being written.
+    wseq_step, overflows_step : SplitIncrement
+        The counters' increments. (These are what ``tests/test_formal_ring.py`` states
+        its invariants on.)
     """
 
     def __init__(self, regmap):
