@@ -24,79 +24,146 @@ def _from_levels(times, levels, name):
     return times[levels != prev]
 
 
-def read_vcd(text):
-    """Read one-bit signals from VCD text. A signal is named by its reference name (the
-    innermost scope's, as sigrok writes ``D0``, Amaranth ``rx0``...) where that name is
-    unique in the file, and by its scoped name (``top.dut.rx0``) where it is not; every
-    signal can also be named by its scoped name (``waveform.aliases``, for ``--map``)."""
-    from vcd.reader import TokenKind, tokenize
-    scale = 1e-9
-    scopes = []
-    declared = []     # (scoped name, reference, id code, width)
-    ids = None        # id code -> keys, made when the definitions end
-    changes = {}      # key -> list of (time, level)
-    now = 0
+#: std_logic and VCD scalar values as a logic analyzer reads them: weak levels as their
+#: level, every undefined or floating value (U, X, Z, W, -) as low.
+_SCALAR = {"0": 0, "1": 1, "l": 0, "h": 1, "x": None, "z": None, "u": None, "w": None, "-": None}
+
+
+def read_vcd(source, *, log=None):
+    """Read one-bit signals from VCD, text or an iterable of lines (a file, read in one
+    pass; only the edges are kept). A signal is named by its reference name (the innermost
+    scope's, as sigrok writes ``D0``, Amaranth ``rx0``...) where that name is unique in the
+    file, and by its scoped name (``top.dut.rx0``) where it is not; every signal can also
+    be named by its scoped name (``waveform.aliases``, for ``--map``). GHDL's std_logic
+    values are read as a logic analyzer would (``H`` high, ``L`` low; ``U``, ``X``, ``Z``,
+    ``W``, ``-`` low), and ``log`` (a callable taking one line) is told once which signals
+    had undefined values. A file that ends in its definitions, in a ``$`` section or in a
+    time stamp is refused as truncated, by line."""
+    from array import array
+    lines = source.splitlines(keepends=True) if isinstance(source, str) else source
+    scale, scopes, declared = 1e-9, [], []     # declared: (scoped name, reference, id code, width)
+    ids = widths = aliases = None               # made when the definitions end
+    edges, level, undefined = {}, {}, {}        # key -> edge times (array); last level; count
+    now, line_no = 0, 0
+    section, words = None, []    # an open $ section and its words; in the body, $dump* only
+    vector = None                # a vector's value, waiting for its id
 
     def make_keys():
         counts = {}
         for _, ref, _, _ in declared:
             counts[ref] = counts.get(ref, 0) + 1
-        table, widths, aliases = {}, {}, {}
+        table, widths_, aliases_ = {}, {}, {}
         for scoped, ref, code, width in declared:
             key = ref if counts[ref] == 1 else scoped
-            if key in widths and aliases.get(scoped) != key:
+            if key in widths_ and aliases_.get(scoped) != key:
                 raise WaveformError(f"VCD: two variables are named {scoped!r}")
             table.setdefault(code, []).append(key)
-            widths[key] = width
-            aliases[scoped] = key
-            changes.setdefault(key, [])
-        return table, widths, aliases
+            widths_[key] = width
+            aliases_[scoped] = key
+            edges.setdefault(key, array("d"))
+            level.setdefault(key, 0)
+        return table, widths_, aliases_
 
-    try:
-        for token in tokenize(io.BytesIO(text.encode())):
-            kind = token.kind
-            if kind is TokenKind.TIMESCALE:
-                ts = token.data
-                scale = ts.magnitude.value * _UNITS[ts.unit.value]
-            elif kind is TokenKind.SCOPE:
-                scopes.append(token.data.ident)
-            elif kind is TokenKind.UPSCOPE:
-                scopes = scopes[:-1]
-            elif kind is TokenKind.VAR:
-                var = token.data
-                declared.append((".".join([*scopes, var.reference]), var.reference, var.id_code, var.size))
-            elif kind in (TokenKind.ENDDEFINITIONS, TokenKind.CHANGE_TIME, TokenKind.CHANGE_SCALAR,
-                          TokenKind.CHANGE_VECTOR) and ids is None:
-                ids, widths, aliases = make_keys()
-            if kind is TokenKind.CHANGE_TIME:
-                if token.data < now:
-                    raise WaveformError(f"VCD: time goes backwards at byte {token.span[0]}: "
-                                        f"#{token.data} after #{now}")
-                now = token.data
-            elif kind in (TokenKind.CHANGE_SCALAR, TokenKind.CHANGE_VECTOR):
-                keys = ids.get(token.data.id_code)
-                if keys is None:
-                    raise WaveformError(f"VCD: value change for undeclared id {token.data.id_code!r} "
-                                        f"at byte {token.span[0]}")
-                value = token.data.value
-                if kind is TokenKind.CHANGE_VECTOR:
-                    value = value if isinstance(value, int) else 0
-                level = 1 if str(value).lower() in ("1", "h") else 0
-                for key in keys:
-                    changes[key].append((now * scale, level))
-    except WaveformError:
-        raise
-    except Exception as error:   # the tokenizer's errors for truncated or garbled files
-        raise WaveformError(f"VCD: cannot parse: {error}") from None
+    def end_section(name, body):
+        nonlocal scale, ids, widths, aliases
+        if name == "$enddefinitions":
+            ids, widths, aliases = make_keys()
+        elif name == "$timescale":
+            match = re.fullmatch(r"(1|10|100)\s*(s|ms|us|ns|ps|fs)", "".join(body))
+            if match is None:
+                raise WaveformError(f"VCD line {line_no}: timescale {' '.join(body)!r} is not 1, 10 or "
+                                    "100 s, ms, us, ns, ps or fs")
+            scale = int(match[1]) * _UNITS[match[2]]
+        elif name == "$scope":
+            scopes.append(body[-1] if body else "")
+        elif name == "$upscope":
+            if scopes:
+                scopes.pop()
+        elif name == "$var":
+            if len(body) < 4 or not body[1].isdigit():
+                raise WaveformError(f"VCD line {line_no}: $var {' '.join(body)} is not 'type size id name'")
+            declared.append((".".join([*scopes, body[3]]), body[3], body[2], int(body[1])))
+
+    def change(code, value):
+        keys = ids.get(code)
+        if keys is None:
+            raise WaveformError(f"VCD line {line_no}: a value change for id {code!r}, which no $var declares")
+        if value is None:
+            for key in keys:
+                undefined[key] = undefined.get(key, 0) + 1
+            value = 0
+        for key in keys:
+            if value != level[key]:
+                level[key] = value
+                edges[key].append(now * scale)
+
+    for line in lines:
+        line_no += 1
+        for word in line.split():
+            if section is not None and (ids is None or section == "$comment"):
+                if word == "$end":
+                    end_section(section, words)
+                    section = None
+                else:
+                    words.append(word)
+            elif vector is not None:
+                change(word, _vector_level(vector, line_no))
+                vector = None
+            elif word[0] == "$":
+                if word == "$end" and section is not None:
+                    section = None                      # the end of $dumpvars and the like
+                elif ids is None or word in ("$comment", "$dumpvars", "$dumpall", "$dumpon", "$dumpoff"):
+                    section, words = word, []
+                else:
+                    raise WaveformError(f"VCD line {line_no}: {word} after the definitions")
+            elif ids is None:
+                raise WaveformError(f"VCD line {line_no}: {word!r} outside a $ section of the definitions")
+            elif word[0] == "#":
+                try:
+                    t = int(word[1:])
+                except ValueError:
+                    raise WaveformError(f"VCD line {line_no}: time stamp {word!r} is not a whole number") from None
+                if t < now:
+                    if not line.endswith("\n"):
+                        raise WaveformError(f"VCD truncated at line {line_no}, in the time stamp {word}")
+                    raise WaveformError(f"VCD line {line_no}: time goes backwards, {word} after #{now}")
+                now = t
+            elif word[0] in "bBrR":
+                vector = word
+            else:
+                value = _SCALAR.get(word[0].lower(), "bad")
+                if value == "bad" or len(word) < 2:
+                    raise WaveformError(f"VCD line {line_no}: {word!r} is not a value change")
+                change(word[1:], value)
     if ids is None:
-        ids, widths, aliases = make_keys()
-    signals = {}
-    for name, ch in changes.items():
-        signals[name] = _from_levels([c[0] for c in ch], [c[1] for c in ch], name) if ch else np.zeros(0)
+        raise WaveformError(f"VCD truncated at line {line_no}: the file ends before $enddefinitions")
+    if section is not None or vector is not None:
+        where = f"inside {section} (no $end)" if section is not None else f"after the value {vector} (no id)"
+        raise WaveformError(f"VCD truncated at line {line_no}: the file ends {where}")
+    if undefined and log is not None:
+        counts = ", ".join(f"{key}: {n}" for key, n in sorted(undefined.items()))
+        log(f"undefined values (x, z, U, W, -) read as low, as a logic analyzer would ({counts})")
+    signals = {key: np.frombuffer(times, dtype=float) for key, times in edges.items()}   # (no copy)
     waveform = Waveform(signals, now * scale)
     waveform.widths = widths
     waveform.aliases = aliases
     return waveform
+
+
+def _vector_level(word, line_no):
+    """The level of a vector or real value (``b101``, ``r1.5``): 1 if non-zero, None if
+    undefined."""
+    digits = word[1:].lower()
+    if word[0] in "rR":
+        try:
+            return int(float(digits) != 0)
+        except ValueError:
+            raise WaveformError(f"VCD line {line_no}: {word!r} is not a real value") from None
+    if digits and set(digits) <= set("01"):
+        return int("1" in digits)
+    if digits and set(digits) <= set(_SCALAR):
+        return None if set(digits) - set("01") - set("lh") else int("1" in digits or "h" in digits)
+    raise WaveformError(f"VCD line {line_no}: {word!r} is not a binary value")
 
 
 def _csv_table(text, what):
@@ -222,22 +289,28 @@ def read_waveform(path, fmt=None, mapping=None, *, log=None):
     signals left out are named through ``log`` (a callable taking one line), and a file
     with no receiver signal at all is refused with the names it has."""
     path = Path(path)
+    binary = f"{path} is not a text file (binary sigrok .sr files need `sigrok-cli -O vcd`)"
     try:
-        text = path.read_text()
+        with open(path, "rb") as f:
+            head = f.read(1 << 16).decode("utf-8", errors="ignore" if f.read(1) else "strict")
+        if fmt is None:
+            if path.suffix.lower() == ".vcd" or head.lstrip().startswith("$"):
+                fmt = "vcd"
+            elif _is_edge_header(head):
+                fmt = "edges"
+            else:
+                fmt = "sampled"
+        if fmt not in FORMATS:
+            raise WaveformError(f"waveform format must be one of {', '.join(FORMATS)}, not {fmt!r}")
+        if fmt == "vcd":        # read in one pass, the edges only
+            with open(path, encoding="utf-8", newline="") as f:
+                waveform = read_vcd(f, log=log)
+        else:
+            waveform = FORMATS[fmt](path.read_text())
     except OSError as error:
         raise WaveformError(f"cannot read {path}: {error.strerror}") from None
     except UnicodeDecodeError:
-        raise WaveformError(f"{path} is not a text file (binary sigrok .sr files need `sigrok-cli -O vcd`)") from None
-    if fmt is None:
-        if path.suffix.lower() == ".vcd" or text.lstrip().startswith("$"):
-            fmt = "vcd"
-        elif _is_edge_header(text):
-            fmt = "edges"
-        else:
-            fmt = "sampled"
-    if fmt not in FORMATS:
-        raise WaveformError(f"waveform format must be one of {', '.join(FORMATS)}, not {fmt!r}")
-    waveform = FORMATS[fmt](text)
+        raise WaveformError(binary) from None
     widths = getattr(waveform, "widths", {})
     aliases = getattr(waveform, "aliases", {})       # VCD: scoped names (top.dut.rx0) too
     mapping = {aliases.get(name, name): target for name, target in (mapping or {}).items()}

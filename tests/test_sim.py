@@ -192,13 +192,51 @@ def test_malformed_edge_csv_names_the_line(text, message):
         read_edges_csv(text)
 
 
-def test_malformed_vcd():
-    good = "$timescale 1 ns $end\n$scope module top $end\n$var wire 1 ! rx0 $end\n$upscope $end\n$enddefinitions $end\n#0\n0!\n#10\n1!\n"
-    assert read_vcd(good).signals["rx0"].tolist() == [1e-8]
-    with pytest.raises(WaveformError):
-        read_vcd(good[:70])                                # truncated in the header
-    with pytest.raises(WaveformError, match="time goes backwards"):
-        read_vcd(good + "#5\n0!\n")
+VCD_HEAD = ("$timescale 1 ns $end\n$scope module top $end\n$var wire 1 ! rx0 $end\n"
+            "$var wire 1 \" rx1 $end\n$upscope $end\n$enddefinitions $end\n")
+
+
+@pytest.mark.parametrize("tail, message", [
+    ("", "VCD truncated at line 5: the file ends before $enddefinitions"),     # (the head cut)
+    ("$dumpvars\n0!\n", "VCD truncated at line 8: the file ends inside $dumpvars (no $end)"),
+    ("#0\n0!\n#10\n1!\n#1", "VCD truncated at line 11, in the time stamp #1"),
+    ("#0\n0!\n#10\n1!\n#5\n0!\n", "VCD line 11: time goes backwards, #5 after #10"),
+    ("#0\nb1", "VCD truncated at line 8: the file ends after the value b1 (no id)"),
+    ("#0\n1%\n", "VCD line 8: a value change for id '%', which no $var declares"),
+    ("#0\n7!\n", "VCD line 8: '7!' is not a value change"),
+    ("#1.5\n", "VCD line 7: time stamp '#1.5' is not a whole number"),
+])
+def test_malformed_vcd_is_refused_by_line(tail, message):
+    text = VCD_HEAD[:-len("$enddefinitions $end\n")] if not tail else VCD_HEAD + tail
+    with pytest.raises(WaveformError) as error:
+        read_vcd(text)
+    assert str(error.value) == message
+
+
+def test_ghdl_std_logic_and_undefined_values_read_as_a_logic_analyzer_would():
+    """GHDL writes std_logic: U before the first assignment, weak H/L from a pull, W and -.
+    A logic analyzer sees a weak high as high and anything undefined or floating as low; the
+    reader does the same and says once which signals had undefined values."""
+    body = "$dumpvars\nU!\nU\"\n$end\n#10\nH!\n1\"\n#20\nL!\nW\"\n#30\n1!\n-\"\n#40\nx!\nz\"\n"
+    said = []
+    w = read_vcd(VCD_HEAD + body, log=said.append)
+    np.testing.assert_allclose(w.signals["rx0"], [10e-9, 20e-9, 30e-9, 40e-9])
+    np.testing.assert_allclose(w.signals["rx1"], [10e-9, 20e-9])
+    assert said == ["undefined values (x, z, U, W, -) read as low, as a logic analyzer would (rx0: 2, rx1: 4)"]
+    assert read_vcd(VCD_HEAD + "#0\n1!\n", log=said.append).signals["rx0"].tolist() == [0.0]
+    assert len(said) == 1                                  # nothing to say for a clean file
+
+
+def test_vcd_is_read_in_one_pass_from_the_file(tmp_path):
+    """read_waveform streams a VCD (lines from the open file, edges kept): a file of a
+    million value changes reads without holding its text."""
+    path = tmp_path / "long.vcd"
+    with open(path, "w") as f:
+        f.write(VCD_HEAD)
+        for k in range(250_000):
+            f.write(f"#{40 * k}\n1!\n0\"\n#{40 * k + 20}\n0!\n1\"\n")
+    w = read_waveform(path)
+    assert len(w.signals["rx0"]) == 2 * 250_000 and w.signals["rx0"][1] == 20e-9
 
 
 def test_a_missing_channel_between_others_is_named(tmp_path):
@@ -369,3 +407,22 @@ def test_a_bad_scenario_file_is_named(tmp_path, text, message):
                          capture_output=True, text=True)
     assert run.returncode == 2 and message in run.stderr, run.stderr[-2000:]
     assert "Traceback" not in run.stderr
+
+
+def test_capture_names_a_truncated_vcd_and_reads_a_ghdl_one(tmp_path):
+    good = (ROOT / "examples" / "alo-room.vcd").read_text()
+    cut = tmp_path / "cut.vcd"
+    cut.write_text(good[:good.index("$dumpvars") + len("$dumpvars\n")])
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "capture", str(cut), "--map", "D0=rx0", "D1=rx1",
+                          "D2=rx2"], capture_output=True, text=True)
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert run.stderr.strip().splitlines()[-1].endswith("the file ends inside $dumpvars (no $end)"), run.stderr
+    # The same recording as GHDL would write it: U until the first assignment.
+    ghdl = tmp_path / "ghdl.vcd"
+    ghdl.write_text(good.replace("$dumpvars\n0!\n0\"\n0#\n", "$dumpvars\nU!\nU\"\nU#\n", 1))
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "capture", str(ghdl), "--map", "D0=rx0", "D1=rx1",
+                          "D2=rx2", "--sim", "verilator"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert [json.loads(line)["seq"] for line in run.stdout.splitlines()] == [1, 2]
+    assert "undefined values (x, z, U, W, -) read as low, as a logic analyzer would (D0: 1, D1: 1, D2: 1)" \
+        in run.stderr
