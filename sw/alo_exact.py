@@ -4,7 +4,7 @@ model (no plane-wave approximation), started from the paper's closed form."""
 import numpy as np
 
 from .alo import OK, closed_form, receiver_positions, wrap_angle
-from .multilateration import solve_batch
+from .multilateration import levenberg_marquardt
 
 
 __all__ = ["exact", "alo_jacobian"]
@@ -74,32 +74,14 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
     status = np.asarray(status, dtype=object)
     alive = np.all(np.isfinite(xy), axis=-1) & np.isfinite(heading) & np.all(np.isfinite(target), axis=-1)
     theta = np.concatenate([np.nan_to_num(xy), np.nan_to_num(heading)[:, None]], axis=1)
-    lam = np.full(n, 1e-3)
-    # Residuals in metres of path (c * seconds) keep the normal equations well scaled.
-    model, jac = alo_jacobian(theta[:, :2], theta[:, 2], transmitters, spacing, c)
-    cost = np.sum((c * (model - target)) ** 2, axis=1)
-    converged = ~alive
-    for _ in range(iterations):
-        r = c * (model - target)
-        jm = c * jac
-        jtj = np.einsum("nmi,nmj->nij", jm, jm)
-        g = np.einsum("nmi,nm->ni", jm, r)
-        damp = jtj + lam[:, None, None] * (np.eye(3) * np.maximum(np.diagonal(jtj, axis1=1, axis2=2), 1e-12)[:, None, :])
-        step = -solve_batch(damp, g)
-        step[converged] = 0
-        trial = theta + step
-        t_model, t_jac = alo_jacobian(trial[:, :2], trial[:, 2], transmitters, spacing, c)
-        t_cost = np.sum((c * (t_model - target)) ** 2, axis=1)
-        better = (t_cost <= cost) & ~converged
-        theta = np.where(better[:, None], trial, theta)
-        model = np.where(better[:, None], t_model, model)
-        jac = np.where(better[:, None, None], t_jac, jac)
-        cost = np.where(better, t_cost, cost)
-        lam = np.where(better, lam * 0.3, lam * 10)
-        converged |= better & (np.max(np.abs(step), axis=1) < tolerance)
-        converged |= cost < 1e-24
-        if converged.all():
-            break
+
+    def residual_jac(th):
+        # Residuals in metres of path (c * seconds) keep the normal equations well scaled.
+        model, jac = alo_jacobian(th[:, :2], th[:, 2], transmitters, spacing, c)
+        return c * (model - np.nan_to_num(target)), c * jac
+
+    theta, converged = levenberg_marquardt(residual_jac, theta, iterations, tolerance, done=~alive,
+                                           cost_floor=1e-24)
     status = np.where(alive & ~converged, "no-convergence", status)
     status = np.where(np.all(np.isfinite(target), axis=-1), status, "bad-input")   # a NaN measure
     xy = np.where(alive[:, None], theta[:, :2], np.nan)

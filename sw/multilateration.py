@@ -5,7 +5,8 @@ import numpy as np
 
 
 __all__ = ["circle_intersection", "toa_two_sensors", "tdoa_three_collinear",
-           "toa_least_squares", "tdoa_least_squares", "check_receivers"]
+           "toa_least_squares", "tdoa_least_squares", "check_receivers", "levenberg_marquardt",
+           "solve_batch"]
 
 OK = "ok"
 NO_INTERSECTION = "no-intersection"
@@ -146,13 +147,17 @@ def _tdoa_linear(t, present, r, c):
     return np.where(np.all(present, axis=1)[:, None], out, r.mean(axis=0))
 
 
-def _gauss_newton(residual_jac, theta, iterations, tolerance):
-    """Batched Levenberg–Marquardt; ``residual_jac(theta) -> (r (n, m), J (n, m, k))``."""
+def levenberg_marquardt(residual_jac, theta, iterations, tolerance, *, done=None, cost_floor=0.0):
+    """Batched Levenberg–Marquardt, the one loop every solver here uses.
+
+    ``residual_jac(theta) -> (r (n, m), J (n, m, k))``; rows in ``done`` (and rows whose
+    cost is not finite) are left as they are. A row converges when a step is below
+    ``tolerance`` or its cost below ``cost_floor``. Returns ``(theta, converged)``."""
     n, k = theta.shape
     r, j = residual_jac(theta)
     cost = np.sum(r ** 2, axis=1)
     lam = np.full(n, 1e-3)
-    done = ~np.isfinite(cost)
+    done = ~np.isfinite(cost) if done is None else done | ~np.isfinite(cost)
     for _ in range(iterations):
         jtj = np.einsum("nmi,nmj->nij", j, j)
         g = np.einsum("nmi,nm->ni", j, r)
@@ -170,6 +175,7 @@ def _gauss_newton(residual_jac, theta, iterations, tolerance):
         cost = np.where(better, tcost, cost)
         lam = np.where(better, np.maximum(lam * 0.3, 1e-9), lam * 10)
         done |= better & (np.max(np.abs(step), axis=1) < tolerance)
+        done |= cost < cost_floor
         if done.all():
             break
     return theta, done
@@ -232,7 +238,7 @@ def toa_least_squares(t, receivers, c, *, t0=0.0, init=None, iterations=50, tole
         return res, jac
 
     theta = _initial_guess(r, n) if init is None else np.array(init, dtype=float)
-    theta, done = _gauss_newton(residual_jac, theta, iterations, tolerance)
+    theta, done = levenberg_marquardt(residual_jac, theta, iterations, tolerance)
     enough = present.sum(axis=1) >= min(r.shape[1], 2)
     status = np.where(done & enough, OK, NO_CONVERGENCE)
     return np.where((status == OK)[:, None], theta, np.nan), status
@@ -268,7 +274,7 @@ def tdoa_least_squares(t, receivers, c, *, init=None, iterations=50, tolerance=1
         return res, np.where(present[..., None], jac, 0.0)
 
     if init is not None:
-        theta, done = _gauss_newton(residual_jac, np.array(init, dtype=float), iterations, tolerance)
+        theta, done = levenberg_marquardt(residual_jac, np.array(init, dtype=float), iterations, tolerance)
     else:
         # Several starts, the best fit kept: a point on the left of receiver 1 -> 2 (the
         # mirror convention), and where N >= D + 2 the linear least-squares solution of
@@ -281,7 +287,7 @@ def tdoa_least_squares(t, receivers, c, *, init=None, iterations=50, tolerance=1
         for p0 in starts:
             first = np.nanmin(np.where(present, tt, np.nan), axis=1)
             te0 = first - np.min(np.linalg.norm(p0[:, None] - r[None], axis=-1), axis=1) / c
-            th, dn = _gauss_newton(residual_jac, np.concatenate([p0, te0[:, None]], axis=1),
+            th, dn = levenberg_marquardt(residual_jac, np.concatenate([p0, te0[:, None]], axis=1),
                                    iterations, tolerance)
             cost = np.sum(residual_jac(th)[0] ** 2, axis=1)
             cost = np.where(dn, cost, np.inf)
