@@ -37,7 +37,8 @@ def read_vcd(source, *, log=None):
     be named by its scoped name (``waveform.aliases``, for ``--map``). GHDL's std_logic
     values are read as a logic analyzer would (``H`` high, ``L`` low; ``U``, ``X``, ``Z``,
     ``W``, ``-`` low), and ``log`` (a callable taking one line) is told once which signals
-    had undefined values. A file that ends in its definitions, in a ``$`` section or in a
+    had undefined values (one-bit signals: an integer is undefined until its first
+    assignment). A file that ends in its definitions, in a ``$`` section or in a
     time stamp is refused as truncated, by line."""
     from array import array
     lines = source.splitlines(keepends=True) if isinstance(source, str) else source
@@ -140,6 +141,7 @@ def read_vcd(source, *, log=None):
     if section is not None or vector is not None:
         where = f"inside {section} (no $end)" if section is not None else f"after the value {vector} (no id)"
         raise WaveformError(f"VCD truncated at line {line_no}: the file ends {where}")
+    undefined = {key: n for key, n in undefined.items() if widths[key] == 1}   # (not a task's integer)
     if undefined and log is not None:
         counts = ", ".join(f"{key}: {n}" for key, n in sorted(undefined.items()))
         log(f"undefined values (x, z, U, W, -) read as low, as a logic analyzer would ({counts})")
@@ -195,12 +197,17 @@ def _is_edge_header(text):
 
 #: Units of a sampled CSV's time column, as its header names them.
 _TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9, "ps": 1e-12}
+#: sigrok's CSV output (``-O csv:time=true``) heads the time column with the unit alone.
+_SIGROK_TIME = {"seconds": 1.0, "milliseconds": 1e-3, "microseconds": 1e-6, "nanoseconds": 1e-9,
+                "picoseconds": 1e-12}
 
 
 def _time_scale(name):
     """Seconds per unit of a time column headed ``name`` (``Time [s]``, ``Time [us]``,
     ``time_ns``, ``Time (ms)``); a header that does not say its unit is refused: a sigrok
     export headed ``Time`` counts in a unit set by its sample rate, not in seconds."""
+    if name.strip().lower() in _SIGROK_TIME:
+        return _SIGROK_TIME[name.strip().lower()]
     match = re.fullmatch(r"time\s*(?:\[\s*(\S+?)\s*\]|\(\s*(\S+?)\s*\)|_(\S+))?", name.strip(), re.IGNORECASE)
     if match is None:
         raise WaveformError(f"sampled CSV: the first column must be the time, not {name!r}")
@@ -246,14 +253,22 @@ def read_edges_csv(text):
 
 
 def read_sampled_csv(text):
-    """Read a sampled CSV: a time column (its header contains "time", in seconds) and one
-    0/1 column per signal. Lines starting with ``;`` or ``#`` are comments (sigrok)."""
+    """Read a sampled CSV: a time column whose header gives its unit (``Time [s]``, or
+    sigrok's ``microseconds`` and the like) and one 0/1 column per signal. Lines starting
+    with ``;`` or ``#`` are comments; sigrok's ``; Channels (3/8): D0, D1, D2`` names the
+    columns it heads ``logic``."""
     table = _csv_table(text, "sampled CSV")
     if not table:
         raise WaveformError("sampled CSV: the file is empty") from None
     (first, header), rows = table[0], table[1:]
     scale = _time_scale(header[0])
     names = header[1:]            # as the file names them ("Channel 0": --map "Channel 0=rx0")
+    # sigrok heads every column "logic" and names the channels in a comment line.
+    listed = re.search(r"^;\s*Channels \(\d+/\d+\):\s*(.+)$", text[:65536], re.MULTILINE)
+    if listed and all(n.lower() == "logic" for n in names):
+        channels = [c.strip() for c in listed[1].split(",")]
+        if len(channels) == len(names):
+            names = channels
     if not names:
         raise WaveformError(f"sampled CSV: line {first} has a time column but no signal columns")
     times, levels = [], []
