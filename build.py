@@ -81,24 +81,35 @@ def cmd_locate(args):
     c = args.speed if args.speed is not None else speed_of_sound(
         20.0 if args.temperature is None else args.temperature)
     path = Path(args.file)
-    try:
-        text = path.read_text()
-    except OSError as error:
-        raise ValueError(f"cannot read {path}: {error.strerror}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{path} is not a text CSV file (it is not UTF-8 text)") from None
     if args.method == "alo":
         columns = loc.alo_columns()
     else:
         n = len(args.receivers) if args.receivers else len(loc.DEFAULT_RECEIVERS[args.method])
         columns = loc.time_columns(n)
-    values, problems, lines = loc.read_rows(text, columns)
-    fixes, unsolved = loc.locate(args.method, values, receivers=args.receivers,
-                                 transmitters=args.transmitters, spacing=args.spacing, c=c,
-                                 solver=args.solver, line_numbers=lines)
-    for _, message in sorted(set(problems) | set(unsolved)):
-        print(f"build.py locate: {path.name}: {message}", file=sys.stderr)
-    sys.stdout.write((loc.format_json if args.json else loc.format_csv)(args.method, fixes))
+    # In one pass, a batch of rows at a time: the fixes of each batch are written before
+    # the next is read (bounded memory for any number of rows).
+    written = False
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            for values, problems, lines in loc.read_row_batches(f, columns):
+                fixes, unsolved = loc.locate(args.method, values, receivers=args.receivers,
+                                             transmitters=args.transmitters, spacing=args.spacing, c=c,
+                                             solver=args.solver, line_numbers=lines)
+                for _, message in sorted(set(problems) | set(unsolved)):
+                    print(f"build.py locate: {path.name}: {message}", file=sys.stderr)
+                if args.json:
+                    text = loc.json_items(args.method, fixes, first=not written)
+                    written = written or bool(text)
+                else:
+                    text = loc.format_csv(args.method, fixes, header=not written)
+                    written = True
+                sys.stdout.write(text)
+    except OSError as error:
+        raise ValueError(f"cannot read {path}: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a text CSV file (it is not UTF-8 text)") from None
+    if args.json:
+        sys.stdout.write("\n]\n" if written else "[]\n")
 
 
 def _mapping(text):

@@ -17,13 +17,6 @@ __all__ = ["read_waveform", "read_vcd", "read_edges_csv", "read_sampled_csv",
 _UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9, "ps": 1e-12, "fs": 1e-15}
 
 
-def _from_levels(times, levels, name):
-    """Edge times of a signal from (time, level) samples; the level is 0 before."""
-    times, levels = np.asarray(times, dtype=float), np.asarray(levels, dtype=int)
-    prev = np.concatenate([[0], levels[:-1]])
-    return times[levels != prev]
-
-
 #: std_logic and VCD scalar values as a logic analyzer reads them: weak levels as their
 #: level, every undefined or floating value (U, X, Z, W, -) as low.
 _SCALAR = {"0": 0, "1": 1, "l": 0, "h": 1, "x": None, "z": None, "u": None, "w": None, "-": None}
@@ -168,31 +161,34 @@ def _vector_level(word, line_no):
     raise WaveformError(f"VCD line {line_no}: {word!r} is not a binary value")
 
 
-def _csv_table(text, what):
-    """``(line number, row)`` pairs of a CSV. A byte-order mark, blank lines and comment
-    lines (``;`` or ``#``, as sigrok writes them) are skipped but counted; the separator is
-    the header line's (``,``, ``;`` as ScanaStudio writes, or a tab); cells are stripped."""
-    text = text.removeprefix("\ufeff")
-    numbered = [(k, line) for k, line in enumerate(text.splitlines(), start=1)
-                if line.strip() and not line.lstrip().startswith((";", "#"))]
-    if not numbered:
-        return []
-    header = numbered[0][1]
-    delimiter = max((",", ";", "\t"), key=header.count) if any(d in header for d in ",;\t") else ","
-    reader = csv.reader((line for _, line in numbered), delimiter=delimiter)
-    table = []
-    for k, _ in numbered:
+def _csv_rows(source, what, comments=None):
+    """``(line number, cells)`` of a CSV, text or an iterable of lines (read in one pass),
+    the header first. A byte-order mark, blank lines and comment lines (``;`` or ``#``, as
+    sigrok writes them) are skipped but counted (``comments``, a list, gets those before
+    the header); the separator is the header line's (``,``, ``;`` as ScanaStudio writes, or
+    a tab); cells are stripped."""
+    lines = source.splitlines() if isinstance(source, str) else source
+    delimiter = None
+    for k, line in enumerate(lines, start=1):
+        if k == 1:
+            line = line.removeprefix("\ufeff")
+        stripped = line.strip()
+        if not stripped or stripped.startswith((";", "#")):
+            if delimiter is None and comments is not None and stripped:
+                comments.append(stripped)
+            continue
+        if delimiter is None:
+            delimiter = max((",", ";", "\t"), key=line.count) if any(d in line for d in ",;\t") else ","
         try:
-            row = next(reader)
-        except csv.Error as error:
+            [row] = csv.reader([line], delimiter=delimiter)
+        except (csv.Error, ValueError) as error:
             raise WaveformError(f"{what}: line {k}: {error}") from None
-        table.append((k, [cell.strip().strip('"').strip() for cell in row]))
-    return table
+        yield k, [cell.strip().strip('"').strip() for cell in row]
 
 
 def _is_edge_header(text):
-    table = _csv_table(text[:65536].rsplit("\n", 1)[0] if len(text) > 65536 else text, "CSV")
-    return bool(table) and [c.lower() for c in table[0][1][:3]] == ["time_s", "channel", "value"]
+    header = next(_csv_rows(text[:65536].rsplit("\n", 1)[0] if len(text) > 65536 else text, "CSV"), None)
+    return header is not None and [c.lower() for c in header[1][:3]] == ["time_s", "channel", "value"]
 
 
 #: Units of a sampled CSV's time column, as its header names them.
@@ -221,16 +217,18 @@ def _time_scale(name):
     return next(v for u, v in _TIME_UNITS.items() if u.lower() == unit.lower())
 
 
-def read_edges_csv(text):
-    """Read ``time_s,channel,value`` rows (a header row first). Channel names are kept;
-    a bare number ``k`` means ``rxk``."""
-    table = _csv_table(text, "edge CSV")
-    if not table:
+def read_edges_csv(source):
+    """Read ``time_s,channel,value`` rows (a header row first), text or an iterable of
+    lines (one pass; only the edges are kept). Channel names are kept; a bare number ``k``
+    means ``rxk``."""
+    from array import array
+    rows = _csv_rows(source, "edge CSV")
+    first, header = next(rows, (None, None))
+    if header is None:
         raise WaveformError("edge CSV: the file is empty") from None
-    (first, header), rows = table[0], table[1:]
     if [h.lower() for h in header[:3]] != ["time_s", "channel", "value"]:
         raise WaveformError(f"edge CSV: line {first} must be 'time_s,channel,value', not {','.join(header)!r}")
-    per = {}
+    edges, level = {}, {}
     last = -np.inf
     for line, row in rows:
         if len(row) < 3:
@@ -247,35 +245,46 @@ def read_edges_csv(text):
             name = f"rx{name}"
         if row[2].strip() not in ("0", "1"):
             raise WaveformError(f"edge CSV: line {line}: value {row[2]!r} is not 0 or 1 (one-bit signals only)")
-        per.setdefault(name, []).append((t, int(row[2])))
-    signals = {n: _from_levels([p[0] for p in v], [p[1] for p in v], n) for n, v in per.items()}
+        value = int(row[2])
+        if name not in edges:
+            edges[name], level[name] = array("d"), 0
+        if value != level[name]:
+            level[name] = value
+            edges[name].append(t)
+    signals = {n: np.frombuffer(v, dtype=float) for n, v in edges.items()}
     return Waveform(signals, last if np.isfinite(last) else 0.0)
 
 
-def read_sampled_csv(text):
-    """Read a sampled CSV: a time column whose header gives its unit (``Time [s]``, or
-    sigrok's ``microseconds`` and the like) and one 0/1 column per signal. Lines starting
-    with ``;`` or ``#`` are comments; sigrok's ``; Channels (3/8): D0, D1, D2`` names the
-    columns it heads ``logic``."""
-    table = _csv_table(text, "sampled CSV")
-    if not table:
+def read_sampled_csv(source):
+    """Read a sampled CSV, text or an iterable of lines (one pass; only the edges are
+    kept): a time column whose header gives its unit (``Time [s]``, or sigrok's
+    ``microseconds`` and the like) and one 0/1 column per signal. Lines starting with ``;``
+    or ``#`` are comments; sigrok's ``; Channels (3/8): D0, D1, D2`` names the columns it
+    heads ``logic``."""
+    from array import array
+    comments = []
+    rows = _csv_rows(source, "sampled CSV", comments)
+    first, header = next(rows, (None, None))
+    if header is None:
         raise WaveformError("sampled CSV: the file is empty") from None
-    (first, header), rows = table[0], table[1:]
     scale = _time_scale(header[0])
     names = header[1:]            # as the file names them ("Channel 0": --map "Channel 0=rx0")
     # sigrok heads every column "logic" and names the channels in a comment line.
-    listed = re.search(r"^;\s*Channels \(\d+/\d+\):\s*(.+)$", text[:65536], re.MULTILINE)
+    listed = next((re.fullmatch(r";\s*Channels \(\d+/\d+\):\s*(.+)", c) for c in comments
+                   if c.startswith("; Channels")), None)
     if listed and all(n.lower() == "logic" for n in names):
         channels = [c.strip() for c in listed[1].split(",")]
         if len(channels) == len(names):
             names = channels
     if not names:
         raise WaveformError(f"sampled CSV: line {first} has a time column but no signal columns")
-    times, levels = [], []
+    edges = [array("d") for _ in names]
+    level = ["0"] * len(names)
     last = -np.inf
+    width = len(header)
     for line, row in rows:
-        if len(row) != len(header):
-            raise WaveformError(f"sampled CSV: line {line} has {len(row)} fields, expected {len(header)} (truncated?)")
+        if len(row) != width:
+            raise WaveformError(f"sampled CSV: line {line} has {len(row)} fields, expected {width} (truncated?)")
         try:
             t = float(row[0]) * scale
         except ValueError:
@@ -283,15 +292,14 @@ def read_sampled_csv(text):
         if not t > last:
             raise WaveformError(f"sampled CSV: line {line}: time {row[0]} is not after the previous one")
         last = t
-        values = row[1:]
-        for name, v in zip(names, values):
-            if v not in ("0", "1"):
-                raise WaveformError(f"sampled CSV: line {line}, column {name}: {v!r} is not 0 or 1 "
-                                    f"(one-bit signals only)")
-        times.append(t)
-        levels.append([int(v) for v in values])
-    levels = np.array(levels, dtype=int).reshape(-1, len(names))
-    signals = {n: _from_levels(times, levels[:, k], n) for k, n in enumerate(names)}
+        for k, v in enumerate(row[1:]):
+            if v != level[k]:
+                if v not in ("0", "1"):
+                    raise WaveformError(f"sampled CSV: line {line}, column {names[k]}: {v!r} is not 0 or 1 "
+                                        f"(one-bit signals only)")
+                level[k] = v
+                edges[k].append(t)
+    signals = {n: np.frombuffer(e, dtype=float) for n, e in zip(names, edges)}
     return Waveform(signals, last if np.isfinite(last) else 0.0)
 
 
@@ -317,11 +325,8 @@ def read_waveform(path, fmt=None, mapping=None, *, log=None):
                 fmt = "sampled"
         if fmt not in FORMATS:
             raise WaveformError(f"waveform format must be one of {', '.join(FORMATS)}, not {fmt!r}")
-        if fmt == "vcd":        # read in one pass, the edges only
-            with open(path, encoding="utf-8", newline="") as f:
-                waveform = read_vcd(f, log=log)
-        else:
-            waveform = FORMATS[fmt](path.read_text())
+        with open(path, encoding="utf-8", newline="") as f:     # in one pass, the edges only
+            waveform = read_vcd(f, log=log) if fmt == "vcd" else FORMATS[fmt](f)
     except OSError as error:
         raise WaveformError(f"cannot read {path}: {error.strerror}") from None
     except UnicodeDecodeError:

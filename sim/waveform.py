@@ -37,12 +37,17 @@ class Waveform:
         clean = {}
         for name, times in self.signals.items():
             t = np.asarray(times, dtype=float)
-            if t.ndim != 1 or not np.all(np.isfinite(t)):
+            if t.ndim != 1:
                 raise WaveformError(f"signal {name!r}: edge times must be finite numbers")
-            if np.any(np.diff(t) < 0):
-                k = int(np.argmax(np.diff(t) < 0))
-                raise WaveformError(f"signal {name!r}: edge {k + 2} at {t[k + 1]!r} s comes before "
-                                    f"edge {k + 1} at {t[k]!r} s")
+            for start in range(0, len(t), 1 << 20):     # in slices: no copy of a long recording
+                part = t[max(start - 1, 0):start + (1 << 20)]
+                if not np.all(np.isfinite(part)):
+                    raise WaveformError(f"signal {name!r}: edge times must be finite numbers")
+                back = np.diff(part) < 0
+                if back.any():
+                    k = max(start - 1, 0) + int(np.argmax(back))
+                    raise WaveformError(f"signal {name!r}: edge {k + 2} at {t[k + 1]!r} s comes before "
+                                        f"edge {k + 1} at {t[k]!r} s")
             clean[name] = t
         self.signals = clean
         last = max((t[-1] for t in clean.values() if len(t)), default=0.0)

@@ -43,23 +43,35 @@ def read_rows(text, columns):
     ``problems`` is a list of ``(row_index, message)``; a row with a problem keeps its
     place with NaN values. ``lines`` are the file's line numbers of the rows (for
     :func:`locate`'s messages): a byte-order mark, comment lines (``#``) and blank lines are
-    skipped, but counted.
+    skipped, but counted. :func:`read_row_batches` reads the same in batches.
 
     Raises
     ------
     LocateError
         If the file is empty or a required column is missing.
     """
-    # A byte-order mark (Excel's "CSV UTF-8") and lines starting with '#' are not data; line
-    # numbers in messages stay those of the file.
-    text = text.removeprefix("\ufeff")
-    numbered = [(k, line) for k, line in enumerate(text.splitlines(), start=1)
-                if not line.lstrip().startswith("#")]
-    rows = ((k, row) for (k, _), row in zip(numbered, csv.reader(line for _, line in numbered)))
-    try:
-        _, header = next(rows)
-    except StopIteration:
-        raise LocateError("the file is empty: expected a header row with " + ", ".join(columns)) from None
+    parts = list(read_row_batches(text.splitlines(), columns, size=math.inf))
+    values, problems, lines = parts[0]
+    return values, problems, lines
+
+
+def read_row_batches(lines, columns, *, size=100_000):
+    """:func:`read_rows` over an iterable of lines (a file, read in one pass), in batches
+    of at most ``size`` rows: yields ``(values, problems, lines)`` per batch (problem
+    indices within the batch), at least one batch (maybe empty) once the header is read."""
+    def numbered():
+        for k, line in enumerate(lines, start=1):
+            if k == 1:
+                line = line.removeprefix("\ufeff")     # Excel's "CSV UTF-8"
+            if not line.lstrip().startswith("#"):
+                yield k, line
+    source = numbered()
+    header = None
+    for k, line in source:
+        [header] = csv.reader([line])
+        break
+    if header is None:
+        raise LocateError("the file is empty: expected a header row with " + ", ".join(columns))
     header = [h.strip() for h in header]
     missing = [c for c in columns if c not in header]
     if missing:
@@ -71,11 +83,13 @@ def read_rows(text, columns):
             raise LocateError(f"column {c} appears {len(places)} times in the header (columns "
                               f"{', '.join(map(str, places))}): which one is meant?")
     index = [header.index(c) for c in columns]
-    values, problems, lines = [], [], []
-    for line, row in rows:
+    values, problems, rows_at = [], [], []
+    yielded = False
+    for line, text in source:
+        [row] = csv.reader([text]) if text.strip() else [[]]
         if not row or all(not cell.strip() for cell in row):
             continue
-        lines.append(line)
+        rows_at.append(line)
         out = []
         for name, i in zip(columns, index):
             cell = row[i].strip() if i < len(row) else ""
@@ -90,7 +104,11 @@ def read_rows(text, columns):
                     v = math.nan
             out.append(v)
         values.append(out)
-    return np.array(values, dtype=float).reshape(len(values), len(columns)), problems, lines
+        if len(values) >= size:
+            yield np.array(values, dtype=float).reshape(len(values), len(columns)), problems, rows_at
+            values, problems, rows_at, yielded = [], [], [], True
+    if values or not yielded:
+        yield np.array(values, dtype=float).reshape(len(values), len(columns)), problems, rows_at
 
 
 @dataclass
@@ -234,11 +252,12 @@ def _records(method, fixes):
     return out
 
 
-def format_csv(method, fixes):
-    """CSV text: ``x_m,y_m[,z_m][,heading_deg],status``; empty coordinates where unsolved."""
+def format_csv(method, fixes, *, header=True):
+    """CSV text: ``x_m,y_m[,z_m][,heading_deg],status``; empty coordinates where unsolved
+    (``header=False``: the rows only, for the batches after the first)."""
     records = _records(method, fixes)
     cols = _columns(method, fixes.xy.shape[1])
-    lines = [",".join(cols)]
+    lines = [",".join(cols)] if header else []
     def text(column, value):
         if value is None:
             return ""
@@ -250,9 +269,18 @@ def format_csv(method, fixes):
 
     for r in records:
         lines.append(",".join(text(c, r[c]) for c in cols))
-    return "\n".join(lines) + "\n"
+    return "".join(line + "\n" for line in lines)
 
 
 def format_json(method, fixes):
     """The same as a JSON array of objects (null where unsolved)."""
     return json.dumps(_records(method, fixes), indent=1) + "\n"
+
+
+def json_items(method, fixes, *, first=True):
+    """The items of :func:`format_json`'s array as text, for writing it in batches: the
+    batches' items, then ``"]\n"`` (``"[]\n"`` if there were none), make the same text."""
+    items = [" " + json.dumps(r, indent=1).replace("\n", "\n ") for r in _records(method, fixes)]
+    if not items:
+        return ""
+    return ("[\n" if first else ",\n") + ",\n".join(items)

@@ -168,3 +168,29 @@ def test_a_binary_file_is_named(tmp_path):
     path.write_bytes(bytes(range(256)) * 4)
     result = locate(path, "--method", "toa")
     assert result.returncode == 2 and f"{path} is not a text CSV file" in result.stderr
+
+
+@pytest.mark.parametrize("method", ["toa", "alo"])
+def test_rows_in_batches_give_the_same_output(method):
+    """build.py locate reads and solves a batch of rows at a time: the CSV and JSON made
+    batch by batch are those of the whole file at once, problems included (line numbers
+    are the file's)."""
+    from sw import locate as loc
+    columns = loc.alo_columns() if method == "alo" else loc.time_columns(2)   # (the default pair)
+    rng = np.random.default_rng(3)
+    rows = rng.uniform(-2e-5, 2e-5, (11, len(columns))) if method == "alo" else rng.uniform(1e-3, 9e-3, (11, 2))
+    lines = [",".join(columns)] + [",".join(f"{v:.9g}" for v in r) for r in rows]
+    lines[4] = lines[4].replace(lines[4].split(",")[0], "oops", 1)
+    whole_values, whole_problems, whole_lines = loc.read_rows("\n".join(lines), columns)
+    whole, whole_unsolved = loc.locate(method, whole_values, line_numbers=whole_lines)
+    csv_text, json_text, messages, first = "", "", [], True
+    for values, problems, at in loc.read_row_batches(iter(lines), columns, size=4):
+        fixes, unsolved = loc.locate(method, values, line_numbers=at)
+        messages += [m for _, m in sorted(set(problems) | set(unsolved))]
+        csv_text += loc.format_csv(method, fixes, header=first)
+        json_text += loc.json_items(method, fixes, first=first)
+        first = False
+    assert csv_text == loc.format_csv(method, whole)
+    assert json_text + "\n]\n" == loc.format_json(method, whole)
+    assert messages == [m for _, m in sorted(set(whole_problems) | set(whole_unsolved))]
+    assert any(m.startswith("line 5, column") and "'oops' is not a number" in m for m in messages)
