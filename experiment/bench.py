@@ -169,13 +169,86 @@ def _hardware(quick, log):
     return out
 
 
+# The peak is the process's own high-water mark (VmHWM: ru_maxrss would carry the parent's
+# from before the exec on Linux).
+_PEAK = """
+import re, resource, sys, time
+sys.path.insert(0, {root!r})
+start = time.perf_counter()
+{body}
+seconds = time.perf_counter() - start
+try:
+    peak = int(re.search(r"VmHWM:\\s*(\\d+) kB", open("/proc/self/status").read())[1]) / 1024
+except OSError:
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(seconds, peak)
+"""
+
+
+def _in_a_process(body):
+    """(seconds, peak resident MB) of ``body`` run in a fresh Python (imports included)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    code = _PEAK.format(root=str(Path(__file__).resolve().parent.parent), body=body)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    seconds, peak = run.stdout.split()[-2:]
+    return float(seconds), float(peak)
+
+
+def _inputs(quick, log):
+    """Big recordings and tables read in one pass: a VCD of three carrier-rate channels
+    (every line an edge, the densest a comparator recording gets), a sampled CSV, and
+    `locate` rows; time and peak memory of each, in its own process."""
+    import tempfile
+    from pathlib import Path
+    out = {}
+    vcd_mb, csv_rows, locate_rows = (2, 10**4, 10**4) if quick else (200, 10**6, 10**6)
+    with tempfile.TemporaryDirectory() as tmp:
+        vcd, csv_path, rows = Path(tmp) / "big.vcd", Path(tmp) / "big.csv", Path(tmp) / "rows.csv"
+        with open(vcd, "w") as f:
+            f.write("$timescale 1 ns $end\n$scope module top $end\n$var wire 1 ! rx0 $end\n"
+                    "$var wire 1 \" rx1 $end\n$var wire 1 # rx2 $end\n$upscope $end\n$enddefinitions $end\n")
+            k = 0
+            while f.tell() < vcd_mb * 1e6:
+                f.write("".join(f"#{12500 * j}\n1!\n0\"\n1#\n#{12500 * j + 6250}\n0!\n1\"\n0#\n"
+                                for j in range(k, k + 10000)))
+                k += 10000
+        with open(csv_path, "w") as f:
+            f.write("Time [s],rx0,rx1,rx2\n")
+            f.write("".join(f"{j * 1e-7:.7f},{(j // 125) % 2},{((j + 10) // 125) % 2},{((j + 25) // 125) % 2}\n"
+                            for j in range(csv_rows)))
+        rng = np.random.default_rng(1)
+        xy = np.c_[rng.uniform(0.3, 2.1, locate_rows), rng.uniform(0.3, 2.1, locate_rows)]
+        dt = arrival_differences(xy, rng.uniform(0, 2 * np.pi, locate_rows), TX, 0.03, 343.2)
+        with open(rows, "w") as f:
+            f.write("tx1_dt2_s,tx1_dt3_s,tx2_dt2_s,tx2_dt3_s\n")
+            np.savetxt(f, dt.reshape(locate_rows, 4), delimiter=",", fmt="%.9g")
+        out["input_vcd_mb"] = vcd.stat().st_size / 1e6
+        out["input_vcd_seconds"], out["input_vcd_peak_mb"] = _in_a_process(
+            f"from sim.formats import read_waveform\nread_waveform({str(vcd)!r})")
+        out["input_csv_rows"] = csv_rows
+        out["input_csv_seconds"], out["input_csv_peak_mb"] = _in_a_process(
+            f"from sim.formats import read_waveform\nread_waveform({str(csv_path)!r})")
+        out["locate_rows"] = locate_rows
+        out["locate_alo_seconds"], out["locate_alo_peak_mb"] = _in_a_process(
+            "import runpy, io, contextlib\n"
+            f"sys.argv = ['build.py', 'locate', '--method', 'alo', {str(rows)!r}]\n"
+            "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+            f"    runpy.run_path({str(Path(__file__).resolve().parent.parent / 'build.py')!r}, run_name='__main__')")
+    log(f"  inputs: {out['input_vcd_mb']:.0f} MB VCD {out['input_vcd_seconds']:.1f} s / {out['input_vcd_peak_mb']:.0f} MB peak; "
+        f"{csv_rows} CSV rows {out['input_csv_seconds']:.1f} s / {out['input_csv_peak_mb']:.0f} MB; "
+        f"locate (ALO) {locate_rows} rows {out['locate_alo_seconds']:.1f} s / {out['locate_alo_peak_mb']:.0f} MB")
+    return out
+
+
 def run_bench(*, quick=False, log=print):
     """Measure everything; return a flat dict of figures."""
     log(f"bench on {platform.node()} ({platform.machine()}, {platform.python_version()}), "
         f"{'quick' if quick else 'full'} mode")
     start = time.perf_counter()
     figures = {}
-    for part in (_simulation, _math, _accuracy, _hardware):
+    for part in (_simulation, _math, _accuracy, _hardware, _inputs):
         figures.update(part(quick, log))
     if not quick:
         from experiment.demo import DemoConfig, run_demo

@@ -22,7 +22,8 @@ def test_quick_bench_produces_every_figure(tmp_path):
                 "fixes_per_s_exact_1000", "exact_over_closed_form_cost_1000",
                 "alo_exact_rmse_over_crlb_100ns", "toa_ls_rmse_over_crlb_500ns", "tdoa_ls_rmse_over_crlb_20ns",
                 "budget_closed_form_over_exact", "receiver_xc3sa_luts", "receiver_xc6s_ffs",
-                "receiver_ice40_luts", "receiver_ice40_fmax_mhz"]
+                "receiver_ice40_luts", "receiver_ice40_fmax_mhz",
+                "input_vcd_peak_mb", "input_csv_peak_mb", "locate_alo_peak_mb"]
     for name in expected:
         assert name in figures, name
     assert all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in figures.values()), figures
