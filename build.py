@@ -2,6 +2,7 @@
 """The project's command line: `python build.py SUBCOMMAND --help` tells each one's options."""
 
 import argparse
+import json
 import os
 import sys
 from pathlib import Path
@@ -226,13 +227,22 @@ def cmd_demo(args):
         raise ValueError(f"give --full (the paper's 45 measures per transmitter) or --measures {args.measures}, "
                          f"not both")
     measures = 45 if args.full else (args.measures or DemoConfig.measures)
-    run_demo(args.out, DemoConfig(measures=measures, seed=args.seed))
+    table = run_demo(args.out, DemoConfig(measures=measures, seed=args.seed), log=_log_for(args))
+    if args.json:
+        print(json.dumps(table, indent=1))
 
 
 def cmd_analyze(args):
-    from experiment.analyze import DEFAULT_SPACINGS, analyze
-    analyze(args.out, spacings=args.spacings or DEFAULT_SPACINGS, step=args.step,
-            timing_error_s=args.timing_error_s)
+    from experiment.analyze import DEFAULT_SPACINGS, analyze, results_as_json
+    results = analyze(args.out, spacings=args.spacings or DEFAULT_SPACINGS, step=args.step,
+                      timing_error_s=args.timing_error_s, log=_log_for(args))
+    if args.json:
+        print(json.dumps(results_as_json(results), indent=1))
+
+
+def _log_for(args):
+    """Progress lines: standard output, or standard error when ``--json`` takes standard output."""
+    return (lambda *a: print(*a, file=sys.stderr)) if args.json else print
 
 
 def _add_hardware_options(p):
@@ -328,6 +338,8 @@ def main(argv=None):
     p.add_argument("--full", action="store_true", help="the paper's 45 measures per transmitter")
     p.add_argument("--measures", type=int, metavar="M", help="measures per transmitter (default 5)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--json", action="store_true",
+                   help="print the table as JSON on standard output (progress goes to standard error)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("analyze", help="seed 002's error analysis: error maps and mean error against spacing")
@@ -336,6 +348,8 @@ def main(argv=None):
                    help="receiver spacings, metres (default: 13 from 0.005 to 0.30)")
     p.add_argument("--timing-error-s", type=float, metavar="S", help="amplification mismatch (default 500e-9)")
     p.add_argument("--step", type=float, default=0.05, metavar="M", help="grid step, metres (default 0.05)")
+    p.add_argument("--json", action="store_true",
+                   help="print the curves, maps and optima as JSON on standard output")
     p.set_defaults(func=cmd_analyze)
 
     args = parser.parse_args(argv)

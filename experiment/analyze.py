@@ -125,3 +125,21 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
                 f.write(f"{solver},{a}," + ",".join(f"{results['curves'][solver][s][k]:.6g}" for s in SOURCES) + "\n")
     log(f"\nwrote {out}/error_maps_closed-form.png, error_maps_exact.png, mean_error_vs_spacing.png and .csv")
     return results
+
+
+def results_as_json(results):
+    """:func:`analyze`'s results as JSON values: the mean error of each map by solver and
+    seed 002 figure (``"Fig. 12"`` …, with its error source and spacing), the curves by
+    solver and error source (metres, one per spacing), the spacings, the grid step and the
+    optimum spacing of each solver."""
+    maps = {}
+    figures = {number: (source, spacing) for number, source, spacing in FIGURES}
+    for (solver, number), value in results["maps"].items():
+        source, spacing = figures[number]
+        maps.setdefault(solver, {})[f"Fig. {number}"] = {"source": source, "spacing_m": spacing,
+                                                          "mean_error_m": value}
+    return {"spacings_m": [float(s) for s in results["spacings"]], "step_m": float(results["step"]),
+            "maps": maps,
+            "curves_m": {solver: {source: [float(v) for v in values] for source, values in curves.items()}
+                         for solver, curves in results["curves"].items()},
+            "optimum_spacing_m": {solver: float(v) for solver, v in results["optimum"].items()}}

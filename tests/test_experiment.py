@@ -82,3 +82,26 @@ def test_demo_and_analyze_refuse_bad_options(tmp_path, args, message):
                          capture_output=True, text=True)
     assert run.returncode == 2 and message in run.stderr, run.stderr[-2000:]
     assert "Traceback" not in run.stderr and len(run.stderr.strip().splitlines()) == 1, run.stderr
+
+
+def test_analyze_and_demo_json_on_standard_output(tmp_path, monkeypatch, capsys):
+    """--json: the results as JSON on standard output, the progress on standard error."""
+    import build
+    build.main(["analyze", "--json", "--spacings", "0.01", "0.03", "0.1", "--step", "0.4", "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    res = json.loads(out)
+    assert res["spacings_m"] == [0.01, 0.03, 0.1] and set(res["optimum_spacing_m"]) == {"closed-form", "exact"}
+    assert res["maps"]["exact"]["Fig. 12"]["source"] == "plane-wave"
+    assert res["maps"]["exact"]["Fig. 12"]["mean_error_m"] < 1e-9      # the exact solver has no plane-wave error
+    assert len(res["curves_m"]["closed-form"]["total"]) == 3 and "Mean error over the area" in err
+    # demo: the table run_demo returns (the run itself is the other tests' business).
+    import experiment.demo
+    table = [{"position": [0.5, 0.5], "heading_deg": 0, "best": {"median_cm": 1.0}}]
+
+    def fake_run_demo(out, cfg, *, log=print, **kw):
+        log("ALO experiment: …")
+        return table
+    monkeypatch.setattr(experiment.demo, "run_demo", fake_run_demo)
+    build.main(["demo", "--json", "--measures", "1", "--out", str(tmp_path / "demo")])
+    out, err = capsys.readouterr()
+    assert json.loads(out) == table and "ALO experiment" in err
