@@ -40,6 +40,7 @@ def cmd_verilog(args):
     from boards import write_verilog
 
     regmap = _regmap(args)
+    _output_dir("-o", args.output)
     path = write_verilog(regmap, args.output)
     p = regmap.params
     print(f"wrote {path} ({p.channels} channels, {p.clk_freq:g} Hz clock, "
@@ -51,8 +52,12 @@ def cmd_regmap(args):
 
     text = export(_regmap(args), args.format)
     if args.output:
+        _output_file("-o", args.output)
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(text)
+        try:
+            Path(args.output).write_text(text)
+        except OSError as error:                 # a full disk, /dev/full: name the file
+            raise OSError(error.errno, error.strerror, args.output) from None
     else:
         sys.stdout.write(text)
 
@@ -62,7 +67,8 @@ def _point(dims):
         try:
             values = tuple(float(v) for v in text.split(","))
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected comma-separated metres, not {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected comma-separated metres, not {text!r} (the FILE goes "
+                                             f"before the options that take several points, or after a --)") from None
         if len(values) not in dims:
             raise argparse.ArgumentTypeError(
                 f"expected {' or '.join(map(str, dims))} comma-separated coordinates, not {text!r}")
@@ -143,6 +149,9 @@ def cmd_capture(args):
             raise ValueError(f"--map names {', '.join(twice)} more than once")
         waveform = read_waveform(args.file, args.format, mapping,
                                  log=lambda line: print(f"build.py capture: note: {line}", file=sys.stderr))
+    for option, path in (("--write-waveform", args.write_waveform), ("--vcd", args.vcd)):
+        if path:
+            _output_file(option, path)
     if args.write_waveform:
         out = Path(args.write_waveform)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -167,6 +176,7 @@ def cmd_capture(args):
 def cmd_board(args):
     from boards import build_tree
     out = Path(args.output or BUILD / "boards" / args.name)
+    _output_dir("-o", out)
     if args.seed is not None and not args.build:
         raise ValueError(f"--seed {args.seed} needs --build (it is nextpnr's placement seed)")
     report = build_tree(args.name, out, build=args.build, seed=args.seed)
@@ -203,15 +213,29 @@ def cmd_synth(args):
             print(f"  {name:40s} {c['luts']:6d} {c['ffs']:6d} {c['inv']:6d}")
 
 
+def _output_dir(option, path, shown=None):
+    """Refuse, before any work, an output directory that cannot be made or written."""
+    path = Path(path)
+    for place in (path, *path.parents):
+        if place.exists():
+            if not place.is_dir():
+                raise ValueError(f"{option} {shown or path}: {place} is a file, not a directory")
+            if not os.access(place, os.W_OK):
+                raise ValueError(f"{option} {shown or path}: cannot write in {place}")
+            return
+
+
+def _output_file(option, path):
+    """Refuse, before any work, an output file that cannot be written."""
+    if Path(path).is_dir():
+        raise ValueError(f"{option} {path}: is a directory, not a file")
+    _output_dir(option, Path(path).absolute().parent, shown=path)
+
+
 def cmd_bench(args):
-    import json
     from experiment.bench import run_bench
     if args.json:       # found out now, not after the minutes of measuring
-        target = Path(args.json)
-        if target.is_dir():
-            raise ValueError(f"--json {target}: is a directory, not a file")
-        if not os.access(target.parent if str(target.parent) else ".", os.W_OK):
-            raise ValueError(f"--json {target}: cannot write in {target.parent or '.'}")
+        _output_file("--json", args.json)
     figures = run_bench(quick=args.quick)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -227,6 +251,7 @@ def cmd_demo(args):
         raise ValueError(f"give --full (the paper's 45 measures per transmitter) or --measures {args.measures}, "
                          f"not both")
     measures = 45 if args.full else (args.measures or DemoConfig.measures)
+    _output_dir("--out", args.out)
     table = run_demo(args.out, DemoConfig(measures=measures, seed=args.seed), log=_log_for(args))
     if args.json:
         print(json.dumps(table, indent=1))
@@ -234,6 +259,7 @@ def cmd_demo(args):
 
 def cmd_analyze(args):
     from experiment.analyze import DEFAULT_SPACINGS, analyze, results_as_json
+    _output_dir("--out", args.out)
     results = analyze(args.out, spacings=args.spacings or DEFAULT_SPACINGS, step=args.step,
                       timing_error_s=args.timing_error_s, log=_log_for(args))
     if args.json:
