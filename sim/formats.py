@@ -122,7 +122,7 @@ def read_vcd(source, *, log=None):
                         raise WaveformError(f"VCD truncated at line {line_no}, in the time stamp {word}")
                     raise WaveformError(f"VCD line {line_no}: time goes backwards, {word} after #{now}")
                 now = t
-            elif word[0] in "bBrR":
+            elif word[0] in "bBrRsS":       # a vector, real or string value; its id follows
                 vector = word
             else:
                 value = _SCALAR.get(word[0].lower(), "bad")
@@ -146,9 +146,11 @@ def read_vcd(source, *, log=None):
 
 
 def _vector_level(word, line_no):
-    """The level of a vector or real value (``b101``, ``r1.5``): 1 if non-zero, None if
-    undefined."""
+    """The level of a vector, real or string value (``b101``, ``r1.5``, ``sidle``): 1 if
+    non-zero, None if undefined, 0 for a string."""
     digits = word[1:].lower()
+    if word[0] in "sS":              # a string (GTKWave's extension): no level
+        return 0
     if word[0] in "rR":
         try:
             return int(float(digits) != 0)

@@ -17,11 +17,16 @@ CLK = 50e6
 @pytest.mark.parametrize("name, expected_log", [
     ("icarus.vcd", ["ignoring signals tb.burst0.i, tb.burst1.i, tb.burst2.i (not rx0 … or trig; --map renames)"]),
     ("ghdl.vcd", ["undefined values (x, z, U, W, -) read as low, as a logic analyzer would (rx0: 1, rx1: 1, rx2: 1)"]),
+    ("verilator.vcd", ["ignoring signals burst0__Vstatic__i, burst1__Vstatic__i, burst2__Vstatic__i "
+                       "(not rx0 … or trig; --map renames)"]),
+    ("pyvcd.vcd", ["ignoring signals pulse, amplitude, phase (not rx0 … or trig; --map renames)"]),
 ])
 def test_simulator_vcds_give_the_burst_they_describe(name, expected_log):
-    """Icarus (a task-local `i` in three scopes, 1 ps timescale) and GHDL (std_logic: U,
-    then weak L, 1 fs timescale) write one 8-pulse 40 kHz burst, rx1 1 µs and rx2 2.5 µs
-    after rx0: one record with those arrivals, to the 20 ns clock cycle."""
+    """Icarus (a task-local `i` in three scopes, 1 ps timescale), GHDL (std_logic: U, then
+    weak L, 1 fs timescale), Verilator (the same testbench, blank lines after the
+    definitions) and pyvcd (beside an integer, a real and a string variable) write one
+    8-pulse 40 kHz burst, rx1 1 µs and rx2 2.5 µs after rx0: one record with those
+    arrivals, to the 20 ns clock cycle."""
     said = []
     w = read_waveform(DATA / name, log=said.append)
     assert said == expected_log
