@@ -71,6 +71,8 @@ CASES = [
     (["regmap", "-o", "/dev/full"], "/dev/full: No space left on device"),
     (["board", "mercury", "-o", "{d}/afile"], "-o {d}/afile: {d}/afile is a file, not a directory"),
     (["bench", "--json", "{d}"], "--json {d}: is a directory, not a file"),
+    (["bench", "--json", "/proc/sys/x.json"], "--json /proc/sys/x.json: cannot write in /proc/sys"),  # (even root)
+    (["analyze", "--step", "1e-4"], "makes 2640104001 points over the 4.4 m × 6 m area; at most 1000000 fit"),
 ]
 
 
