@@ -147,7 +147,8 @@ def cmd_capture(args):
             sources = [old for old, _ in args.map]
             twice = sorted({name for name in sources if sources.count(name) > 1})
             raise ValueError(f"--map names {', '.join(twice)} more than once")
-        waveform = read_waveform(args.file, args.format, mapping,
+        # A damaged end (a recording cut short) keeps the measures before it, with a note.
+        waveform = read_waveform(args.file, args.format, mapping, partial=True,
                                  log=lambda line: print(f"build.py capture: note: {line}", file=sys.stderr))
     for option, path in (("--write-waveform", args.write_waveform), ("--vcd", args.vcd)):
         if path:

@@ -22,7 +22,11 @@ _UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9, "ps": 1e-12, "fs": 1e-15
 _SCALAR = {"0": 0, "1": 1, "l": 0, "h": 1, "x": None, "z": None, "u": None, "w": None, "-": None}
 
 
-def read_vcd(source, *, log=None):
+class _Truncated(Exception):
+    pass
+
+
+def read_vcd(source, *, log=None, partial=False):
     """Read one-bit signals from VCD, text or an iterable of lines (a file, read in one
     pass; only the edges are kept). A signal is named by its reference name (the innermost
     scope's, as sigrok writes ``D0``, Amaranth ``rx0``...) where that name is unique in the
@@ -31,8 +35,10 @@ def read_vcd(source, *, log=None):
     values are read as a logic analyzer would (``H`` high, ``L`` low; ``U``, ``X``, ``Z``,
     ``W``, ``-`` low), and ``log`` (a callable taking one line) is told once which signals
     had undefined values (one-bit signals: an integer is undefined until its first
-    assignment). A file that ends in its definitions, in a ``$`` section or in a
-    time stamp is refused as truncated, by line."""
+    assignment). A file that ends in its definitions is refused as truncated; one that ends
+    in a ``$`` section, a value or a time stamp too, unless ``partial``: then what it
+    recorded up to there is kept (``waveform.truncated`` says where, and so does ``log``),
+    so that no good measure is lost with the damaged end."""
     from array import array
     lines = source.splitlines(keepends=True) if isinstance(source, str) else source
     scale, scopes, declared = 1e-9, [], []     # declared: (scoped name, reference, id code, width)
@@ -91,49 +97,60 @@ def read_vcd(source, *, log=None):
                 level[key] = value
                 edges[key].append(now * scale)
 
-    for line in lines:
-        line_no += 1
-        for word in line.split():
-            if section is not None and (ids is None or section == "$comment"):
-                if word == "$end":
-                    end_section(section, words)
-                    section = None
+    truncated = None
+    try:
+        for line in lines:
+            line_no += 1
+            for word in line.split():
+                if section is not None and (ids is None or section == "$comment"):
+                    if word == "$end":
+                        end_section(section, words)
+                        section = None
+                    else:
+                        words.append(word)
+                elif vector is not None:
+                    change(word, _vector_level(vector, line_no))
+                    vector = None
+                elif word[0] == "$":
+                    if word == "$end" and section is not None:
+                        section = None                      # the end of $dumpvars and the like
+                    elif ids is None or word in ("$comment", "$dumpvars", "$dumpall", "$dumpon", "$dumpoff"):
+                        section, words = word, []
+                    else:
+                        raise WaveformError(f"VCD line {line_no}: {word} after the definitions")
+                elif ids is None:
+                    raise WaveformError(f"VCD line {line_no}: {word!r} outside a $ section of the definitions")
+                elif word[0] == "#":
+                    try:
+                        t = int(word[1:])
+                    except ValueError:
+                        raise WaveformError(f"VCD line {line_no}: time stamp {word!r} is not a whole number") from None
+                    if t < now:
+                        if not line.endswith("\n"):
+                            raise _Truncated(f"VCD truncated at line {line_no}, in the time stamp {word}")
+                        raise WaveformError(f"VCD line {line_no}: time goes backwards, {word} after #{now}")
+                    now = t
+                elif word[0] in "bBrRsS":       # a vector, real or string value; its id follows
+                    vector = word
                 else:
-                    words.append(word)
-            elif vector is not None:
-                change(word, _vector_level(vector, line_no))
-                vector = None
-            elif word[0] == "$":
-                if word == "$end" and section is not None:
-                    section = None                      # the end of $dumpvars and the like
-                elif ids is None or word in ("$comment", "$dumpvars", "$dumpall", "$dumpon", "$dumpoff"):
-                    section, words = word, []
-                else:
-                    raise WaveformError(f"VCD line {line_no}: {word} after the definitions")
-            elif ids is None:
-                raise WaveformError(f"VCD line {line_no}: {word!r} outside a $ section of the definitions")
-            elif word[0] == "#":
-                try:
-                    t = int(word[1:])
-                except ValueError:
-                    raise WaveformError(f"VCD line {line_no}: time stamp {word!r} is not a whole number") from None
-                if t < now:
-                    if not line.endswith("\n"):
-                        raise WaveformError(f"VCD truncated at line {line_no}, in the time stamp {word}")
-                    raise WaveformError(f"VCD line {line_no}: time goes backwards, {word} after #{now}")
-                now = t
-            elif word[0] in "bBrRsS":       # a vector, real or string value; its id follows
-                vector = word
-            else:
-                value = _SCALAR.get(word[0].lower(), "bad")
-                if value == "bad" or len(word) < 2:
-                    raise WaveformError(f"VCD line {line_no}: {word!r} is not a value change")
-                change(word[1:], value)
+                    value = _SCALAR.get(word[0].lower(), "bad")
+                    if value == "bad" or len(word) < 2:
+                        if not line.endswith("\n"):
+                            raise _Truncated(f"VCD truncated at line {line_no}, in the value change {word!r}")
+                        raise WaveformError(f"VCD line {line_no}: {word!r} is not a value change")
+                    change(word[1:], value)
+    except _Truncated as stop:
+        truncated = str(stop)
     if ids is None:
         raise WaveformError(f"VCD truncated at line {line_no}: the file ends before $enddefinitions")
-    if section is not None or vector is not None:
+    if truncated is None and (section is not None or vector is not None):
         where = f"inside {section} (no $end)" if section is not None else f"after the value {vector} (no id)"
-        raise WaveformError(f"VCD truncated at line {line_no}: the file ends {where}")
+        truncated = f"VCD truncated at line {line_no}: the file ends {where}"
+    if truncated is not None:
+        if not partial:
+            raise WaveformError(truncated)
+        if log is not None:
+            log(f"{truncated}; the recording is read up to #{now} ({now * scale:g} s)")
     undefined = {key: n for key, n in undefined.items() if widths[key] == 1}   # (not a task's integer)
     if undefined and log is not None:
         counts = ", ".join(f"{key}: {n}" for key, n in sorted(undefined.items()))
@@ -142,6 +159,7 @@ def read_vcd(source, *, log=None):
     waveform = Waveform(signals, now * scale)
     waveform.widths = widths
     waveform.aliases = aliases
+    waveform.truncated = truncated
     return waveform
 
 
@@ -308,7 +326,7 @@ def read_sampled_csv(source):
 FORMATS = {"vcd": read_vcd, "edges": read_edges_csv, "sampled": read_sampled_csv}
 
 
-def read_waveform(path, fmt=None, mapping=None, *, log=None):
+def read_waveform(path, fmt=None, mapping=None, *, log=None, partial=False):
     """Read a file (format from ``fmt`` or guessed: ``.vcd``; CSV headed ``time_s,channel,value``
     is edges, other CSV sampled), rename with ``mapping``, keep ``rx0 …`` and ``trig``; the
     signals left out are named through ``log`` (a callable taking one line), and a file
@@ -328,7 +346,7 @@ def read_waveform(path, fmt=None, mapping=None, *, log=None):
         if fmt not in FORMATS:
             raise WaveformError(f"waveform format must be one of {', '.join(FORMATS)}, not {fmt!r}")
         with open(path, encoding="utf-8", newline="") as f:     # in one pass, the edges only
-            waveform = read_vcd(f, log=log) if fmt == "vcd" else FORMATS[fmt](f)
+            waveform = read_vcd(f, log=log, partial=partial) if fmt == "vcd" else FORMATS[fmt](f)
     except OSError as error:
         raise WaveformError(f"cannot read {path}: {error.strerror}") from None
     except UnicodeDecodeError:

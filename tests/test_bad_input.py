@@ -21,7 +21,6 @@ def files(tmp_path_factory):
     (d / "bare.csv").write_text("Time,D0,D1\n0,0,0\n1,1,0\n")          # sigrok's sample-unit Time
     (d / "afile").write_text("x")
     (d / "binary.csv").write_bytes(b"\x00\x01\x02\xff\xfe")
-    (d / "cut.vcd").write_text(GOOD_VCD.read_text()[:400])             # truncated in a time stamp
     (d / "norx.vcd").write_text("$timescale 1 ns $end\n$scope module top $end\n$var wire 1 ! a $end\n"
                                 "$upscope $end\n$enddefinitions $end\n#0\n1!\n")
     (d / "dup.csv").write_text("t1_s,t1_s\n1,2\n")
@@ -48,7 +47,6 @@ CASES = [
     (["capture", str(GOOD_VCD), *MAP, "--vcd", "{d}"], "--vcd {d}: is a directory, not a file"),
     (["capture", str(GOOD_VCD), *MAP, "--write-waveform", "{d}"], "--write-waveform {d}: is a directory"),
     (["capture", "--scenario", "{d}"], "{d}: Is a directory"),
-    (["capture", "{d}/cut.vcd", *MAP], "VCD truncated at line 37, in the time stamp #97"),
     (["capture", "{d}/norx.vcd"], "has no receiver signal rx0 …; it has a: name them with --map"),
     (["capture", "{d}/binary.csv"], "{d}/binary.csv is not a text file"),
     (["analyze", "--step", "0"], "grid step must be a positive number of metres, not 0.0"),
@@ -101,3 +99,19 @@ def test_mixed_good_and_bad_rows_keep_every_good_one(tmp_path):
     expected = run(["locate", "--method", "toa", str(ROOT / "examples" / "toa.csv")])[1].splitlines()
     assert lines[0] == expected[0] and lines[1] == expected[1] and lines[3:3 + len(expected) - 2] == expected[2:]
     assert lines[2].endswith(",bad-input") and "line 3, column t1_s: 'nope' is not a number" in err
+
+
+def test_a_recording_cut_short_keeps_the_records_before_the_cut(tmp_path):
+    """A VCD that ends where the second burst begins, in a time stamp cut short (a logic
+    analyzer's file cut short): the first burst's record as from the whole file, and a note
+    saying where it was cut."""
+    text = GOOD_VCD.read_text()
+    whole = run(["capture", str(GOOD_VCD), *MAP])[1].splitlines()
+    assert len(whole) == 2
+    cut = tmp_path / "cut.vcd"
+    second = text.index("\n#110066615\n")                   # the second burst's first edge
+    cut.write_text(text[:second] + "\n#1")                   # ... replaced by a time stamp cut short
+    code, out, err = run(["capture", str(cut), *MAP])
+    assert code == 0 and out.splitlines() == whole[:1]
+    assert "build.py capture: note: VCD truncated at line" in err and "in the time stamp #1" in err
+    assert "the recording is read up to #" in err

@@ -213,6 +213,16 @@ def test_malformed_vcd_is_refused_by_line(tail, message):
     assert str(error.value) == message
 
 
+def test_a_truncated_vcd_read_partially_keeps_what_it_recorded():
+    said = []
+    w = read_vcd(VCD_HEAD + "#0\n0!\n#10\n1!\n1\"\n#20\n0!\n#1", log=said.append, partial=True)
+    assert w.signals["rx0"].tolist() == [10e-9, 20e-9] and w.signals["rx1"].tolist() == [10e-9]
+    assert w.truncated == "VCD truncated at line 14, in the time stamp #1"
+    assert said == ["VCD truncated at line 14, in the time stamp #1; the recording is read up to #20 (2e-08 s)"]
+    with pytest.raises(WaveformError, match="before \\$enddefinitions"):     # nothing to keep
+        read_vcd(VCD_HEAD[:60], partial=True)
+
+
 def test_ghdl_std_logic_and_undefined_values_read_as_a_logic_analyzer_would():
     """GHDL writes std_logic: U before the first assignment, weak H/L from a pull, W and -.
     A logic analyzer sees a weak high as high and anything undefined or floating as low; the
@@ -409,14 +419,14 @@ def test_a_bad_scenario_file_is_named(tmp_path, text, message):
     assert "Traceback" not in run.stderr
 
 
-def test_capture_names_a_truncated_vcd_and_reads_a_ghdl_one(tmp_path):
+def test_capture_notes_a_truncated_vcd_and_reads_a_ghdl_one(tmp_path):
     good = (ROOT / "examples" / "alo-room.vcd").read_text()
     cut = tmp_path / "cut.vcd"
     cut.write_text(good[:good.index("$dumpvars") + len("$dumpvars\n")])
     run = subprocess.run([sys.executable, str(ROOT / "build.py"), "capture", str(cut), "--map", "D0=rx0", "D1=rx1",
                           "D2=rx2"], capture_output=True, text=True)
-    assert run.returncode == 2 and "Traceback" not in run.stderr
-    assert run.stderr.strip().splitlines()[-1].endswith("the file ends inside $dumpvars (no $end)"), run.stderr
+    assert run.returncode == 0 and "Traceback" not in run.stderr and run.stdout == ""   # nothing recorded yet
+    assert "the file ends inside $dumpvars (no $end); the recording is read up to #0 (0 s)" in run.stderr
     # The same recording as GHDL would write it: U until the first assignment.
     ghdl = tmp_path / "ghdl.vcd"
     ghdl.write_text(good.replace("$dumpvars\n0!\n0\"\n0#\n", "$dumpvars\nU!\nU\"\nU#\n", 1))
