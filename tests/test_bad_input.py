@@ -67,6 +67,7 @@ CASES = [
     (["verilog", "--clk-freq", "5e9"], "clock frequency must be below 4.295 GHz"),
     (["verilog", "-o", "{d}/afile"], "-o {d}/afile: {d}/afile is a file, not a directory"),
     (["regmap", "-o", "/dev/full"], "/dev/full: No space left on device"),
+    (["regmap", "-o", "{d}"], "-o {d}: is a directory, not a file"),
     (["board", "mercury", "-o", "{d}/afile"], "-o {d}/afile: {d}/afile is a file, not a directory"),
     (["bench", "--json", "{d}"], "--json {d}: is a directory, not a file"),
     (["bench", "--json", "/proc/sys/x.json"], "--json /proc/sys/x.json: cannot write in /proc/sys"),  # (even root)

@@ -44,19 +44,3 @@ def test_bad_options_are_named(tmp_path, args, message):
     assert result.returncode == 2
     assert message in result.stderr
     assert not (tmp_path / "peripheral.v").exists()
-
-
-@pytest.mark.parametrize("args, message", [
-    (["regmap", "-o", "/dev/full"], "build.py regmap: error: No space left on device"),
-    (["regmap", "-o", "{tmp}"], "build.py regmap: error: {tmp}: Is a directory"),
-    (["verilog", "-o", "{tmp}/file"], "build.py verilog: error: {tmp}/file: File exists"),
-    (["board", "-o", "{tmp}/file"], "build.py board: error: {tmp}/file"),
-])
-def test_unusable_output_paths_are_named(tmp_path, args, message):
-    """An output path that is a directory, a file where a directory goes, or a full disk:
-    exit status 2 and one line naming the path (SYSTEM.md §6), no traceback."""
-    (tmp_path / "file").write_text("")
-    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
-    result = build(*args)
-    assert result.returncode == 2 and message.replace("{tmp}", str(tmp_path)) in result.stderr, result.stderr
-    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
