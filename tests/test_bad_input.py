@@ -107,12 +107,13 @@ def test_a_recording_cut_short_keeps_the_records_before_the_cut(tmp_path):
     analyzer's file cut short): the first burst's record as from the whole file, and a note
     saying where it was cut."""
     text = GOOD_VCD.read_text()
-    whole = run(["capture", str(GOOD_VCD), *MAP])[1].splitlines()
+    fast = ["--sim", "verilator", "--clk-freq", "10e6"]          # (the logic is the same at any clock)
+    whole = run(["capture", str(GOOD_VCD), *MAP, *fast])[1].splitlines()
     assert len(whole) == 2
     cut = tmp_path / "cut.vcd"
     second = text.index("\n#110066615\n")                   # the second burst's first edge
     cut.write_text(text[:second] + "\n#1")                   # ... replaced by a time stamp cut short
-    code, out, err = run(["capture", str(cut), *MAP])
+    code, out, err = run(["capture", str(cut), *MAP, *fast])
     assert code == 0 and out.splitlines() == whole[:1]
     assert "build.py capture: note: VCD truncated at line" in err and "in the time stamp #1" in err
     assert "the recording is read up to #" in err
