@@ -284,7 +284,7 @@ def test_alo_room_end_to_end_within_a_centimetre_and_a_degree():
 
 def equivalence_waveform(clk):
     """Every arrival order, simultaneous arrivals, echoes inside the guard, a glitch, a
-    missing channel (timeout) and a burst one pulse short, in 6 ms slots."""
+    missing channel (timeout) and a burst one pulse short, in 3 ms slots."""
     period = 25e-6
     t = 0.0005
     orders = [(0, 10, 20), (0, 20, 10), (10, 0, 20), (20, 0, 10), (10, 20, 0), (20, 10, 0), (0, 0, 0)]
@@ -292,12 +292,12 @@ def equivalence_waveform(clk):
     for offsets in orders:
         for k, off in enumerate(offsets):
             edges[k].append(Burst(t + off * 1e-6, 8, period, 8e-6))
-            edges[k].append(Burst(t + off * 1e-6 + 1.5e-3, 8, period, 8e-6))       # echo inside the guard
-        t += 6e-3
+            edges[k].append(Burst(t + off * 1e-6 + 1.0e-3, 8, period, 8e-6))       # echo inside the guard
+        t += 3e-3
     for k in (0, 2):                                                              # channel 1 missing
         edges[k].append(Burst(t + 7e-6 * k, 8, period, 8e-6))
     edges[1].append(Burst(t, 2, period, 8e-6))                                    # one pulse short
-    t += 6e-3
+    t += 3e-3
     signals = {}
     for k, bursts in edges.items():
         times = sorted(x for b in bursts for x, _, _ in b.edges(k))
@@ -311,7 +311,7 @@ def test_both_backends_give_identical_records():
     clk = 2e6     # Amaranth's simulator is slow; the logic is the same at any clock
     params = ReceiveParams(clk_freq=clk, channels=3)
     w = equivalence_waveform(clk)
-    st_ = CaptureSettings(window_s=1e-3, guard_s=4e-3)
+    st_ = CaptureSettings(window_s=1e-3, guard_s=2e-3)
     fast, info_fast = capture(w, params=params, settings=st_, backend="verilator")
     slow, info_slow = capture(w, params=params, settings=st_, backend="amaranth")
     assert [r.as_dict() for r in fast] == [r.as_dict() for r in slow]
