@@ -22,7 +22,7 @@ verilog: $(STAMP)
 	$(PY) build.py verilog
 
 test: $(STAMP)
-	$(PY) -m pytest -n 2
+	$(PY) -m pytest -n 2 --dist worksteal
 
 clean:
 	rm -rf build
