@@ -16,9 +16,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_small_demo_reproduces_the_experiment(tmp_path):
-    # At 25 MHz rather than the paper's 50 (half the cycles to simulate): the clock is not in
-    # the error budget, its 40 ns steps are 14 µm of path against the ±500 ns mismatch.
-    table = run_demo(tmp_path, DemoConfig(measures=2, clk_freq=25e6), trace=False, log=lambda *a: None)
+    # At 20 MHz rather than the paper's 50 (fewer cycles to simulate): the clock is not in the
+    # error budget, its 50 ns steps are 17 µm of path against the ±500 ns mismatch.
+    table = run_demo(tmp_path, DemoConfig(measures=2, clk_freq=20e6), trace=False, log=lambda *a: None)
     assert len(table) == 12
     for row in table:
         for solver in ("paper", "best"):

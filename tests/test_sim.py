@@ -321,8 +321,8 @@ def test_both_backends_give_identical_records():
 
 def test_capture_command_on_the_example_recording_and_a_scenario(tmp_path):
     run = subprocess.run([sys.executable, str(ROOT / "build.py"), "capture", str(ROOT / "examples" / "alo-room.vcd"),
-                          "--map", "D0=rx0", "D1=rx1", "D2=rx2", "--sim", "verilator"],
-                         capture_output=True, text=True)
+                          "--map", "D0=rx0", "D1=rx1", "D2=rx2", "--sim", "verilator", "--clk-freq", "10e6"],
+                         capture_output=True, text=True)        # (10 MHz: the logic is the same at any clock)
     assert run.returncode == 0, run.stderr
     lines = [json.loads(line) for line in run.stdout.splitlines()]
     assert [d["seq"] for d in lines] == [1, 2] and lines[0]["arrivals_cyc"][0] == 0
