@@ -23,7 +23,7 @@ _SCALAR = {"0": 0, "1": 1, "l": 0, "h": 1, "x": None, "z": None, "u": None, "w":
 
 
 class _Truncated(Exception):
-    pass
+    """read_vcd's own signal: the file ends inside a value or a time stamp (the message)."""
 
 
 def read_vcd(source, *, log=None, partial=False):
