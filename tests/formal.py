@@ -6,8 +6,18 @@ import textwrap
 from pathlib import Path
 
 from amaranth.back import rtlil
+from amaranth.hdl._ast import AnySeq
 
 from toolchain import run_sby
+
+
+def free_register_file_inputs(m, dut, bus):
+    """Drive every input of a register file freely: the master's side of ``bus`` (its own
+    bus, or the outer side of a bridge to it), the capture status and the measures."""
+    for port in (bus.adr, bus.dat_w, bus.sel, bus.cyc, bus.stb, bus.we, dut.timestamp, dut.open, dut.guarding):
+        m.d.comb += port.eq(AnySeq(len(port)))
+    for _, _, value in dut.measure.signature.flatten(dut.measure):
+        m.d.comb += value.eq(AnySeq(len(value)))
 
 
 def run_check(spec, directory, *, mode, depth, name="check"):

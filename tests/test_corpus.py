@@ -49,4 +49,4 @@ def test_sigrok_vcd_and_csv_of_one_acquisition_agree():
     for k in range(3):
         a, b = vcd.signals[f"rx{k}"], csv.signals[f"rx{k}"]
         assert len(a) > 400
-        np.testing.assert_allclose(b - a, 1e-6, atol=1e-12)
+        np.testing.assert_allclose(b - a, 1e-6, atol=1e-12)      # (1e-12: float rounding of µs times)

@@ -5,7 +5,6 @@ effect only with its answer; each property with a mutation that makes it fail.""
 import pytest
 from amaranth import Cat, Elaboratable, Module, Signal
 from amaranth.hdl import Assert
-from amaranth.hdl._ast import AnySeq
 
 import soc.wishbone_properties
 from hdl.params import ReceiveParams
@@ -14,7 +13,7 @@ from soc.regfile import RegisterFile
 from soc.regmap import RegisterMap
 from soc.wishbone import WishboneSignature
 from soc.wishbone_properties import ClassicSlaveProperties
-from tests.formal import failed_asserts, line_of, proved, run_check
+from tests.formal import failed_asserts, free_register_file_inputs, line_of, proved, run_check
 
 
 #: The smallest map (2 channels, a ring of 2 records); the bus logic is the same for every map.
@@ -47,11 +46,7 @@ class BusSpec(Elaboratable):
         m.submodules.dut = dut = RegisterFile(REGMAP)
         outer = WishboneSignature(REGMAP.addr_width).flip().create(path=("outer",))
         m.submodules.props = props = ClassicSlaveProperties(outer, max_wait=self.max_wait)
-        for port in (outer.adr, outer.dat_w, outer.sel, outer.cyc, outer.stb, outer.we,
-                     dut.timestamp, dut.open, dut.guarding):
-            m.d.comb += port.eq(AnySeq(len(port)))
-        for _, _, value in dut.measure.signature.flatten(dut.measure):
-            m.d.comb += value.eq(AnySeq(len(value)))
+        free_register_file_inputs(m, dut, outer)
         self._bridge(m, outer, dut.bus)
 
         watched = Cat(*(setting(dut.settings, s.name) for s in SETTINGS if s.name != "clear"),

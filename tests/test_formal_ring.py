@@ -6,13 +6,13 @@ every published record is committed or counted. Each property with a mutation th
 import pytest
 from amaranth import Cat, Elaboratable, Module, Signal
 from amaranth.hdl import Assert, Assume
-from amaranth.hdl._ast import AnyConst, AnySeq
+from amaranth.hdl._ast import AnyConst
 
 from hdl.params import ReceiveParams
 from soc.regfile import RecordRing, RegisterFile
 from soc.regmap import RegisterMap
 from soc.wishbone_properties import ClassicSlaveProperties
-from tests.formal import failed_asserts, line_of, proved, run_check
+from tests.formal import failed_asserts, free_register_file_inputs, line_of, proved, run_check
 
 
 #: Two channels, a ring of two records: the smallest map; its logic is the same for any.
@@ -64,11 +64,8 @@ class RingSpec(Elaboratable):
         m.submodules.dut = dut
         bus, ring = dut.bus, dut.ring
         m.submodules.props = props = ClassicSlaveProperties(bus, max_wait=5)
-        for port in (bus.adr, bus.dat_w, bus.sel, bus.cyc, bus.stb, bus.we, dut.timestamp, dut.open, dut.guarding):
-            m.d.comb += port.eq(AnySeq(len(port)))
+        free_register_file_inputs(m, dut, bus)
         measure = dut.measure
-        for _, _, value in measure.signature.flatten(measure):
-            m.d.comb += value.eq(AnySeq(len(value)))
         tag_width = len(measure.delay[0])
         with m.If(measure.done):
             m.d.comb += Assume(measure.t_first[:tag_width] == measure.delay[0].as_unsigned())

@@ -238,15 +238,19 @@ def test_ghdl_std_logic_and_undefined_values_read_as_a_logic_analyzer_would():
 
 
 def test_vcd_is_read_in_one_pass_from_the_file(tmp_path):
-    """read_waveform streams a VCD (lines from the open file, edges kept): 400 000 value
-    changes read without holding the text (build.py bench measures 200 MB)."""
-    path = tmp_path / "long.vcd"
-    with open(path, "w") as f:
-        f.write(VCD_HEAD)
+    """read_vcd takes lines as they come (a generator here: there is no text to hold) and
+    read_waveform hands it the open file; 400 000 value changes read edge for edge
+    (build.py bench measures the memory of a 200 MB file)."""
+    def lines():
+        yield from VCD_HEAD.splitlines(keepends=True)
         for k in range(100_000):
-            f.write(f"#{40 * k}\n1!\n0\"\n#{40 * k + 20}\n0!\n1\"\n")
-    w = read_waveform(path)
+            yield from (f"#{40 * k}\n", "1!\n", "0\"\n", f"#{40 * k + 20}\n", "0!\n", "1\"\n")
+    w = read_vcd(lines())
     assert len(w.signals["rx0"]) == 2 * 100_000 and w.signals["rx0"][1] == 20e-9
+    assert len(w.signals["rx1"]) == 2 * 100_000 - 1 and w.signals["rx1"][0] == 20e-9   # (low at 0: no edge)
+    path = tmp_path / "long.vcd"
+    path.write_text("".join(lines()))
+    assert read_waveform(path).signals["rx0"].tolist() == w.signals["rx0"].tolist()
 
 
 def test_a_missing_channel_between_others_is_named(tmp_path):
