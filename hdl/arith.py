@@ -74,6 +74,14 @@ class SplitIncrement:
         m.d.sync += [self.value.eq(self.next),
                      self.low_ones.eq(self.value[:self._half] == (1 << self._half) - 2)]
 
+    def advance(self, m, extra):
+        """Statements (in the current condition) that add ``1 + extra``: one cycle that
+        stands for ``1 + extra`` steps (the fast-forward of a simulation, see
+        :class:`soc.peripheral.Peripheral`; a full adder, never built for hardware)."""
+        mask = (1 << self._half) - 1
+        total = (self.value + 1 + extra)[:len(self.value)]
+        m.d.sync += [self.value.eq(total), self.low_ones.eq(total[:self._half] == mask)]
+
     def load(self, m, constant):
         """Statements (in the current condition) that set the value to ``constant``."""
         mask = (1 << self._half) - 1

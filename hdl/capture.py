@@ -200,6 +200,8 @@ class Capture(wiring.Component):
         Number of receivers, at least 2.
     timestamp_width, window_width, pulse_width : int
         Widths of the timestamps, the window and guard settings, and the pulse counts, bits.
+    fast_forward : bool
+        Simulation only: add ``skip``, ``settled`` and ``span`` (below).
 
     Members
     -------
@@ -217,6 +219,16 @@ class Capture(wiring.Component):
         The last closed measure.
     open, guarding : Out(1)
         Status: a measure is open (or draining); the guard time is running.
+    skip : In(32)
+        (``fast_forward``) This cycle stands for ``1 + skip`` cycles (the timestamp steps
+        that much too): the guard timer, the trigger's timestamp and, idle in TOA mode, the
+        anchor follow. Only while ``settled`` and ``skip <= span``.
+    settled : Out(1)
+        (``fast_forward``) Idle, or in the guard time and not near its end: with steady
+        inputs, only the counters above change.
+    span : Out(32)
+        (``fast_forward``) The most cycles a skip may leave out (the guard timer's span in
+        the guard time, unbounded when idle).
 
     Attributes
     ----------
@@ -225,7 +237,7 @@ class Capture(wiring.Component):
         invariants on their ports).
     """
 
-    def __init__(self, *, channels=3, timestamp_width=32, window_width=23, pulse_width=8):
+    def __init__(self, *, channels=3, timestamp_width=32, window_width=23, pulse_width=8, fast_forward=False):
         if not isinstance(channels, int) or isinstance(channels, bool):
             raise TypeError(f"channel count must be an integer, not {channels!r}")
         if channels < 2:
@@ -240,10 +252,12 @@ class Capture(wiring.Component):
         self.window_width = window_width
         self.pulse_width = pulse_width
         self.delay_width = window_width + 2
+        self.fast_forward = fast_forward
         train = TrainSignature(timestamp_width=timestamp_width, pulse_width=pulse_width)
         #: High while exactly one phase flag is set (for the formal check; not a port).
         self.phases_one_hot = Signal()
         super().__init__({
+            **({"skip": In(32), "settled": Out(1), "span": Out(32)} if fast_forward else {}),
             "rx":        In(train).array(channels),
             "timestamp": In(timestamp_width),
             "trigger":   In(1),
@@ -258,7 +272,7 @@ class Capture(wiring.Component):
         # The parts (attributes, so that a formal check can state invariants on their ports).
         n, tw, ww, pw = channels, timestamp_width, window_width, pulse_width
         self.window_timer = MeasureTimer(ww, start=1)     # cycles since the opening
-        self.guard_timer = MeasureTimer(ww, start=0)      # cycles since the close
+        self.guard_timer = MeasureTimer(ww, start=0, fast_forward=fast_forward)   # cycles since the close
         self.front = FrontEnd(channels=n, timestamp_width=tw, window_width=ww)
         self.book = ChannelBook(channels=n, window_width=ww, pulse_width=pw)
         self.scan = FirstChannel(channels=n, window_width=ww)
@@ -280,8 +294,10 @@ class Capture(wiring.Component):
         # The trigger's rising edge and its timestamp, registered: the checkers' acceptances
         # come through registered outputs too, so the trigger keeps its place among them.
         trigger_prev, trigger_rise, trigger_ts = Signal(), Signal(), Signal(tw)
+        # (A fast-forward's skip: the timestamp of the last cycle it stands for.)
+        skip = self.skip if self.fast_forward else 0
         m.d.sync += [trigger_prev.eq(self.trigger), trigger_rise.eq(self.trigger & ~trigger_prev),
-                     trigger_ts.eq(self.timestamp)]
+                     trigger_ts.eq((self.timestamp + skip)[:tw])]
         # enable low or clear, registered: it fans out to most of the unit.
         abort = Signal()
         m.d.sync += abort.eq(~settings.enable | settings.clear)
@@ -298,7 +314,7 @@ class Capture(wiring.Component):
             # The mode and the anchor follow their sources while idle and keep the
             # values of the opening cycle.
             m.d.sync += [mode.eq(settings.mode),
-                         anchor.eq(Mux(settings.mode == Mode.TOA, trigger_ts, front.opener))]
+                         anchor.eq(Mux(settings.mode == Mode.TOA, (trigger_ts + skip)[:tw], front.opener))]
             with m.If(abort):
                 fsm.next("GUARD")
             with m.Elif(settings.mode == Mode.TOA):
@@ -375,4 +391,9 @@ class Capture(wiring.Component):
                                         (window.reached & ~front.in_flight & ~front.incoming.any()))),
                      drain_done.eq(book.all_drained | guard.reached)]
         m.d.comb += [self.open.eq(~(idle | fsm.ongoing("GUARD"))), self.guarding.eq(~(idle | opened))]
+        if self.fast_forward:
+            guarding = fsm.ongoing("GUARD")
+            m.d.comb += [guard.skip.eq(self.skip),
+                         self.settled.eq(idle | guarding & ~guard.near),
+                         self.span.eq(Mux(guarding, guard.span, ~0))]
         return m

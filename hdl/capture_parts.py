@@ -9,7 +9,12 @@ from amaranth.lib.wiring import In, Out
 from .arith import SplitIncrement, add, at_least, extend, sign_of_sum
 
 
-__all__ = ["MeasureTimer", "FrontEnd", "ChannelBook", "FirstChannel"]
+__all__ = ["MeasureTimer", "FrontEnd", "ChannelBook", "FirstChannel", "FF_MARGIN"]
+
+#: Fast-forward (simulation only, see :class:`soc.peripheral.Peripheral`): a running timer
+#: is "near" its limit this many cycles before it (and is then simulated cycle by cycle),
+#: more than the few cycles its compares and what they start take to settle.
+FF_MARGIN = 32
 
 
 class MeasureTimer(wiring.Component):
@@ -32,6 +37,8 @@ class MeasureTimer(wiring.Component):
         Width of the limit, bits.
     start : 0 or 1
         Count in the first cycle after a restart.
+    fast_forward : bool
+        Simulation only: add ``skip``, ``near`` and ``span`` (below).
 
     Members
     -------
@@ -40,21 +47,32 @@ class MeasureTimer(wiring.Component):
     within, reached : Out(1)
     limit_q, limit_n : Out(width)
         The registered limit, and its complement.
+    skip : In(32)
+        (``fast_forward``) This cycle stands for ``1 + skip`` cycles: a running count grows
+        by that much. Only while the count is not ``near`` and ``skip <= span``.
+    near : Out(1)
+        (``fast_forward``) ``count + FF_MARGIN >= limit_q``.
+    span : Out(32)
+        (``fast_forward``) ``limit_q - FF_MARGIN - 1 - count``, or 0 when ``near``: the most
+        cycles a skip may leave out with the count still short of ``near`` after it.
     """
 
-    def __init__(self, width, *, start):
+    def __init__(self, width, *, start, fast_forward=False):
         if start not in (0, 1):
             raise ValueError(f"a timer starts at 0 or 1, not {start!r}")
-        self.width, self.start = width, start
+        self.width, self.start, self.fast_forward = width, start, fast_forward
         top = (1 << width) - 1
-        super().__init__({
+        ports = {
             "restart": In(1),
             "limit":   In(width, init=top),
             "within":  Out(1),
             "reached": Out(1),
             "limit_q": Out(width, init=top),
             "limit_n": Out(width),
-        })
+        }
+        if fast_forward:
+            ports.update(skip=In(32), near=Out(1), span=Out(32))
+        super().__init__(ports)
 
     def elaborate(self, platform):
         m = Module()
@@ -71,7 +89,14 @@ class MeasureTimer(wiring.Component):
         with m.If(self.restart):
             counter.load(m, self.start)
         with m.Elif(~count[w]):
-            counter.step(m)
+            if self.fast_forward:
+                counter.advance(m, self.skip)
+            else:
+                counter.step(m)
+        if self.fast_forward:
+            ahead = count + FF_MARGIN
+            m.d.comb += [self.near.eq(ahead >= self.limit_q),
+                         self.span.eq(Mux(self.near, 0, self.limit_q - ahead - 1))]
 
         first = Signal()            # the count is at its first cycle
         next_within, next_reached = Signal(), Signal()

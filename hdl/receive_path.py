@@ -1,6 +1,6 @@
 """The receive path: synchronizers, one US checker per receiver, the timestamp counter and the capture unit."""
 
-from amaranth import Module, Signal
+from amaranth import Cat, Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
@@ -33,6 +33,9 @@ class ReceivePath(wiring.Component):
         Clock frequency, channel count and counter widths.
     timestamp_init : int
         Reset value of the timestamp counter (to test wrap-around). Default 0.
+    fast_forward : bool
+        Simulation only: add ``skip``, ``settled`` and ``span`` (below; see
+        :class:`soc.peripheral.Peripheral`).
 
     Members
     -------
@@ -50,9 +53,19 @@ class ReceivePath(wiring.Component):
         Capture status.
     rx_sync : Out(channels)
         The synchronized comparator outputs (to watch in a trace).
+    skip : In(32)
+        (``fast_forward``) This cycle stands for ``1 + skip`` cycles: the timestamp and the
+        counters of the capture unit advance by that much. Only while ``settled`` and
+        ``skip <= span``.
+    settled : Out(1)
+        (``fast_forward``) Every checker is waiting and the capture unit is settled: with
+        steady inputs, the state settles within a few cycles, after which only the
+        counters above change.
+    span : Out(32)
+        (``fast_forward``) The capture unit's span.
     """
 
-    def __init__(self, params=ReceiveParams(), *, timestamp_init=0):
+    def __init__(self, params=ReceiveParams(), *, timestamp_init=0, fast_forward=False):
         if not isinstance(params, ReceiveParams):
             raise TypeError(f"params must be a ReceiveParams, not {params!r}")
         if not isinstance(timestamp_init, int) or not 0 <= timestamp_init < (1 << params.timestamp_width):
@@ -60,8 +73,10 @@ class ReceivePath(wiring.Component):
                              f"not {timestamp_init!r}")
         self.params = params
         self.timestamp_init = timestamp_init
+        self.fast_forward = fast_forward
         p = params
         super().__init__({
+            **({"skip": In(32), "settled": Out(1), "span": Out(32)} if fast_forward else {}),
             "rx":              In(p.channels),
             "trigger":         In(1),
             "settings":        In(settings_layout(p), init=settings_defaults(p)),
@@ -77,20 +92,26 @@ class ReceivePath(wiring.Component):
         p = self.params
 
         # Free-running timestamp; it wraps by design (see Capture).
-        SplitIncrement(self.timestamp).step(m)
+        if self.fast_forward:
+            SplitIncrement(self.timestamp).advance(m, self.skip)
+        else:
+            SplitIncrement(self.timestamp).step(m)
 
         trigger_sync = Signal()
         m.submodules.trigger_sync = FFSynchronizer(self.trigger, trigger_sync)
 
         m.submodules.capture = capture = Capture(
             channels=p.channels, timestamp_width=p.timestamp_width,
-            window_width=p.window_width, pulse_width=p.pulse_width)
+            window_width=p.window_width, pulse_width=p.pulse_width, fast_forward=self.fast_forward)
+        waiting = []
 
         for k in range(p.channels):
             m.submodules[f"rx{k}_sync"] = FFSynchronizer(self.rx[k], self.rx_sync[k])
             checker = USChecker(period_width=p.period_width, timestamp_width=p.timestamp_width,
-                                pulse_width=p.pulse_width)
+                                pulse_width=p.pulse_width, fast_forward=self.fast_forward)
             m.submodules[f"checker{k}"] = checker
+            if self.fast_forward:
+                waiting.append(checker.waiting)
             m.d.comb += [
                 checker.rx.eq(self.rx_sync[k]),
                 checker.timestamp.eq(self.timestamp),
@@ -106,4 +127,7 @@ class ReceivePath(wiring.Component):
             self.guarding.eq(capture.guarding),
         ]
         wiring.connect(m, capture.measure, wiring.flipped(self.measure))
+        if self.fast_forward:
+            m.d.comb += [capture.skip.eq(self.skip), self.span.eq(capture.span),
+                         self.settled.eq(Cat(*waiting).all() & capture.settled)]
         return m

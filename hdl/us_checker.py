@@ -141,6 +141,8 @@ class USChecker(wiring.Component):
         Width of ``timestamp`` and ``train.arrival``, bits.
     pulse_width : int
         Width of the pulse counter and of ``pulses_required``, bits.
+    fast_forward : bool
+        Simulation only: add ``waiting`` (below).
 
     Members
     -------
@@ -153,9 +155,13 @@ class USChecker(wiring.Component):
         ``period_min``, ``period_max``, ``min_high`` (cycles but the pulse count).
     train : Out(TrainSignature)
         Acceptance, arrival, train end and pulse count.
+    waiting : Out(1)
+        (``fast_forward``) Nothing is counting: no high run is pending and the silence
+        count has saturated. With ``rx`` and the settings steady, the checker's state then
+        settles within a few cycles and holds (see :class:`soc.peripheral.Peripheral`).
     """
 
-    def __init__(self, *, period_width, timestamp_width, pulse_width):
+    def __init__(self, *, period_width, timestamp_width, pulse_width, fast_forward=False):
         for name, value in (("period width", period_width), ("timestamp width", timestamp_width),
                             ("pulse width", pulse_width)):
             if not isinstance(value, int) or isinstance(value, bool):
@@ -165,7 +171,9 @@ class USChecker(wiring.Component):
         self.period_width = period_width
         self.timestamp_width = timestamp_width
         self.pulse_width = pulse_width
+        self.fast_forward = fast_forward
         super().__init__({
+            **({"waiting": Out(1)} if fast_forward else {}),
             "rx":              In(1),
             "timestamp":       In(timestamp_width),
             "settings":        In(group_layout("checker", period_width=period_width, pulse_width=pulse_width),
@@ -254,6 +262,8 @@ class USChecker(wiring.Component):
         start = Signal()
         m.d.comb += start.eq(pulse_q & ~extends)
 
+        if self.fast_forward:
+            m.d.comb += self.waiting.eq(since_pulse[pw] & ~pending)
         with m.If(pulse):
             # since_pulse counts from this pulse's rising edge, min_high cycles ago.
             m.d.sync += since_pulse.eq(min_high)

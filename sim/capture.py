@@ -114,20 +114,22 @@ def _run_amaranth(regmap, waveform, writes, ctrl, end_s, vcd, timestamp_init):
     return result["out"]
 
 
-def _run_verilator(regmap, waveform, writes, ctrl, end_s, library):
+def _run_verilator(regmap, waveform, writes, ctrl, end_s, library, bus_log):
     from .verilator import VerilatedPeripheral, VerilatorBus
 
     p = regmap.params
     model = VerilatedPeripheral(library, p.channels)
     try:
         model.load(*quantize_edges(waveform, p.channels, p.clk_freq))
-        return _drive(_firmware(VerilatorBus(model, p.clk_freq), regmap, writes, ctrl, end_s))
+        records, info = _drive(_firmware(VerilatorBus(model, p.clk_freq, log=bus_log), regmap, writes, ctrl, end_s))
+        info["skipped_cycles"] = model.skipped
+        return records, info
     finally:
         model.close()
 
 
 def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), backend="auto",
-            ring_depth=16, vcd=None, timestamp_init=0):
+            ring_depth=16, vcd=None, timestamp_init=0, fast_forward=True, bus_log=None):
     """Play ``waveform`` into the peripheral and return what the firmware read.
 
     Parameters
@@ -138,11 +140,19 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
         :data:`AUTO_CYCLES` cycles)
     vcd : path or None
         Write a trace (Amaranth backend only) with a GTKWave save file beside it.
+    fast_forward : bool
+        Verilator backend: jump over the cycles in which only counters change (see
+        :class:`soc.peripheral.Peripheral`; the same records and register reads). False
+        simulates every cycle. The Amaranth backend always does.
+    bus_log : list or None
+        Verilator backend: append ``(cycle, word address, write, value, data, err)`` for
+        every bus access, as the firmware made it.
 
     Returns
     -------
     records : list of soc.cpu.Record
-    info : dict: ``backend``, ``cycles`` simulated, ``seconds`` of wall time simulating,
+    info : dict: ``backend``, ``cycles`` simulated (``skipped_cycles`` of them left out by
+        the fast-forward), ``seconds`` of wall time simulating,
         ``build_seconds`` compiling (Verilator, 0 when cached), bus cycles, records read,
         the OVERFLOWS count, and ``start_s``: the recording's time at cycle 0 (negative for a
         pre-trigger capture; add it to a record's ``t_first_s`` for the file's time).
@@ -168,13 +178,14 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
     if backend == "verilator":
         from .verilator import build_library
         start = time.perf_counter()
-        library = build_library(regmap, timestamp_init=timestamp_init)   # cached after the first
+        library = build_library(regmap, timestamp_init=timestamp_init, fast_forward=fast_forward)   # cached
         build_seconds = time.perf_counter() - start
     start = time.perf_counter()
     if backend == "amaranth":
         records, info = _run_amaranth(regmap, waveform, writes, ctrl, end_s, vcd, timestamp_init)
+        info["skipped_cycles"] = 0
     else:
-        records, info = _run_verilator(regmap, waveform, writes, ctrl, end_s, library)
+        records, info = _run_verilator(regmap, waveform, writes, ctrl, end_s, library, bus_log)
     info.update(backend=backend, cycles=end_cycle, seconds=time.perf_counter() - start,
                 build_seconds=build_seconds, start_s=waveform.start_s)
     return records, info

@@ -26,19 +26,32 @@ HARNESS = Path(__file__).resolve().parent / "harness.cpp"
 CACHE = Path(__file__).resolve().parents[2] / "build" / "verilator"
 
 
-def build_library(regmap, *, timestamp_init=0, cache=CACHE):
-    """Compile the peripheral for ``regmap`` (cached by the Verilog's hash); return the path
-    of the shared library."""
-    from amaranth.back import verilog
-    from soc.peripheral import Peripheral
+def _design_key(regmap, timestamp_init, fast_forward):
+    """The cache key of a compiled model, without generating its Verilog: the
+    configuration, the sources it is generated from (every module of ``hdl/`` and ``soc/``,
+    the harness) and the versions of Amaranth and Verilator."""
+    from importlib.metadata import version
+    root = HARNESS.parents[2]
+    digest = hashlib.sha256(repr((regmap, timestamp_init, bool(fast_forward), version("amaranth"),
+                                  version("verilator"))).encode())
+    for path in sorted([*root.glob("hdl/*.py"), *root.glob("soc/*.py"), HARNESS]):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()[:16]
 
-    text = verilog.convert(Peripheral(regmap, timestamp_init=timestamp_init), name="peripheral",
-                           emit_src=False)
-    key = hashlib.sha256((text + HARNESS.read_text()).encode()).hexdigest()[:16]
-    out = Path(cache) / key
+
+def build_library(regmap, *, timestamp_init=0, fast_forward=False, cache=CACHE):
+    """Compile the peripheral for ``regmap`` (with the fast-forward ports if
+    ``fast_forward``; cached, see :func:`_design_key`); return the path of the shared
+    library."""
+    out = Path(cache) / _design_key(regmap, timestamp_init, fast_forward)
     lib = out / "libperipheral.so"
     if lib.exists():
         return lib
+    from amaranth.back import verilog
+    from soc.peripheral import Peripheral
+
+    text = verilog.convert(Peripheral(regmap, timestamp_init=timestamp_init, fast_forward=fast_forward),
+                           name="peripheral", emit_src=False)
     exe, env = verilator_env()
     out.mkdir(parents=True, exist_ok=True)
     # Build in a private directory and move the library into place at the end, so that
@@ -59,7 +72,8 @@ def build_library(regmap, *, timestamp_init=0, cache=CACHE):
     if cxx is None:
         raise ToolNotFound("a C++ compiler (g++) is needed for the Verilator backend")
     root = Path(env["VERILATOR_ROOT"])
-    run([cxx, "-shared", "-fPIC", "-O2", "-std=c++20", "-I", str(obj), "-I", str(root / "include"),
+    run([cxx, "-shared", "-fPIC", "-O2", "-std=c++20", *(["-DFAST_FORWARD"] if fast_forward else []),
+         "-I", str(obj), "-I", str(root / "include"),
          "-I", str(root / "include" / "vltstd"), str(HARNESS), str(obj / "Vperipheral__ALL.a"),
          str(obj / "libverilated.a"), "-pthread", "-o", str(work / lib.name)])
     os.replace(work / lib.name, lib)
@@ -80,6 +94,8 @@ class VerilatedPeripheral:
                                ctypes.POINTER(ctypes.c_uint32), ctypes.c_uint64]
         L.sim_cycle.restype = ctypes.c_uint64
         L.sim_cycle.argtypes = [ctypes.c_void_p]
+        L.sim_skipped.restype = ctypes.c_uint64
+        L.sim_skipped.argtypes = [ctypes.c_void_p]
         L.sim_irq.argtypes = [ctypes.c_void_p]
         L.sim_run.argtypes = [ctypes.c_void_p, ctypes.c_uint64, ctypes.c_int]
         L.sim_bus.restype = ctypes.c_uint32
@@ -97,6 +113,11 @@ class VerilatedPeripheral:
     @property
     def cycle(self):
         return self.lib.sim_cycle(self.handle)
+
+    @property
+    def skipped(self):
+        """Cycles the fast-forward left out (0 for a library built without it)."""
+        return self.lib.sim_skipped(self.handle)
 
     def run(self, limit, stop_on_irq=False):
         return bool(self.lib.sim_run(self.handle, int(limit), int(stop_on_irq)))
@@ -120,6 +141,12 @@ class VerilatorBus(Transport):
     :class:`soc.cpu.WishboneMaster` (the harness makes the access the same way). Its awaits
     never suspend: the model runs inside each call.
 
+    Parameters
+    ----------
+    log : list or None
+        If given, every access is appended to it as ``(cycle, word address, write, value,
+        data, err)``, the cycle being the one the access started in.
+
     Attributes
     ----------
     cycles : int
@@ -128,17 +155,20 @@ class VerilatorBus(Transport):
 
     has_irq = True
 
-    def __init__(self, model, clk_freq):
+    def __init__(self, model, clk_freq, *, log=None):
         super().__init__()
-        self.model, self.clk_freq = model, clk_freq
+        self.model, self.clk_freq, self.log = model, clk_freq, log
         self.cycles = 0
 
     def now(self):
         return self.model.cycle / self.clk_freq
 
     async def _transfer(self, word_address, write, value):
+        start = self.model.cycle
         data, err, cycles = self.model.bus(word_address, write, value)
         self.cycles += cycles
+        if self.log is not None:
+            self.log.append((start, word_address, bool(write), value, data, err))
         return data, err
 
     async def idle(self, seconds):

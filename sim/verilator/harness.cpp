@@ -1,6 +1,12 @@
 // C interface to the Verilated peripheral, loaded from Python with ctypes (sim/verilator/__init__.py).
 // Inputs change only between clock cycles: an event scheduled for cycle n is applied before
 // the rising edge of cycle n, as the Amaranth backend applies it.
+//
+// Built with -DFAST_FORWARD (from a Peripheral(fast_forward=True)), sim_run jumps over the
+// cycles in which only counters change: when the peripheral says it is quiet (ff_quiet),
+// one clock edge stands for as many cycles as its ff_span allows, up to the cycle before
+// the next input event or the end of the run (see soc/peripheral.py). Bus accesses are
+// always simulated cycle by cycle.
 #include <cstdint>
 #include <vector>
 #include "Vperipheral.h"
@@ -17,6 +23,7 @@ struct Sim {
     std::vector<uint32_t> ev_level;   // rx bits, trigger in bit `channels`
     size_t next = 0;
     unsigned channels = 0;
+    uint64_t skipped = 0;             // cycles left out by the fast-forward
 };
 
 static void apply_events(Sim *s) {
@@ -36,6 +43,31 @@ static void tick(Sim *s) {
     s->cycle++;
 }
 
+#ifdef FAST_FORWARD
+// One clock edge that stands for as many cycles as may be left out before `limit` (at
+// least one cycle, the one of this edge).
+static void leap(Sim *s, uint64_t limit) {
+    apply_events(s);
+    s->top->clk = 0;
+    s->top->eval();
+    uint64_t gap = 0;
+    if (s->top->ff_quiet) {
+        uint64_t until = limit;
+        if (s->next < s->ev_cycle.size() && s->ev_cycle[s->next] < until) until = s->ev_cycle[s->next];
+        gap = until - s->cycle - 1;              // the event's cycle is simulated
+        if (gap > s->top->ff_span) gap = s->top->ff_span;
+    }
+    s->top->ff_skip = static_cast<uint32_t>(gap);
+    s->top->clk = 1;
+    s->top->eval();
+    s->top->ff_skip = 0;
+    s->cycle += 1 + gap;
+    s->skipped += gap;
+}
+#else
+static void leap(Sim *s, uint64_t) { tick(s); }
+#endif
+
 extern "C" {
 
 void *sim_new(unsigned channels) {
@@ -46,6 +78,9 @@ void *sim_new(unsigned channels) {
     s->top->rst = 0;
     s->top->rx = 0;
     s->top->trigger = 0;
+#ifdef FAST_FORWARD
+    s->top->ff_skip = 0;
+#endif
     s->top->WB(cyc) = 0;
     s->top->WB(stb) = 0;
     s->top->eval();
@@ -68,6 +103,8 @@ void sim_load(void *p, const uint64_t *cycles, const uint32_t *levels, uint64_t 
 
 uint64_t sim_cycle(void *p) { return static_cast<Sim *>(p)->cycle; }
 
+uint64_t sim_skipped(void *p) { return static_cast<Sim *>(p)->skipped; }
+
 int sim_irq(void *p) { return static_cast<Sim *>(p)->top->irq; }
 
 // Run until `limit` cycles have passed in all, or (if stop_on_irq) the interrupt is high.
@@ -76,7 +113,7 @@ int sim_run(void *p, uint64_t limit, int stop_on_irq) {
     Sim *s = static_cast<Sim *>(p);
     while (s->cycle < limit) {
         if (stop_on_irq && s->top->irq) return 1;
-        tick(s);
+        leap(s, limit);
     }
     return stop_on_irq && s->top->irq;
 }
