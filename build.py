@@ -162,7 +162,8 @@ def cmd_capture(args):
                                pulses=args.pulses)
     if args.vcd:
         Path(args.vcd).parent.mkdir(parents=True, exist_ok=True)
-    records, info = capture(waveform, params=params, settings=settings, backend=args.sim, vcd=args.vcd)
+    records, info = capture(waveform, params=params, settings=settings, backend=args.sim, vcd=args.vcd,
+                            fast_forward=not args.no_fast_forward)
     for record in records:
         entry = record.as_dict()
         entry["t_first_s"] += info["start_s"]   # the file's time (a pre-trigger capture starts before 0)
@@ -170,8 +171,8 @@ def cmd_capture(args):
     rate = info["cycles"] / info["seconds"] if info["seconds"] else float("inf")
     print(f"build.py capture: {info['backend']} simulated {info['cycles']} cycles "
           f"({info['cycles'] / params.clk_freq:.3f} s at {params.clk_freq:g} Hz) in {info['seconds']:.2f} s "
-          f"({rate:.3g} cycles/s); {info['records']} records, {info['overflows']} lost",
-          file=sys.stderr)
+          f"({rate:.3g} cycles/s; {info['skipped_cycles'] / info['cycles']:.1%} jumped over by the fast-forward); "
+          f"{info['records']} records, {info['overflows']} lost", file=sys.stderr)
 
 
 def cmd_board(args):
@@ -244,6 +245,12 @@ def cmd_bench(args):
         print(f"wrote {args.json}")
 
 
+def _fast_forward_option(parser):
+    parser.add_argument("--no-fast-forward", action="store_true",
+                        help="Verilator: simulate every cycle (the same records; by default the cycles in "
+                             "which only counters change are jumped over)")
+
+
 def cmd_demo(args):
     from experiment.demo import DemoConfig, run_demo
     if args.measures is not None and args.measures < 1:
@@ -253,7 +260,10 @@ def cmd_demo(args):
                          f"not both")
     measures = 45 if args.full else (args.measures or DemoConfig.measures)
     _output_dir("--out", args.out)
-    table = run_demo(args.out, DemoConfig(measures=measures, seed=args.seed), log=_log_for(args))
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be at least 1, not {args.workers}")
+    table = run_demo(args.out, DemoConfig(measures=measures, seed=args.seed), workers=args.workers,
+                     scheduler=args.scheduler, fast_forward=not args.no_fast_forward, log=_log_for(args))
     if args.json:
         print(json.dumps(table, indent=1))
 
@@ -328,9 +338,10 @@ def main(argv=None):
     p.add_argument("--window-s", type=float, metavar="S", help="measurement window, seconds (default 5 ms)")
     p.add_argument("--guard-s", type=float, metavar="S", help="guard time, seconds (default 30 ms)")
     p.add_argument("--pulses", type=int, metavar="N", help="pulses required (default 3)")
-    p.add_argument("--vcd", metavar="OUT", help="write a VCD trace and a GTKWave save file (Amaranth backend)")
+    p.add_argument("--vcd", metavar="OUT", help="write a VCD trace and a GTKWave save file (of every cycle)")
     p.add_argument("--sim", choices=["amaranth", "verilator", "auto"], default="auto",
-                   help="simulation backend (default: auto, Verilator for long recordings)")
+                   help="simulation backend (default: auto, Verilator for long recordings without --vcd)")
+    _fast_forward_option(p)
     p.add_argument("--write-waveform", metavar="OUT", help="also write the input waveform (.vcd, .csv edges, other: sampled)")
     p.set_defaults(func=cmd_capture)
 
@@ -367,6 +378,10 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--json", action="store_true",
                    help="print the table as JSON on standard output (progress goes to standard error)")
+    p.add_argument("--workers", type=int, metavar="N", help="local Dask worker processes (default: up to 2)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run the configurations on a running Dask scheduler's workers instead")
+    _fast_forward_option(p)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("analyze", help="seed 002's error analysis: error maps and mean error against spacing")

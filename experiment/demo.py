@@ -14,7 +14,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,15 +75,15 @@ def _emissions(cfg):
             for k in range(cfg.measures) for t in range(2)]
 
 
-def _configuration(args):
+def _configuration(cfg, index, xy, heading_deg, fast_forward=True):
     """Simulate one position and heading; return the per-measure arrival differences."""
-    cfg, index, xy, heading_deg = args
     rx = receiver_positions(np.array(xy), np.radians(heading_deg), cfg.spacing)
     rng = np.random.default_rng([cfg.seed, index])
     emissions = _emissions(cfg)
     waveform = synthesize(emissions, rx, cfg.channels(), room=ROOM, temperature_c=cfg.temperature_c, rng=rng)
     params = ReceiveParams(clk_freq=cfg.clk_freq, channels=3)
-    records, info = capture(waveform, params=params, settings=CaptureSettings(), backend="verilator")
+    records, info = capture(waveform, params=params, settings=CaptureSettings(), backend="verilator",
+                            fast_forward=fast_forward)
     # Each record belongs to the burst whose arrival it follows (the robot knows the
     # alternation; the burst length, 8 or 12 pulses, tells the same).
     dt = np.full((cfg.measures, 2, 2), np.nan)
@@ -149,54 +148,93 @@ def _progress(done, total, start):
     sys.stderr.flush()
 
 
-def run_demo(out, cfg=DemoConfig(), *, workers=None, trace=True, log=print):
+def _solved_configuration(cfg, index, xy, heading_deg, fast_forward=True):
+    """One configuration simulated and solved: its table row, its measures (both solvers)
+    and its records."""
+    index, dt, rows, info = _configuration(cfg, index, xy, heading_deg, fast_forward)
+    c = speed_of_sound(cfg.temperature_c)
+    truth_xy, truth_h = np.array(xy), np.radians(heading_deg)
+    row = {"position": xy, "heading_deg": heading_deg}
+    measures = []
+    for solver in ("paper", "best"):
+        est_xy, est_h, slips = _estimate(dt, solver, cfg, c, reference=truth_xy)
+        row[solver] = _summary(est_xy, est_h, truth_xy, truth_h)
+        row[solver]["slip_periods"] = int(slips.sum())
+        for m in range(len(dt)):
+            measures.append({"position": list(xy), "heading_deg": heading_deg, "measure": m, "solver": solver,
+                             "dt_s": None if not np.all(np.isfinite(dt[m])) else dt[m].tolist(),
+                             "x_m": _num(est_xy[m, 0]), "y_m": _num(est_xy[m, 1]),
+                             "heading_est_deg": _num(np.degrees(est_h[m]) % 360), "slip_periods": int(slips[m])})
+    for r in rows:
+        r["position"] = list(xy)
+    return index, row, measures, rows, info
+
+
+def _write_hardware(out, params):
+    """What `build.py verilog` and `build.py board mercury` write, by the same functions
+    (kept in the cache by the sources they are generated from)."""
+    from boards import build_tree, write_verilog
+    from boards.cache import cached_tree, key_of, source_digest
+    from soc.regmap import RegisterMap
+
+    def make(work):
+        write_verilog(RegisterMap(params), work / "verilog")
+        build_tree("mercury", work / "board")      # the default board's receiver and beacon trees
+    cached_tree("demo-hardware", key_of(repr(params), source_digest("hdl", "soc", "boards")), make, out)
+
+
+def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forward=True, trace=True, log=print):
     """Run the experiment; write the figures, the data and one trace into ``out``; return
-    the table rows."""
+    the table rows.
+
+    The configurations (and the trace and the hardware files) are independent jobs on Dask
+    (:func:`experiment.cluster.dask_client`: ``workers`` local processes, or the cluster of
+    ``scheduler``); the table depends on the seed only. ``fast_forward`` False simulates
+    every cycle of the gateware (the same table, slower)."""
+    from distributed import as_completed
     from sim.verilator import build_library
     from soc.regmap import RegisterMap
+    from .cluster import dask_client
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    c = speed_of_sound(cfg.temperature_c)
     params = ReceiveParams(clk_freq=cfg.clk_freq, channels=3)
-    build_library(RegisterMap(params))          # compile once, before the workers share it
+    # Compile once, before the local workers share the cache (a remote worker compiles its own).
+    build_library(RegisterMap(params), fast_forward=fast_forward)
     jobs = [(cfg, i, xy, h) for i, (xy, h) in enumerate((p, h) for p in POSITIONS for h in HEADINGS_DEG)]
     log(f"ALO experiment: {len(jobs)} positions × headings, {cfg.measures} measures per transmitter, "
         f"{cfg.spacing * 100:g} cm spacing, seed {cfg.seed}")
     start = time.perf_counter()
     results = {}
-    cycles = 0
-    workers = workers or min(2, os.cpu_count() or 1)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        trace_job = pool.submit(write_trace, out, cfg) if trace else None
-        for n, (index, dt, rows, info) in enumerate(pool.map(_configuration, jobs), start=1):
-            results[index] = (dt, rows)
+    cycles = skipped = 0
+    with dask_client(scheduler, workers) as client:
+        workers = len(client.scheduler_info()["workers"])
+        futures = [client.submit(_solved_configuration, *job, fast_forward, pure=False) for job in jobs]
+        # The files that do not depend on the results go in beside them (on a remote
+        # cluster they would land on the workers' disks: then they are made here).
+        side = [client.submit(f, *a, pure=False) for f, a in
+                ([(write_trace, (out, cfg))] if trace else []) + [(_write_hardware, (out, params))]] \
+            if scheduler is None else []
+        for n, future in enumerate(as_completed(futures), start=1):
+            index, row, measures, rows, info = future.result()
+            results[index] = (row, measures, rows)
             cycles += info["cycles"]
+            skipped += info["skipped_cycles"]
             _progress(n, len(jobs), start)
-        if trace_job is not None:
-            trace_job.result()
+        client.gather(side)
+    if scheduler is not None:
+        if trace:
+            write_trace(out, cfg)
+        _write_hardware(out, params)
     sim_seconds = time.perf_counter() - start
 
-    table, measures = [], []
-    for cfg_, index, xy, heading_deg in jobs:
-        dt, rows = results[index]
-        truth_xy, truth_h = np.array(xy), np.radians(heading_deg)
-        row = {"position": xy, "heading_deg": heading_deg}
-        for solver in ("paper", "best"):
-            est_xy, est_h, slips = _estimate(dt, solver, cfg, c, reference=truth_xy)
-            row[solver] = _summary(est_xy, est_h, truth_xy, truth_h)
-            row[solver]["slip_periods"] = int(slips.sum())
-            for m in range(len(dt)):
-                measures.append({"position": list(xy), "heading_deg": heading_deg, "measure": m, "solver": solver,
-                                 "dt_s": None if not np.all(np.isfinite(dt[m])) else dt[m].tolist(),
-                                 "x_m": _num(est_xy[m, 0]), "y_m": _num(est_xy[m, 1]),
-                                 "heading_est_deg": _num(np.degrees(est_h[m]) % 360), "slip_periods": int(slips[m])})
-        table.append(row)
-        for r in rows:
-            r["position"] = list(xy)
+    table = [results[i][0] for i in sorted(results)]
+    measures = [m for i in sorted(results) for m in results[i][1]]
+    records = [r for i in sorted(results) for r in results[i][2]]
     _print_table(table, log)
-    log(f"simulated {cycles / 1e6:.0f} M cycles of gateware in {sim_seconds:.1f} s on {workers} workers")
-    _write_outputs(out, cfg, table, measures, [r for i in sorted(results) for r in results[i][1]], params)
+    log(f"simulated {cycles / 1e6:.0f} M cycles of gateware ({skipped / max(1, cycles):.1%} of them jumped over "
+        f"by the fast-forward) in {sim_seconds:.1f} s on {workers} Dask workers")
+    _write_outputs(out, cfg, table, measures, records)
     return table
 
 
@@ -220,8 +258,9 @@ def _print_table(table, log):
 
 
 def write_trace(out, cfg):
-    """A VCD (and GTKWave save file) of one measure, from the Amaranth simulation: the
-    emission is placed so that the burst arrives 0.3 ms into the trace."""
+    """A VCD of every signal (and a GTKWave save file) of one measure, simulated by
+    Verilator cycle by cycle: the emission is placed so that the burst arrives 0.3 ms into
+    the trace."""
     rx = receiver_positions(np.array(POSITIONS[0]), 0.0, cfg.spacing)
     tx = cfg.true_transmitters()[0]
     c = speed_of_sound(cfg.temperature_c)
@@ -229,15 +268,14 @@ def write_trace(out, cfg):
     w = synthesize([Emission(3e-4 - flight, tuple(tx), PULSES[0])], rx, cfg.channels(), room=None,
                    temperature_c=cfg.temperature_c, rng=np.random.default_rng(cfg.seed))
     params = ReceiveParams(clk_freq=cfg.clk_freq, channels=3)
-    capture(w, params=params, settings=CaptureSettings(window_s=3e-4, guard_s=3e-4), backend="amaranth",
+    capture(w, params=params, settings=CaptureSettings(window_s=3e-4, guard_s=3e-4), backend="verilator",
             vcd=Path(out) / "measure.vcd")
 
 
-def _write_outputs(out, cfg, table, measures, records, params):
+def _write_outputs(out, cfg, table, measures, records):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from soc.regmap import RegisterMap
 
     (out / "table.json").write_text(json.dumps(table, indent=1))
     (out / "measures.json").write_text(json.dumps(measures, indent=1))
@@ -248,11 +286,6 @@ def _write_outputs(out, cfg, table, measures, records, params):
             f.write(",".join("" if v is None else str(v) for v in (
                 m["position"][0], m["position"][1], m["heading_deg"], m["measure"], m["solver"],
                 m["x_m"], m["y_m"], m["heading_est_deg"], m["slip_periods"])) + "\n")
-    # What `build.py verilog` and `build.py board mercury` write, by the same functions.
-    from boards import build_tree, write_verilog
-    write_verilog(RegisterMap(params), out / "verilog")
-    build_tree("mercury", out / "board")      # the default board's receiver and beacon trees
-
     fig, ax = plt.subplots(figsize=(9, 9))
     tx = TRANSMITTERS
     ax.plot(tx[:, 0], tx[:, 1], "rx", ms=12, mew=3, label="transmitters")

@@ -106,21 +106,22 @@ def _run_amaranth(regmap, waveform, writes, ctrl, end_s, vcd, timestamp_init):
         traces = {f"rx{k}": [dut.rx[k], rp.rx_sync[k]] for k in range(p.channels)}
         traces["capture"] = [rp.open, rp.guarding, rp.measure.done, rp.measure.valid, rp.timestamp]
         traces["bus"] = [dut.bus.cyc, dut.bus.stb, dut.bus.we, dut.bus.adr, dut.bus.ack, dut.bus.err, dut.irq]
-        gtkw = str(vcd)[:-4] + ".gtkw" if str(vcd).endswith(".vcd") else str(vcd) + ".gtkw"
-        with sim.write_vcd(str(vcd), gtkw, traces=traces):
+        with sim.write_vcd(str(vcd), _gtkw_path(vcd), traces=traces):
             sim.run()
     else:
         sim.run()
     return result["out"]
 
 
-def _run_verilator(regmap, waveform, writes, ctrl, end_s, library, bus_log):
+def _run_verilator(regmap, waveform, writes, ctrl, end_s, library, bus_log, vcd):
     from .verilator import VerilatedPeripheral, VerilatorBus
 
     p = regmap.params
     model = VerilatedPeripheral(library, p.channels)
     try:
         model.load(*quantize_edges(waveform, p.channels, p.clk_freq))
+        if vcd is not None:
+            model.trace(vcd, p.clk_freq)
         records, info = _drive(_firmware(VerilatorBus(model, p.clk_freq, log=bus_log), regmap, writes, ctrl, end_s))
         info["skipped_cycles"] = model.skipped
         return records, info
@@ -139,11 +140,13 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
     backend : ``"amaranth"``, ``"verilator"`` or ``"auto"`` (Verilator above
         :data:`AUTO_CYCLES` cycles)
     vcd : path or None
-        Write a trace (Amaranth backend only) with a GTKWave save file beside it.
+        Write a trace of every signal with a GTKWave save file beside it (either backend;
+        the automatic choice is then Amaranth; Verilator names the signals as in the
+        generated Verilog and traces every cycle).
     fast_forward : bool
         Verilator backend: jump over the cycles in which only counters change (see
-        :class:`soc.peripheral.Peripheral`; the same records and register reads). False
-        simulates every cycle. The Amaranth backend always does.
+        :class:`soc.peripheral.Peripheral`; the same records and register reads). False,
+        or a trace, simulates every cycle. The Amaranth backend always does.
     bus_log : list or None
         Verilator backend: append ``(cycle, word address, write, value, data, err)`` for
         every bus access, as the firmware made it.
@@ -172,20 +175,51 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
         backend = "verilator" if end_cycle > AUTO_CYCLES and vcd is None else "amaranth"
     if backend not in ("amaranth", "verilator"):
         raise ValueError(f"backend must be 'amaranth', 'verilator' or 'auto', not {backend!r}")
-    if vcd is not None and backend != "amaranth":
-        raise ValueError("a VCD trace is written by the Amaranth backend only (use --sim amaranth)")
     build_seconds = 0.0
     if backend == "verilator":
         from .verilator import build_library
         start = time.perf_counter()
-        library = build_library(regmap, timestamp_init=timestamp_init, fast_forward=fast_forward)   # cached
+        library = build_library(regmap, timestamp_init=timestamp_init,              # cached
+                                fast_forward=fast_forward and vcd is None, trace=vcd is not None)
         build_seconds = time.perf_counter() - start
     start = time.perf_counter()
     if backend == "amaranth":
         records, info = _run_amaranth(regmap, waveform, writes, ctrl, end_s, vcd, timestamp_init)
         info["skipped_cycles"] = 0
     else:
-        records, info = _run_verilator(regmap, waveform, writes, ctrl, end_s, library, bus_log)
+        records, info = _run_verilator(regmap, waveform, writes, ctrl, end_s, library, bus_log, vcd)
+        if vcd is not None:
+            _verilator_gtkw(vcd, params.channels)
     info.update(backend=backend, cycles=end_cycle, seconds=time.perf_counter() - start,
                 build_seconds=build_seconds, start_s=waveform.start_s)
     return records, info
+
+
+def _gtkw_path(vcd):
+    return str(vcd)[:-4] + ".gtkw" if str(vcd).endswith(".vcd") else str(vcd) + ".gtkw"
+
+
+def _verilator_gtkw(vcd, channels):
+    """A GTKWave save file beside a Verilator trace, with the signals the Amaranth trace
+    shows (Verilator names them by the generated Verilog's hierarchy)."""
+    from vcd.gtkw import GTKWSave
+
+    top, rp = "TOP.peripheral", "TOP.peripheral.receive"
+    vector = f"[{channels - 1}:0]"
+    with open(_gtkw_path(vcd), "w") as f:
+        save = GTKWSave(f)
+        save.dumpfile(str(vcd))
+        with save.group("rx"):
+            save.trace(f"{top}.rx{vector}")
+            save.trace(f"{rp}.rx_sync{vector}")
+        with save.group("capture"):
+            for name in ("open", "guarding", "measure__done"):
+                save.trace(f"{rp}.{name}")
+            save.trace(f"{rp}.measure__valid{vector}")
+            save.trace(f"{rp}.timestamp[31:0]", datafmt="dec")
+        with save.group("bus"):
+            for name in ("bus__cyc", "bus__stb", "bus__we"):
+                save.trace(f"{top}.{name}")
+            save.trace(f"{top}.bus__adr[7:0]")
+            for name in ("bus__ack", "bus__err", "irq"):
+                save.trace(f"{top}.{name}")

@@ -211,7 +211,9 @@ def synthesize(emissions, receivers, channels=None, *, room=Room(), temperature_
             s = np.zeros_like(t)
             for p in paths:
                 ta = em.time_s + p.arrival_s + ch.delay_s
-                s += p.amplitude * _envelope(t - ta, burst_s, tau) * np.sin(2 * np.pi * CARRIER_HZ * (t - ta))
+                # A path adds nothing before it arrives (its envelope is 0 there).
+                u = t[np.searchsorted(t, ta):] - ta
+                s[len(t) - len(u):] += p.amplitude * _envelope(u, burst_s, tau) * np.sin(2 * np.pi * CARRIER_HZ * u)
             if ch.noise > 0:
                 s += rng.normal(0, ch.noise, s.shape)
             above = s > ch.threshold

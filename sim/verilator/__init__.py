@@ -26,24 +26,22 @@ HARNESS = Path(__file__).resolve().parent / "harness.cpp"
 CACHE = Path(__file__).resolve().parents[2] / "build" / "verilator"
 
 
-def _design_key(regmap, timestamp_init, fast_forward):
+def _design_key(regmap, timestamp_init, fast_forward, trace=False):
     """The cache key of a compiled model, without generating its Verilog: the
     configuration, the sources it is generated from (every module of ``hdl/`` and ``soc/``,
     the harness) and the versions of Amaranth and Verilator."""
     from importlib.metadata import version
-    root = HARNESS.parents[2]
-    digest = hashlib.sha256(repr((regmap, timestamp_init, bool(fast_forward), version("amaranth"),
-                                  version("verilator"))).encode())
-    for path in sorted([*root.glob("hdl/*.py"), *root.glob("soc/*.py"), HARNESS]):
-        digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()[:16]
+    from boards.cache import source_digest
+    return hashlib.sha256(repr((regmap, timestamp_init, bool(fast_forward), bool(trace), version("amaranth"),
+                                version("verilator"), source_digest("hdl", "soc", files=[HARNESS]))).encode()
+                          ).hexdigest()[:16]
 
 
-def build_library(regmap, *, timestamp_init=0, fast_forward=False, cache=CACHE):
+def build_library(regmap, *, timestamp_init=0, fast_forward=False, trace=False, cache=CACHE):
     """Compile the peripheral for ``regmap`` (with the fast-forward ports if
-    ``fast_forward``; cached, see :func:`_design_key`); return the path of the shared
-    library."""
-    out = Path(cache) / _design_key(regmap, timestamp_init, fast_forward)
+    ``fast_forward``; able to write a VCD of every signal if ``trace``; cached, see
+    :func:`_design_key`); return the path of the shared library."""
+    out = Path(cache) / _design_key(regmap, timestamp_init, fast_forward, trace)
     lib = out / "libperipheral.so"
     if lib.exists():
         return lib
@@ -66,13 +64,14 @@ def build_library(regmap, *, timestamp_init=0, fast_forward=False, cache=CACHE):
             raise RuntimeError(f"{' '.join(map(str, cmd[:2]))} failed:\n{result.stdout[-2000:]}{result.stderr[-2000:]}")
 
     run([exe, "--cc", str(work / "peripheral.v"), "--top-module", "peripheral", "-O3", "--Mdir", str(obj),
-         "-Wno-fatal", *VERILATOR_GENERATED_STYLE, "-CFLAGS", "-fPIC -O2"])
+         "-Wno-fatal", *VERILATOR_GENERATED_STYLE, *(["--trace"] if trace else []), "-CFLAGS", "-fPIC -O2"])
     run(["make", "-s", "-C", str(obj), "-f", "Vperipheral.mk", "-j2"])
     cxx = shutil.which("g++") or shutil.which("c++")
     if cxx is None:
         raise ToolNotFound("a C++ compiler (g++) is needed for the Verilator backend")
     root = Path(env["VERILATOR_ROOT"])
     run([cxx, "-shared", "-fPIC", "-O2", "-std=c++20", *(["-DFAST_FORWARD"] if fast_forward else []),
+         *(["-DTRACE"] if trace else []),
          "-I", str(obj), "-I", str(root / "include"),
          "-I", str(root / "include" / "vltstd"), str(HARNESS), str(obj / "Vperipheral__ALL.a"),
          str(obj / "libverilated.a"), "-pthread", "-o", str(work / lib.name)])
@@ -96,6 +95,8 @@ class VerilatedPeripheral:
         L.sim_cycle.argtypes = [ctypes.c_void_p]
         L.sim_skipped.restype = ctypes.c_uint64
         L.sim_skipped.argtypes = [ctypes.c_void_p]
+        L.sim_trace.restype = ctypes.c_int
+        L.sim_trace.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_uint64]
         L.sim_irq.argtypes = [ctypes.c_void_p]
         L.sim_run.argtypes = [ctypes.c_void_p, ctypes.c_uint64, ctypes.c_int]
         L.sim_bus.restype = ctypes.c_uint32
@@ -113,6 +114,12 @@ class VerilatedPeripheral:
     @property
     def cycle(self):
         return self.lib.sim_cycle(self.handle)
+
+    def trace(self, path, clk_freq):
+        """Write a VCD of every signal to ``path`` from now on (a library built with
+        ``trace=True``), closed with the model."""
+        if not self.lib.sim_trace(self.handle, str(path).encode(), round(0.5e12 / clk_freq)):
+            raise ValueError("this model was built without tracing (build_library(..., trace=True))")
 
     @property
     def skipped(self):

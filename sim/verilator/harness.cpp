@@ -11,6 +11,9 @@
 #include <vector>
 #include "Vperipheral.h"
 #include "verilated.h"
+#ifdef TRACE
+#include "verilated_vcd_c.h"
+#endif
 
 // Verilator escapes the "__" of Amaranth's port names (WB(adr)) as "___05F".
 #define WB(member) bus___05F##member
@@ -24,7 +27,17 @@ struct Sim {
     size_t next = 0;
     unsigned channels = 0;
     uint64_t skipped = 0;             // cycles left out by the fast-forward
+#ifdef TRACE
+    VerilatedVcdC *vcd = nullptr;     // built with -DTRACE: a VCD of every signal, each half cycle
+    uint64_t half_ps = 0;
+#endif
 };
+
+static void dump(Sim *s, uint64_t half) {
+#ifdef TRACE
+    if (s->vcd) s->vcd->dump(half * s->half_ps);
+#endif
+}
 
 static void apply_events(Sim *s) {
     while (s->next < s->ev_cycle.size() && s->ev_cycle[s->next] <= s->cycle) {
@@ -38,8 +51,10 @@ static void tick(Sim *s) {
     apply_events(s);
     s->top->clk = 0;
     s->top->eval();
+    dump(s, 2 * s->cycle);
     s->top->clk = 1;
     s->top->eval();
+    dump(s, 2 * s->cycle + 1);
     s->cycle++;
 }
 
@@ -90,6 +105,9 @@ void *sim_new(unsigned channels) {
 void sim_free(void *p) {
     Sim *s = static_cast<Sim *>(p);
     s->top->final();
+#ifdef TRACE
+    if (s->vcd) { s->vcd->close(); delete s->vcd; }
+#endif
     delete s->top;
     delete s;
 }
@@ -104,6 +122,25 @@ void sim_load(void *p, const uint64_t *cycles, const uint32_t *levels, uint64_t 
 uint64_t sim_cycle(void *p) { return static_cast<Sim *>(p)->cycle; }
 
 uint64_t sim_skipped(void *p) { return static_cast<Sim *>(p)->skipped; }
+
+// Start a VCD of every signal (a library built with -DTRACE), the clock period being
+// 2 * half_ps picoseconds; 0 if this library cannot trace.
+int sim_trace(void *p, const char *path, uint64_t half_ps) {
+#ifdef TRACE
+    Sim *s = static_cast<Sim *>(p);
+    s->ctx.traceEverOn(true);
+    s->vcd = new VerilatedVcdC;
+    s->top->trace(s->vcd, 99);
+    s->vcd->set_time_unit("1ps");
+    s->vcd->set_time_resolution("1ps");
+    s->vcd->open(path);
+    s->half_ps = half_ps;
+    return 1;
+#else
+    (void)p; (void)path; (void)half_ps;
+    return 0;
+#endif
+}
 
 int sim_irq(void *p) { return static_cast<Sim *>(p)->top->irq; }
 

@@ -1,0 +1,31 @@
+"""Independent jobs on Dask: a LocalCluster of worker processes by default, or a running
+scheduler (``tcp://HOST:PORT``, started with ``dask scheduler`` and ``dask worker``)."""
+
+import contextlib
+import logging
+import os
+
+
+__all__ = ["dask_client"]
+
+
+@contextlib.contextmanager
+def dask_client(scheduler=None, workers=None):
+    """A ``distributed.Client``: on ``scheduler`` if given, else on a LocalCluster of
+    ``workers`` single-threaded processes (default: up to two, one a core). The workers
+    of a remote cluster need this project installed (``pip install -e .``) where they run;
+    each compiles its own Verilator model once, into its own ``build/verilator``."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        if workers is not None:
+            raise ValueError("--workers sets the size of a local cluster; a scheduler has its own workers")
+        with Client(scheduler, timeout="20s") as client:
+            yield client
+        return
+    workers = workers or min(2, os.cpu_count() or 1)
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"the number of workers must be a positive integer, not {workers!r}")
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        yield client
