@@ -15,6 +15,7 @@ def dask_client(scheduler=None, workers=None):
     ``workers`` single-threaded processes (default: up to two, one a core). The workers
     of a remote cluster need this project installed (``pip install -e .``) where they run;
     each compiles its own Verilator model once, into its own ``build/verilator``."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -26,6 +27,11 @@ def dask_client(scheduler=None, workers=None):
     workers = workers or min(2, os.cpu_count() or 1)
     if not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"the number of workers must be a positive integer, not {workers!r}")
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    # Dask's workers start with MALLOC_TRIM_THRESHOLD_ set, which turns off glibc's
+    # adaptive mmap threshold: every large array is then mapped and faulted in afresh, and
+    # the physics synthesis (large temporary arrays) takes 1.5 times as long (a --full
+    # configuration: 8.7 s against 5.7 s, most of it system time). Left unset here.
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
+            LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                         silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         yield client
