@@ -66,14 +66,20 @@ def _simulation(quick, log):
         out["bus_cycles_per_measure"] = info["bus_cycles"] / max(1, info["records"])
     out["sim_verilator_over_amaranth"] = rates["verilator"] / rates["amaranth"]
     out["sim_verilator_bare_cycles_per_s"] = _bare_verilator_rate(2_000_000 if quick else 20_000_000)
-    # Seconds per simulated ALO measure at 50 MHz (a Tx1 + Tx2 pair, 200 ms of signal).
+    # Seconds per simulated ALO measure at 50 MHz (a Tx1 + Tx2 pair, 200 ms of signal),
+    # with the fast-forward and cycle by cycle (the waveform synthesized once).
     scenario = SCENARIOS["alo-room"]
     wave = scenario.waveform()
-    best, median = _timed(lambda: capture(wave, settings=CaptureSettings(), backend="verilator"), 1 if quick else 3)
-    out["seconds_per_alo_measure_pair_verilator"] = median
+    for ff, name in ((True, "seconds_per_alo_measure_pair_verilator"),
+                     (False, "seconds_per_alo_measure_pair_verilator_no_fast_forward")):
+        best, out[name] = _timed(lambda: capture(wave, settings=CaptureSettings(), backend="verilator",
+                                                 fast_forward=ff), 1 if quick else 3)
+    median = out["seconds_per_alo_measure_pair_verilator"]
+    out["alo_measure_pair_fast_forward_speedup"] = out["seconds_per_alo_measure_pair_verilator_no_fast_forward"] / median
     log(f"  simulation: Amaranth {rates['amaranth']:.3g} cycles/s, Verilator {rates['verilator']:.3g} cycles/s "
         f"(bare clock loop of the generated Verilog: {out['sim_verilator_bare_cycles_per_s']:.3g}) "
-        f"(× {out['sim_verilator_over_amaranth']:.0f}); an ALO measure pair {median:.2f} s; "
+        f"(× {out['sim_verilator_over_amaranth']:.0f}); an ALO measure pair {median:.3f} s "
+        f"({out['alo_measure_pair_fast_forward_speedup']:.0f} × faster than cycle by cycle); "
         f"{out['bus_cycles_per_measure']:.0f} bus cycles per record")
     return out
 
@@ -242,6 +248,40 @@ def _inputs(quick, log):
     return out
 
 
+def _demo(log):
+    """`build.py demo` (default and --full) wall time as a user runs it (a fresh process:
+    Dask's start, the caches warm from a run before), and the default one with
+    --no-fast-forward: its table must be the same."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out, tables = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        def demo(name, *options):
+            start = time.perf_counter()
+            run = subprocess.run([sys.executable, str(root / "build.py"), "demo", "--json", "--out",
+                                  str(Path(tmp) / name), *options], capture_output=True, text=True)
+            if run.returncode:
+                raise RuntimeError(f"build.py demo {' '.join(options)} failed:\n{run.stderr[-3000:]}")
+            tables[name] = json.loads(run.stdout)
+            return time.perf_counter() - start
+        demo("warm")                  # compiles what the sources need, once
+        out["demo_seconds"] = demo("default")
+        out["demo_full_seconds"] = demo("full", "--full")
+        out["demo_no_fast_forward_seconds"] = demo("slow", "--no-fast-forward")
+    if tables["slow"] != tables["default"]:
+        raise RuntimeError("the demo's table differs with and without the fast-forward")
+    out["demo_fast_forward_speedup"] = out["demo_no_fast_forward_seconds"] / out["demo_seconds"]
+    log(f"  demo: {out['demo_seconds']:.1f} s, --full {out['demo_full_seconds']:.1f} s; "
+        f"--no-fast-forward {out['demo_no_fast_forward_seconds']:.1f} s (× {out['demo_fast_forward_speedup']:.1f}, "
+        f"the same table)")
+    return out
+
+
 def run_bench(*, quick=False, log=print):
     """Measure everything; return a flat dict of figures."""
     log(f"bench on {platform.node()} ({platform.machine()}, {platform.python_version()}), "
@@ -251,13 +291,7 @@ def run_bench(*, quick=False, log=print):
     for part in (_simulation, _math, _accuracy, _hardware, _inputs):
         figures.update(part(quick, log))
     if not quick:
-        from experiment.demo import DemoConfig, run_demo
-        import tempfile
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            run_demo(tmp, DemoConfig(), log=lambda *a: None)
-            figures["demo_seconds"] = time.perf_counter() - t0
-        log(f"  demo: {figures['demo_seconds']:.1f} s")
+        figures.update(_demo(log))
     figures["bench_seconds"] = time.perf_counter() - start
     log(f"done in {figures['bench_seconds']:.1f} s")
     return figures

@@ -46,6 +46,16 @@ def test_demo_without_error_sources_is_exact(tmp_path):
         assert row["best"]["median_cm"] < 1.0 and row["best"]["heading_deg"] < 1.0
 
 
+def test_the_table_is_the_same_on_one_dask_worker_and_on_two(tmp_path):
+    """The configurations are independent jobs, each seeded by the seed and its index: a
+    LocalCluster of two workers makes the table one worker makes, number for number."""
+    cfg = DemoConfig(measures=1, clk_freq=10e6)       # (10 MHz: fewer cycles; the clock is not in question)
+    one = run_demo(tmp_path / "one", cfg, workers=1, trace=False, log=lambda *a: None)
+    two = run_demo(tmp_path / "two", cfg, workers=2, trace=False, log=lambda *a: None)
+    assert json.dumps(one) == json.dumps(two)
+    assert (tmp_path / "one" / "records.json").read_text() == (tmp_path / "two" / "records.json").read_text()
+
+
 def test_coarse_analysis_matches_seed_002(tmp_path):
     res = analyze(tmp_path, spacings=(0.01, 0.03, 0.10, 0.30), step=0.2, log=lambda *a: None)
     curves = res["curves"]["closed-form"]

@@ -176,3 +176,34 @@ def test_the_guard_time_ends_on_the_same_cycle(mode):
     for at in range(end - 60, end + 10):
         program = setup + [("until", at), ("read", "STATUS"), ("read", "TIMESTAMP")]
         assert play(fast, events, program)[0] == play(slow, events, program)[0], at
+
+
+def test_a_verilator_trace_shows_every_cycle_and_its_save_file_names_real_signals(tmp_path):
+    """`capture(..., backend="verilator", vcd=...)` (the demo's measure.vcd): the same
+    records as without a trace, a VCD that runs to the last simulated cycle (a trace is
+    never fast-forwarded), and a GTKWave save file whose every trace is a signal in it."""
+    import re
+    w = load_scenario("sync-bench").waveform()
+    params = ReceiveParams(clk_freq=10e6, channels=w.channels)       # (a smaller trace)
+    settings = CaptureSettings(mode="toa", window_s=3e-4, guard_s=3e-4)
+    vcd = tmp_path / "measure.vcd"
+    traced, info = capture(w, params=params, settings=settings, backend="verilator", vcd=vcd)
+    plain, _ = capture(w, params=params, settings=settings, backend="verilator")
+    assert [r.as_dict() for r in traced] == [r.as_dict() for r in plain] and traced
+    assert info["skipped_cycles"] == 0
+    text = vcd.read_text()
+    last = int(re.findall(r"^#(\d+)$", text, re.M)[-1])
+    # ps, two dumps a 100 ns cycle: to the end of the run and the firmware's last reads.
+    assert 0 <= last - (2 * info["cycles"] - 1) * 50_000 < 2 * 20 * 50_000
+    # Every $var under its scope path, as GTKWave names it (TOP.peripheral.receive.open).
+    names, scope = set(), []
+    for line in text[:text.index("$enddefinitions")].splitlines():
+        words = line.split()
+        if words[:1] == ["$scope"]:
+            scope.append(words[2])
+        elif words[:1] == ["$upscope"]:
+            scope.pop()
+        elif words[:1] == ["$var"]:
+            names.add(".".join([*scope, words[4] + (words[5] if words[5] != "$end" else "")]))
+    traces = re.findall(r"^([A-Za-z_].*)$", (tmp_path / "measure.gtkw").read_text(), re.M)
+    assert len(traces) >= 10 and set(traces) <= names, set(traces) - names
