@@ -294,10 +294,12 @@ class Capture(wiring.Component):
         # The trigger's rising edge and its timestamp, registered: the checkers' acceptances
         # come through registered outputs too, so the trigger keeps its place among them.
         trigger_prev, trigger_rise, trigger_ts = Signal(), Signal(), Signal(tw)
-        # (A fast-forward's skip: the timestamp of the last cycle it stands for.)
-        skip = self.skip if self.fast_forward else 0
+        # (A fast-forward's skip: the timestamp of the last cycle it stands for. Only in
+        # the simulation's netlist: an adder of 0 is not always optimized away.)
+        def skipped(value):
+            return (value + self.skip)[:tw] if self.fast_forward else value
         m.d.sync += [trigger_prev.eq(self.trigger), trigger_rise.eq(self.trigger & ~trigger_prev),
-                     trigger_ts.eq((self.timestamp + skip)[:tw])]
+                     trigger_ts.eq(skipped(self.timestamp))]
         # enable low or clear, registered: it fans out to most of the unit.
         abort = Signal()
         m.d.sync += abort.eq(~settings.enable | settings.clear)
@@ -314,7 +316,7 @@ class Capture(wiring.Component):
             # The mode and the anchor follow their sources while idle and keep the
             # values of the opening cycle.
             m.d.sync += [mode.eq(settings.mode),
-                         anchor.eq(Mux(settings.mode == Mode.TOA, (trigger_ts + skip)[:tw], front.opener))]
+                         anchor.eq(Mux(settings.mode == Mode.TOA, skipped(trigger_ts), front.opener))]
             with m.If(abort):
                 fsm.next("GUARD")
             with m.Elif(settings.mode == Mode.TOA):
