@@ -11,7 +11,6 @@ same slip correction, outlier rejection and the median).
 
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass
