@@ -179,7 +179,9 @@ def _write_hardware(out, params):
     def make(work):
         write_verilog(RegisterMap(params), work / "verilog")
         build_tree("mercury", work / "board")      # the default board's receiver and beacon trees
-    cached_tree("demo-hardware", key_of(repr(params), source_digest("hdl", "soc", "boards")), make, out)
+    from importlib.metadata import version
+    key = key_of(repr(params), source_digest("hdl", "soc", "boards"), f"amaranth-boards {version('amaranth-boards')}")
+    cached_tree("demo-hardware", key, make, out)
 
 
 def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forward=True, trace=True, log=print):
@@ -209,11 +211,13 @@ def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forwar
     with dask_client(scheduler, workers) as client:
         workers = len(client.scheduler_info()["workers"])
         futures = [client.submit(_solved_configuration, *job, fast_forward, pure=False) for job in jobs]
-        # The files that do not depend on the results go in beside them (on a remote
-        # cluster they would land on the workers' disks: then they are made here).
-        side = [client.submit(f, *a, pure=False) for f, a in
-                ([(write_trace, (out, cfg))] if trace else []) + [(_write_hardware, (out, params))]] \
-            if scheduler is None else []
+        # The files that do not depend on the results are made beside them (on a remote
+        # cluster they would land on the workers' disks: then they are made here, after).
+        side = []
+        if scheduler is None:
+            if trace:
+                side.append(client.submit(write_trace, out, cfg, pure=False))
+            side.append(client.submit(_write_hardware, out, params, pure=False))
         for n, future in enumerate(as_completed(futures), start=1):
             index, row, measures, rows, info = future.result()
             results[index] = (row, measures, rows)

@@ -175,6 +175,8 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
         backend = "verilator" if end_cycle > AUTO_CYCLES and vcd is None else "amaranth"
     if backend not in ("amaranth", "verilator"):
         raise ValueError(f"backend must be 'amaranth', 'verilator' or 'auto', not {backend!r}")
+    if bus_log is not None and backend != "verilator":
+        raise ValueError("a bus log is kept by the Verilator backend only (backend='verilator')")
     build_seconds = 0.0
     if backend == "verilator":
         from .verilator import build_library
