@@ -245,6 +245,17 @@ def cmd_bench(args):
         print(f"wrote {args.json}")
 
 
+def _dask_options(parser, what):
+    parser.add_argument("--workers", type=int, metavar="N", help="local Dask worker processes (default: up to 2)")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                        help=f"run the {what} on a running Dask scheduler's workers instead")
+
+
+def _check_workers(args):
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be at least 1, not {args.workers}")
+
+
 def _fast_forward_option(parser):
     parser.add_argument("--no-fast-forward", action="store_true",
                         help="Verilator: simulate every cycle (the same records; by default the cycles in "
@@ -260,8 +271,7 @@ def cmd_demo(args):
                          f"not both")
     measures = 45 if args.full else (args.measures or DemoConfig.measures)
     _output_dir("--out", args.out)
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers must be at least 1, not {args.workers}")
+    _check_workers(args)
     table = run_demo(args.out, DemoConfig(measures=measures, seed=args.seed), workers=args.workers,
                      scheduler=args.scheduler, fast_forward=not args.no_fast_forward, log=_log_for(args))
     if args.json:
@@ -271,8 +281,10 @@ def cmd_demo(args):
 def cmd_analyze(args):
     from experiment.analyze import DEFAULT_SPACINGS, analyze, results_as_json
     _output_dir("--out", args.out)
+    _check_workers(args)
     results = analyze(args.out, spacings=args.spacings or DEFAULT_SPACINGS, step=args.step,
-                      timing_error_s=args.timing_error_s, log=_log_for(args))
+                      timing_error_s=args.timing_error_s, workers=args.workers, scheduler=args.scheduler,
+                      log=_log_for(args))
     if args.json:
         print(json.dumps(results_as_json(results), indent=1))
 
@@ -378,9 +390,7 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--json", action="store_true",
                    help="print the table as JSON on standard output (progress goes to standard error)")
-    p.add_argument("--workers", type=int, metavar="N", help="local Dask worker processes (default: up to 2)")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
-                   help="run the configurations on a running Dask scheduler's workers instead")
+    _dask_options(p, "configurations")
     _fast_forward_option(p)
     p.set_defaults(func=cmd_demo)
 
@@ -392,6 +402,7 @@ def main(argv=None):
     p.add_argument("--step", type=float, default=0.05, metavar="M", help="grid step, metres (default 0.05)")
     p.add_argument("--json", action="store_true",
                    help="print the curves, maps and optima as JSON on standard output")
+    _dask_options(p, "maps and curves")
     p.set_defaults(func=cmd_analyze)
 
     args = parser.parse_args(argv)

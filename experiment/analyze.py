@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from sw.bounds import grid
-from sw.error_analysis import SOURCES, error_map, mean_error_vs_spacing
+from sw.error_analysis import SOURCES, error_map
 from sw.sound import speed_of_sound
 
 
@@ -34,8 +34,20 @@ def _require_fixes(errors, what, timing_error_s):
                          f"the timing error small against the spacing's flight time)")
 
 
-def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, temperature_c=20.0, log=print):
+def _mean_error(pts, spacing, c, source, solver, timing_error_s):
+    """One point of Fig. 18: as :func:`sw.error_analysis.mean_error_vs_spacing` computes it."""
+    with warnings.catch_warnings():     # a spacing where nothing solves is reported by the caller
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(error_map(pts, TRANSMITTERS, spacing, c, source, solver, mismatch_s=timing_error_s))
+
+
+def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, temperature_c=20.0,
+            workers=None, scheduler=None, log=print):
     """Compute the maps and curves, write PNGs and a CSV into ``out``; return the results.
+
+    The 12 maps and every point of the curves are independent jobs on Dask
+    (:func:`experiment.cluster.dask_client`: ``workers`` local processes, or the cluster of
+    ``scheduler``); the results do not depend on where they ran.
 
     Parameters
     ----------
@@ -69,12 +81,22 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
     c = speed_of_sound(temperature_c)
     gx, gy, pts = grid(*AREA, step)
     results = {"maps": {}, "curves": {}, "spacings": spacings, "step": step}
+    from .cluster import dask_client
+    solvers = ("closed-form", "exact")
+    with dask_client(scheduler, workers) as client:
+        shared = client.scatter(pts, broadcast=True)
+        maps = {(solver, number): client.submit(error_map, shared, TRANSMITTERS, spacing, c, source, solver,
+                                                mismatch_s=timing_error_s, pure=False)
+                for solver in solvers for number, source, spacing in FIGURES}
+        points = {(solver, source, a): client.submit(_mean_error, shared, a, c, source, solver, timing_error_s,
+                                                     pure=False)
+                  for solver in solvers for source in SOURCES for a in spacings}
+        maps, points = client.gather(maps), client.gather(points)
 
-    for solver in ("closed-form", "exact"):
+    for solver in solvers:
         fig, axes = plt.subplots(2, 3, figsize=(15, 9))
         for ax, (number, source, spacing) in zip(axes.ravel(), FIGURES):
-            err = error_map(pts, TRANSMITTERS, spacing, c, source, solver,
-                            mismatch_s=timing_error_s).reshape(gx.shape)
+            err = maps[solver, number].reshape(gx.shape)
             _require_fixes(err, f"Fig. {number} ({source}, {spacing:g} m spacing)", timing_error_s)
             results["maps"][solver, number] = float(np.nanmean(err))
             im = ax.pcolormesh(gx, gy, err * 100, shading="auto", cmap="viridis")
@@ -87,9 +109,7 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
         fig.savefig(out / f"error_maps_{solver}.png", dpi=90)
         plt.close(fig)
 
-        with warnings.catch_warnings():     # a spacing where nothing solves is reported below
-            warnings.simplefilter("ignore", RuntimeWarning)
-            curves = mean_error_vs_spacing(pts, TRANSMITTERS, spacings, c, solver, mismatch_s=timing_error_s)
+        curves = {source: np.array([points[solver, source, a] for a in spacings]) for source in SOURCES}
         for k, a in enumerate(spacings):
             for source in SOURCES:
                 _require_fixes(curves[source][k:k + 1], f"a {a:g} m spacing ({source})", timing_error_s)

@@ -56,6 +56,15 @@ def test_the_table_is_the_same_on_one_dask_worker_and_on_two(tmp_path):
     assert (tmp_path / "one" / "records.json").read_text() == (tmp_path / "two" / "records.json").read_text()
 
 
+def test_the_analysis_is_the_same_on_one_dask_worker_and_on_two(tmp_path):
+    """Maps and curve points are independent Dask jobs: where they ran changes nothing."""
+    runs = [analyze(tmp_path / str(n), spacings=(0.01, 0.03), step=0.4, workers=n, log=lambda *a: None)
+            for n in (1, 2)]
+    assert (tmp_path / "1" / "mean_error_vs_spacing.csv").read_text() == \
+        (tmp_path / "2" / "mean_error_vs_spacing.csv").read_text()
+    assert runs[0]["maps"] == runs[1]["maps"] and runs[0]["optimum"] == runs[1]["optimum"]
+
+
 def test_coarse_analysis_matches_seed_002(tmp_path):
     res = analyze(tmp_path, spacings=(0.01, 0.03, 0.10, 0.30), step=0.2, log=lambda *a: None)
     curves = res["curves"]["closed-form"]
