@@ -81,6 +81,7 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
     c = speed_of_sound(temperature_c)
     gx, gy, pts = grid(*AREA, step)
     results = {"maps": {}, "curves": {}, "spacings": spacings, "step": step}
+    from distributed import as_completed
     from .cluster import dask_client
     solvers = ("closed-form", "exact")
     with dask_client(scheduler, workers) as client:
@@ -91,13 +92,24 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
         points = {(solver, source, a): client.submit(_mean_error, shared, a, c, source, solver, timing_error_s,
                                                      pure=False)
                   for solver in solvers for source in SOURCES for a in spacings}
-        maps, points = client.gather(maps), client.gather(points)
+        # Each result is checked as it comes: an input for which nothing solves is refused
+        # after its first job, not after all of them.
+        jobs = {future: ("map", key) for key, future in maps.items()}
+        jobs.update({future: ("point", key) for key, future in points.items()})
+        for future in as_completed(jobs):
+            kind, key = jobs[future]
+            if kind == "map":
+                maps[key] = future.result()
+                number, source, spacing = next(f for f in FIGURES if f[0] == key[1])
+                _require_fixes(maps[key], f"Fig. {number} ({source}, {spacing:g} m spacing)", timing_error_s)
+            else:
+                points[key] = future.result()
+                _require_fixes(np.array([points[key]]), f"a {key[2]:g} m spacing ({key[1]})", timing_error_s)
 
     for solver in solvers:
         fig, axes = plt.subplots(2, 3, figsize=(15, 9))
         for ax, (number, source, spacing) in zip(axes.ravel(), FIGURES):
             err = maps[solver, number].reshape(gx.shape)
-            _require_fixes(err, f"Fig. {number} ({source}, {spacing:g} m spacing)", timing_error_s)
             results["maps"][solver, number] = float(np.nanmean(err))
             im = ax.pcolormesh(gx, gy, err * 100, shading="auto", cmap="viridis")
             ax.plot(TRANSMITTERS[:, 0], TRANSMITTERS[:, 1], "rx", markersize=10, mew=2)
@@ -110,9 +122,6 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
         plt.close(fig)
 
         curves = {source: np.array([points[solver, source, a] for a in spacings]) for source in SOURCES}
-        for k, a in enumerate(spacings):
-            for source in SOURCES:
-                _require_fixes(curves[source][k:k + 1], f"a {a:g} m spacing ({source})", timing_error_s)
         results["curves"][solver] = curves
         total = curves["total"]
         best = int(np.nanargmin(total))
