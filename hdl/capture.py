@@ -18,7 +18,8 @@ __all__ = ["Mode", "MeasureSignature", "MeasureTimer", "FrontEnd", "ChannelBook"
 class MeasureSignature(wiring.Signature):
     """A closed measure, as the capture unit presents it.
 
-    Every member but ``done`` holds its value from the cycle of ``done`` until the next one.
+    Every member but ``done`` holds its value from the cycle of ``done`` until the cycle
+    before the next one.
 
     Members
     -------
@@ -78,10 +79,10 @@ class Result(wiring.Component):
 
     ``refer``: the reference offset (the trigger in TOA mode, else channel 0 if registered,
     else the first channel) and the first arrival's offset. ``compute``: each channel's
-    offset minus the reference, and the first arrival's timestamp. ``publish``: the measure
-    on ``measure`` with ``done`` for a cycle (a missing channel's delay and count zeroed
-    there: a condition in ``compute`` could become some bits' flip-flop reset, and the
-    flip-flops of one carry chain's tile must share their controls).
+    offset minus the reference (zero for a missing channel), the pulse counts and the first
+    arrival's timestamp, straight into the measure's registers. ``publish``: the flags,
+    with ``done`` for a cycle. (So the delays, counts and ``t_first`` of ``measure`` change
+    in the cycle before ``done``; the ring takes them with ``done``.)
 
     Members
     -------
@@ -123,8 +124,6 @@ class Result(wiring.Component):
         registered, measure = self.registered, self.measure
         reference_n = Signal(signed(rw))             # ~reference
         first_off = Signal(tw)                       # the first arrival's offset, extended
-        delays = [Signal(rw + 1, name=f"delay{k}") for k in range(n)]
-        t_first = Signal(tw)
         with m.If(self.refer):
             with m.If(self.toa):
                 m.d.sync += reference_n.eq(~0)
@@ -134,15 +133,18 @@ class Result(wiring.Component):
                 m.d.sync += reference_n.eq(~self.best_offset)
             m.d.sync += first_off.eq(Mux(registered.any(), extend(self.best_offset, tw), 0))
         with m.If(self.compute):
+            # Into the measure's own registers (a cycle before `done`): a missing channel
+            # is zeroed by each register's reset, the same for every bit of a carry chain.
             for k in range(n):
-                m.d.sync += delays[k].eq(add(self.offset[k], reference_n, rw + 1, carry=1))   # rel - reference
-            m.d.sync += t_first.eq(add(self.anchor, first_off, tw))
+                with m.If(registered[k]):
+                    m.d.sync += [measure.delay[k].eq(add(self.offset[k], reference_n, rw + 1, carry=1)),  # rel - reference
+                                 measure.pulses[k].eq(self.pulses[k])]
+                with m.Else():
+                    m.d.sync += [measure.delay[k].eq(0), measure.pulses[k].eq(0)]
+            m.d.sync += measure.t_first.eq(add(self.anchor, first_off, tw))
         with m.If(self.publish):
-            for k in range(n):
-                m.d.sync += [measure.delay[k].eq(Mux(registered[k], delays[k], 0)),
-                             measure.pulses[k].eq(Mux(registered[k], self.pulses[k], 0))]
             m.d.sync += [measure.done.eq(1), measure.mode.eq(self.toa), measure.valid.eq(registered),
-                         measure.first.eq(self.best), measure.t_first.eq(t_first),
+                         measure.first.eq(self.best),
                          measure.timeout.eq(~registered.all()), measure.rejected.eq(self.rejected),
                          measure.incomplete.eq(self.incomplete), measure.saturated.eq(self.saturated)]
         with m.If(measure.done):
@@ -365,6 +367,7 @@ class Capture(wiring.Component):
                      front.window_ok.eq(window.within), front.anchor.eq(anchor),
                      front.window.eq(window.limit_q), front.window_n.eq(window.limit_n)]
         m.d.comb += [front.arrival[k].eq(self.rx[k].arrival) for k in range(n)]
+        m.d.comb += [self.rx[k].hold.eq(front.hold[k]) for k in range(n)]
 
         m.d.comb += [book.clear.eq(idle), book.track.eq(opened | draining),
                      book.finish.eq(draining & drain_done), book.hit.eq(front.hit), book.miss.eq(front.miss),

@@ -116,15 +116,17 @@ class FrontEnd(wiring.Component):
     """The capture unit's front end: acceptances in, one registered arrival a cycle out.
 
     Stage A registers each channel's acceptance (of an armed channel, unless the measure is
-    being abandoned) and its arrival. While ``run`` (the measure is open), a channel
+    being abandoned). While ``run`` (the measure is open), a channel
     accepted within the window (``window_ok``) is *taken*, once per measure, and waits
     (while ``clear``, ``take`` takes stage A's acceptances: the opening ones); stage B picks the lowest-index waiting
     channel, one a cycle; stage C subtracts the anchor (one shared subtractor); stage D
     checks that the offset lies in ``[-window, window]`` (``[0, window]`` in TOA mode); the
     caller registers the channel on ``hit`` or flags the measure rejected on ``miss``.
     Every channel goes through the same stages, so the extra cycles change no difference.
-    ``clear`` (while idle) empties the stages. A taken channel's arrival is kept (stage A
-    may already hold its next acceptance).
+    ``clear`` (while idle) empties the stages. The arrivals are not copied: a checker's
+    arrival is steady in the cycle after its acceptance, and ``hold`` keeps it so from the
+    cycle its channel is taken until stage B has read it (a train that starts meanwhile
+    cannot be taken in this measure, and its channel is disarmed until quiet after it).
 
     Members
     -------
@@ -137,7 +139,9 @@ class FrontEnd(wiring.Component):
     acc_q : Out(channels)
         Stage A's acceptances.
     opener : Out(timestamp_width)
-        Stage A's arrival of the lowest-index accepting channel.
+        The arrival of stage A's lowest-index accepting channel.
+    hold : Out(channels)
+        To the checkers: keep the arrival.
     incoming : Out(channels)
         Channels accepted now within the window and not yet taken.
     in_flight : Out(1)
@@ -166,6 +170,7 @@ class FrontEnd(wiring.Component):
             "window_n":  In(window_width),
             "acc_q":     Out(channels),
             "opener":    Out(timestamp_width),
+            "hold":      Out(channels),
             "incoming":  Out(channels),
             "in_flight": Out(1),
             "hit":       Out(1),
@@ -178,20 +183,18 @@ class FrontEnd(wiring.Component):
         m = Module()
         n, tw, rw = self.channels, self.timestamp_width, self.window_width + 1
         acc_q = self.acc_q
-        arr_q = Array(Signal(tw, name=f"arr_q{k}") for k in range(n))
         m.d.sync += acc_q.eq(self.accept & self.armed & ~self.abort.replicate(n))
-        for k in range(n):
-            with m.If(self.accept[k]):
-                m.d.sync += arr_q[k].eq(self.arrival[k])
+        # A checker's arrival is steady in the cycle after its acceptance (stage A), and
+        # from then on while `hold`: the arrivals are read where the checkers keep them.
         for k in reversed(range(n)):
             with m.If(acc_q[k]):
-                m.d.comb += self.opener.eq(arr_q[k])
+                m.d.comb += self.opener.eq(self.arrival[k])
 
         taken, pend = Signal(n), Signal(n)
-        arrv = Array(Signal(tw, name=f"arrv{k}") for k in range(n))
-        for k in range(n):
-            with m.If(~taken[k]):
-                m.d.sync += arrv[k].eq(arr_q[k])
+        arrival = Array(self.arrival)
+        # Held from the cycle a channel is taken until stage B has read its arrival.
+        m.d.comb += self.hold.eq(pend | (self.incoming & self.run.replicate(n)) |
+                                 (acc_q & (self.clear & self.take).replicate(n)))
         # The range check's lower addend: low >= -window is low + window >= 0 (low >= 0 in
         # TOA mode).
         lower_add = Signal(rw + 1)
@@ -216,7 +219,7 @@ class FrontEnd(wiring.Component):
             m.d.sync += valid_b.eq(0)
             for k in reversed(range(n)):
                 with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
-                    m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b_n.eq(~arrv[k]),
+                    m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b_n.eq(~arrival[k]),
                                  pend.bit_select(k, 1).eq(0)]
             # ~(~x + a) = x - a
             m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(~add(arr_b_n, self.anchor, tw))]
@@ -237,7 +240,7 @@ class ChannelBook(wiring.Component):
     """Per measure, what is known of each channel: registered or not, its offset from the
     anchor, whether its burst has ended and its pulse count.
 
-    ``clear`` (while idle) forgets everything. On ``hit`` channel ``sel`` is registered
+    ``clear`` (while idle) forgets which channels are registered, and the flags. On ``hit`` channel ``sel`` is registered
     with offset ``rel``; ``miss`` flags the measure rejected. While ``track``, a registered
     channel's burst end is noted with its pulse count; when tracking stops (``finish``, the
     drain ends) a registered channel whose burst has not ended keeps its count so far, and
@@ -290,11 +293,10 @@ class ChannelBook(wiring.Component):
         incomplete = Signal(n)      # per channel, so that each flag's enable is one LUT
         m.d.comb += [self.saturated.eq((saturated & registered).any()), self.incomplete.eq(incomplete.any())]
         m.d.sync += self.all_drained.eq(drained == registered)   # drained only grows
+        # (The offset, count and saturation of a channel that is not registered are not
+        # used, so `clear` leaves them: each is a plain load, no logic in front of it.)
         with m.If(self.clear):
-            m.d.sync += [registered.eq(0), drained.eq(0), self.rejected.eq(0), incomplete.eq(0),
-                         saturated.eq(0)]
-            m.d.sync += [r.eq(0) for r in offset]
-            m.d.sync += [c.eq(0) for c in counts]
+            m.d.sync += [registered.eq(0), drained.eq(0), self.rejected.eq(0), incomplete.eq(0)]
         with m.If(self.hit):
             m.d.sync += [registered.bit_select(self.sel, 1).eq(1), offset[self.sel].eq(self.rel)]
         with m.If(self.miss):

@@ -9,7 +9,7 @@ from .arith import SplitIncrement
 from .capture import Capture, MeasureSignature
 from .params import ReceiveParams
 from .settings import settings_defaults, settings_layout
-from .us_checker import USChecker
+from .us_checker import CheckerLimits, USChecker
 
 
 __all__ = ["ReceivePath"]
@@ -23,7 +23,8 @@ class ReceivePath(wiring.Component):
     every difference, so an arrival is known to the sampling uncertainty of ±1 cycle.
 
     The settings come in one port (:func:`hdl.settings.settings_layout`): the checker group
-    goes to every US checker, the capture group to the capture unit. Its reset value is
+    is registered once with its derived values (:class:`~hdl.us_checker.CheckerLimits`) and
+    shared by every US checker, the capture group goes to the capture unit. Its reset value is
     the defaults of :class:`ReceiveParams` (in simulation; in the generated Verilog it is a
     port driven by the register file).
 
@@ -104,19 +105,22 @@ class ReceivePath(wiring.Component):
             channels=p.channels, timestamp_width=p.timestamp_width,
             window_width=p.window_width, pulse_width=p.pulse_width, fast_forward=self.fast_forward)
         waiting = []
+        # The checkers' settings, registered with their derived values once for all of them.
+        m.submodules.limits = limits = CheckerLimits(period_width=p.period_width, pulse_width=p.pulse_width)
+        m.d.comb += limits.settings.eq(self.settings.checker)
 
         for k in range(p.channels):
             m.submodules[f"rx{k}_sync"] = FFSynchronizer(self.rx[k], self.rx_sync[k])
             checker = USChecker(period_width=p.period_width, timestamp_width=p.timestamp_width,
-                                pulse_width=p.pulse_width, fast_forward=self.fast_forward)
+                                pulse_width=p.pulse_width, shared_limits=True, fast_forward=self.fast_forward)
             m.submodules[f"checker{k}"] = checker
             if self.fast_forward:
                 waiting.append(checker.waiting)
             m.d.comb += [
                 checker.rx.eq(self.rx_sync[k]),
                 checker.timestamp.eq(self.timestamp),
-                checker.settings.eq(self.settings.checker),
             ]
+            wiring.connect(m, limits.limits, checker.limits)
             wiring.connect(m, checker.train, capture.rx[k])
 
         m.d.comb += [

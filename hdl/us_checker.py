@@ -20,7 +20,10 @@ class TrainSignature(wiring.Signature):
         Strobe, one cycle: the current train has just reached the required pulse count.
     arrival : Out(timestamp_width)
         Timestamp of the first rising edge of the current train. Valid from the cycle of
-        ``accept`` until the next train starts.
+        ``accept`` until the next train starts, but kept while ``hold``.
+    hold : In(1)
+        From the capture unit: keep ``arrival`` (a train that starts meanwhile does not
+        load it; the capture unit then takes none of that train's acceptances).
     busy : Out(1)
         A train is in progress (at least one valid pulse, and no silence since).
     quiet : Out(1)
@@ -39,6 +42,7 @@ class TrainSignature(wiring.Signature):
         super().__init__({
             "accept":    Out(1),
             "arrival":   Out(timestamp_width),
+            "hold":      In(1),
             "busy":      Out(1),
             "quiet":     Out(1),
             "ended":     Out(1),
@@ -47,46 +51,123 @@ class TrainSignature(wiring.Signature):
         })
 
 
+class LimitsSignature(wiring.Signature):
+    """The US checker's settings as its logic uses them: registered, with the values
+    derived from them (complements, minus one, compares with constants), so that no
+    arithmetic on a setting stands in a timing path. Made once by :class:`CheckerLimits`
+    and shared by every checker of a receive path.
+
+    Members
+    -------
+    min_high : Out(period_width)
+        The minimum high time (0 acts as 1).
+    mh_is1, mh_is2, mh_over2 : Out(1)
+        ``min_high == 1``, ``== 2``, ``> 2``.
+    mh_minus1 : Out(period_width)
+    mh_minus2 : Out(signed(period_width + 1))
+    period_min_m1_n : Out(period_width)
+        ``~(period_min - 1)``.
+    period_min_zero : Out(1)
+    period_max_n : Out(period_width)
+        ``~period_max``.
+    required : Out(pulse_width)
+        Pulses required (0 acts as 1).
+    required_is1 : Out(1)
+    required_m1_n : Out(pulse_width)
+        ``~(required - 1)``.
+    """
+
+    def __init__(self, *, period_width, pulse_width):
+        pw, cw = period_width, pulse_width
+        # After reset the values are the most conservative ones (the longest periods: the
+        # complements start at 0, which on an iCE40 costs no inverter in front of a carry
+        # chain; nothing is quiet yet).
+        super().__init__({
+            "min_high":        Out(pw, init=1),
+            "mh_is1":          Out(1, init=1),
+            "mh_is2":          Out(1),
+            "mh_over2":        Out(1),
+            "mh_minus1":       Out(pw),
+            "mh_minus2":       Out(signed(pw + 1), init=-1),
+            "period_min_m1_n": Out(pw),
+            "period_min_zero": Out(1),
+            "period_max_n":    Out(pw),
+            "required":        Out(cw, init=1),
+            "required_is1":    Out(1, init=1),
+            "required_m1_n":   Out(cw),
+        })
+
+
+class CheckerLimits(wiring.Component):
+    """The checkers' settings, registered with their derived values (:class:`LimitsSignature`).
+
+    A change of ``min_high`` or ``pulses_required`` reaches ``min_high``/``required`` a
+    cycle after it is presented and the values derived from them a cycle later; the
+    period limits take one cycle.
+
+    Members
+    -------
+    settings : In(group_layout("checker", ...))
+    limits : Out(LimitsSignature)
+    """
+
+    def __init__(self, *, period_width, pulse_width):
+        self.period_width, self.pulse_width = period_width, pulse_width
+        super().__init__({
+            "settings": In(group_layout("checker", period_width=period_width, pulse_width=pulse_width),
+                           init={"pulses_required": 3, "period_max": (1 << period_width) - 2,
+                                 "min_high": 1}),
+            "limits":   Out(LimitsSignature(period_width=period_width, pulse_width=pulse_width)),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        pw, cw = self.period_width, self.pulse_width
+        s, q = self.settings, self.limits
+        m.d.sync += [q.min_high.eq(Mux(s.min_high == 0, 1, s.min_high)),
+                     q.mh_is1.eq(q.min_high == 1), q.mh_is2.eq(q.min_high == 2), q.mh_over2.eq(q.min_high > 2),
+                     q.mh_minus1.eq(q.min_high - 1), q.mh_minus2.eq(q.min_high - 2)]
+        # The compares are additions (see `hdl.arith`), so the periods are kept complemented.
+        m.d.sync += [q.period_min_m1_n.eq(~(s.period_min - 1)[:pw]), q.period_min_zero.eq(s.period_min == 0),
+                     q.period_max_n.eq(~s.period_max),
+                     q.required.eq(Mux(s.pulses_required == 0, 1, s.pulses_required)),
+                     q.required_is1.eq(q.required == 1), q.required_m1_n.eq(~(q.required - 1)[:cw])]
+        return m
+
+
 class PulseDetector(wiring.Component):
     """High runs of a comparator output that are pulses: at least ``min_high`` cycles long.
 
     ``pulse`` is high in the cycle in which a high run reaches ``min_high`` cycles (once a
     run), ``pending`` while a high run is shorter (it may still become a pulse), ``rise`` on
-    the first cycle of a high run. ``min_high`` is copied into ``min_high_q`` (0 acts as 1;
-    a change takes effect one to two cycles later), where the checker reads it too.
+    the first cycle of a high run. ``min_high`` and the values derived from it come from
+    :class:`CheckerLimits`.
 
     Members
     -------
     rx : In(1)
-    min_high : In(width)
+    limits : In(LimitsSignature)
     rise, pulse, pending : Out(1)
-    min_high_q : Out(width)
     """
 
-    def __init__(self, width):
-        self.width = width
+    def __init__(self, *, period_width, pulse_width):
+        self.width = period_width
         super().__init__({
-            "rx":         In(1),
-            "min_high":   In(width),
-            "rise":       Out(1),
-            "pulse":      Out(1),
-            "pending":    Out(1),
-            "min_high_q": Out(width, init=1),
+            "rx":      In(1),
+            "limits":  In(LimitsSignature(period_width=period_width, pulse_width=pulse_width)),
+            "rise":    Out(1),
+            "pulse":   Out(1),
+            "pending": Out(1),
         })
 
     def elaborate(self, platform):
         m = Module()
         pw = self.width
+        lim = self.limits
         rx_prev = Signal()
         m.d.sync += rx_prev.eq(self.rx)
         rise = self.rise
         m.d.comb += rise.eq(self.rx & ~rx_prev)
-        min_high = self.min_high_q
-        mh_is1, mh_is2, mh_over2 = Signal(init=1), Signal(), Signal()
-        mh_minus1, mh_minus2 = Signal(pw), Signal(signed(pw + 1), init=-1)
-        m.d.sync += [min_high.eq(Mux(self.min_high == 0, 1, self.min_high)),
-                     mh_is1.eq(min_high == 1), mh_is2.eq(min_high == 2), mh_over2.eq(min_high > 2),
-                     mh_minus1.eq(min_high - 1), mh_minus2.eq(min_high - 2)]
 
         # togo = min_high - 1 - (length of the current high run, counting this cycle): the
         # run becomes a pulse in the cycle in which it reaches min_high (togo would go from 0
@@ -96,17 +177,17 @@ class PulseDetector(wiring.Component):
         togo = Signal(signed(pw + 1))
         one_short, under = Signal(), Signal()
         with m.If(~self.rx):
-            m.d.sync += togo.eq(mh_minus1)
+            m.d.sync += togo.eq(lim.mh_minus1)
         with m.Elif(rise):
-            m.d.sync += togo.eq(mh_minus2)
+            m.d.sync += togo.eq(lim.mh_minus2)
         with m.Elif(~togo[-1]):
             m.d.sync += togo.eq(togo - 1)
         m.d.sync += [
-            one_short.eq(Mux(self.rx, Mux(rx_prev, togo == 1, mh_is2), mh_is1)),
-            under.eq(Mux(self.rx, Mux(rx_prev, ~togo[-1] & (togo[1:] != 0), mh_over2), ~mh_is1)),
+            one_short.eq(Mux(self.rx, Mux(rx_prev, togo == 1, lim.mh_is2), lim.mh_is1)),
+            under.eq(Mux(self.rx, Mux(rx_prev, ~togo[-1] & (togo[1:] != 0), lim.mh_over2), ~lim.mh_is1)),
         ]
-        m.d.comb += [self.pulse.eq(self.rx & Mux(rise, mh_is1, one_short)),
-                     self.pending.eq(self.rx & Mux(rise, ~mh_is1, under))]
+        m.d.comb += [self.pulse.eq(self.rx & Mux(rise, lim.mh_is1, one_short)),
+                     self.pending.eq(self.rx & Mux(rise, ~lim.mh_is1, under))]
         return m
 
 
@@ -161,7 +242,7 @@ class USChecker(wiring.Component):
         settles within a few cycles and holds (see :class:`soc.peripheral.Peripheral`).
     """
 
-    def __init__(self, *, period_width, timestamp_width, pulse_width, fast_forward=False):
+    def __init__(self, *, period_width, timestamp_width, pulse_width, shared_limits=False, fast_forward=False):
         for name, value in (("period width", period_width), ("timestamp width", timestamp_width),
                             ("pulse width", pulse_width)):
             if not isinstance(value, int) or isinstance(value, bool):
@@ -172,13 +253,19 @@ class USChecker(wiring.Component):
         self.timestamp_width = timestamp_width
         self.pulse_width = pulse_width
         self.fast_forward = fast_forward
+        self.shared_limits = shared_limits
+        widths = dict(period_width=period_width, pulse_width=pulse_width)
+        if shared_limits:
+            source = {"limits": In(LimitsSignature(**widths))}
+        else:
+            source = {"settings": In(group_layout("checker", **widths),
+                                     init={"pulses_required": 3, "period_max": (1 << period_width) - 2,
+                                           "min_high": 1})}
         super().__init__({
             **({"waiting": Out(1)} if fast_forward else {}),
             "rx":              In(1),
             "timestamp":       In(timestamp_width),
-            "settings":        In(group_layout("checker", period_width=period_width, pulse_width=pulse_width),
-                                  init={"pulses_required": 3, "period_max": (1 << period_width) - 2,
-                                        "min_high": 1}),
+            **source,
             "train":           Out(TrainSignature(timestamp_width=timestamp_width,
                                                   pulse_width=pulse_width)),
         })
@@ -189,26 +276,18 @@ class USChecker(wiring.Component):
         pw, cw = self.period_width, self.pulse_width
         count_top = (1 << cw) - 1
 
-        m.submodules.pulses = detector = PulseDetector(self.period_width)
-        m.d.comb += [detector.rx.eq(self.rx), detector.min_high.eq(self.settings.min_high)]
-        rise, pulse, pending, min_high = detector.rise, detector.pulse, detector.pending, detector.min_high_q
-
-        # Local copies of the settings (a change takes effect one to three cycles later), and values
-        # derived from them: they keep the register file's wiring and the arithmetic on
-        # settings out of the timing paths. After reset they start at the most conservative
-        # values: nothing is quiet yet.
-        # The compares are additions (see `hdl.arith`), so the periods are kept complemented,
-        # ~x = -x - 1, starting at 0 (the longest period: an iCE40 flip-flop starts at 0,
-        # one that starts at 1 costs an inverter LUT in front of the carry chain).
-        period_min_m1_n, period_min_zero, period_max_n = Signal(pw), Signal(), Signal(pw)  # ~(min - 1)
-        required = Signal(cw, init=1)
-        required_is1 = Signal(init=1)
-        required_m1_n = Signal(cw)     # ~(required - 1)
-        setting = self.settings
-        m.d.sync += [period_min_m1_n.eq(~(setting.period_min - 1)[:pw]), period_min_zero.eq(setting.period_min == 0),
-                     period_max_n.eq(~setting.period_max),
-                     required.eq(Mux(setting.pulses_required == 0, 1, setting.pulses_required)),
-                     required_is1.eq(required == 1), required_m1_n.eq(~(required - 1)[:cw])]
+        if self.shared_limits:
+            lim = self.limits
+        else:
+            m.submodules.limits = own = CheckerLimits(period_width=pw, pulse_width=cw)
+            m.d.comb += own.settings.eq(self.settings)
+            lim = own.limits
+        m.submodules.pulses = detector = PulseDetector(period_width=pw, pulse_width=cw)
+        m.d.comb += detector.rx.eq(self.rx)
+        wiring.connect(m, wiring.flipped(lim) if self.shared_limits else lim, detector.limits)
+        rise, pulse, pending, min_high = detector.rise, detector.pulse, detector.pending, lim.min_high
+        period_min_m1_n, period_min_zero, period_max_n = lim.period_min_m1_n, lim.period_min_zero, lim.period_max_n
+        required_is1, required_m1_n = lim.required_is1, lim.required_m1_n
 
         # Cycles since the rising edge of the last pulse, saturating at 2**pw (one bit
         # wider than the settings: its top bit is the saturation). It starts from 0 at
@@ -296,8 +375,9 @@ class USChecker(wiring.Component):
                     m.d.comb += accept.eq(1)
             with m.Else():
                 m.d.comb += [ended.eq(active & accepted), accept.eq(required_is1)]
-                m.d.sync += [count.eq(1), active.eq(1), arrival.eq(cand_ts), saturated.eq(0),
-                             accepted.eq(required_is1)]
+                m.d.sync += [count.eq(1), active.eq(1), saturated.eq(0), accepted.eq(required_is1)]
+                with m.If(~self.train.hold):
+                    m.d.sync += arrival.eq(cand_ts)
         with m.Elif(silent & active):
             m.d.comb += ended.eq(accepted)
             m.d.sync += [count.eq(0), active.eq(0), accepted.eq(0)]

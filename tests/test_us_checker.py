@@ -175,3 +175,42 @@ def test_accepts_match_the_reference_model(gaps_and_highs):
     got = accepts(run_checker(runs, cycles=t + 40))
     want = reference(runs)
     assert got == want
+
+
+@settings(max_examples=60, deadline=None)
+@given(runs_strategy, st.lists(st.booleans(), min_size=8, max_size=8))
+def test_arrival_is_steady_after_an_acceptance_and_while_held(gaps_and_highs, hold_pattern):
+    """The contract the capture unit relies on instead of copying arrivals: the arrival is
+    the same in the cycle after `accept`, and from one cycle to the next while `hold`."""
+    runs, t = [], 5
+    for gap, high in gaps_and_highs:
+        runs.append((t, min(high, gap - 1) if gap > 1 else 1))
+        t += gap
+    cycles = t + 40
+    level = [0] * cycles
+    for rise, high in runs:
+        for c in range(rise, min(rise + high, cycles)):
+            level[c] = 1
+    dut = USChecker(period_width=8, timestamp_width=16, pulse_width=8)
+    broken = []
+
+    async def testbench(ctx):
+        for name, value in SETTINGS.items():
+            ctx.set(dut.settings[name], value)
+        steady, last = False, None
+        for c in range(cycles):
+            ctx.set(dut.rx, level[c])
+            ctx.set(dut.timestamp, c)
+            hold = hold_pattern[(c // 7) % len(hold_pattern)]     # held in stretches of 7 cycles
+            ctx.set(dut.train.hold, hold)
+            arrival = ctx.get(dut.train.arrival)
+            if steady and arrival != last:
+                broken.append(c)
+            steady, last = bool(ctx.get(dut.train.accept)) or hold, arrival
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert broken == []
