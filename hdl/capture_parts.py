@@ -124,9 +124,9 @@ class FrontEnd(wiring.Component):
     caller registers the channel on ``hit`` or flags the measure rejected on ``miss``.
     Every channel goes through the same stages, so the extra cycles change no difference.
     ``clear`` (while idle) empties the stages. The arrivals are not copied: a checker's
-    arrival is steady in the cycle after its acceptance, and ``hold`` keeps it so from the
-    cycle its channel is taken until stage B has read it (a train that starts meanwhile
-    cannot be taken in this measure, and its channel is disarmed until quiet after it).
+    arrival is steady in the cycle after its acceptance (stage A) and the next, and ``hold``
+    keeps it so while its channel waits for stage B (a train that starts meanwhile cannot
+    be taken in this measure, and its channel is disarmed until quiet after it).
 
     Members
     -------
@@ -146,8 +146,8 @@ class FrontEnd(wiring.Component):
         Channels accepted now within the window and not yet taken.
     in_flight : Out(1)
         A taken channel has not left stage D.
-    hit, miss : Out(1)
-        Stage D holds a channel whose offset is in range, or out of it (while ``run``).
+    present, hit, miss : Out(1)
+        Stage D holds a channel (while ``run``); whose offset is in range, or out of it.
     sel : Out(range(channels))
     rel : Out(signed(window_width + 1))
         Stage D's channel and its offset from the anchor.
@@ -173,6 +173,7 @@ class FrontEnd(wiring.Component):
             "hold":      Out(channels),
             "incoming":  Out(channels),
             "in_flight": Out(1),
+            "present":   Out(1),
             "hit":       Out(1),
             "miss":      Out(1),
             "sel":       Out(range(channels)),
@@ -193,8 +194,9 @@ class FrontEnd(wiring.Component):
         taken, pend = Signal(n), Signal(n)
         arrival = Array(self.arrival)
         # Held from the cycle a channel is taken until stage B has read its arrival.
-        m.d.comb += self.hold.eq(pend | (self.incoming & self.run.replicate(n)) |
-                                 (acc_q & (self.clear & self.take).replicate(n)))
+        # Held while waiting for stage B (the checker keeps it steady in the cycle after
+        # its acceptance, stage A, by itself).
+        m.d.comb += self.hold.eq(pend)
         # The range check's lower addend: low >= -window is low + window >= 0 (low >= 0 in
         # TOA mode).
         lower_add = Signal(rw + 1)
@@ -206,7 +208,8 @@ class FrontEnd(wiring.Component):
         m.d.comb += [self.incoming.eq(acc_q & ~taken & self.window_ok.replicate(n)),
                      self.in_flight.eq(pend.any() | valid_b | valid_c | valid_d)]
         in_range = (zeros_d | ones_d) & above_d & below_d
-        m.d.comb += [self.hit.eq(self.run & valid_d & in_range), self.miss.eq(self.run & valid_d & ~in_range)]
+        m.d.comb += [self.present.eq(self.run & valid_d),
+                     self.hit.eq(self.run & valid_d & in_range), self.miss.eq(self.run & valid_d & ~in_range)]
 
         with m.If(self.clear):
             m.d.sync += [taken.eq(0), pend.eq(0), valid_b.eq(0), valid_c.eq(0), valid_d.eq(0)]
@@ -240,15 +243,16 @@ class ChannelBook(wiring.Component):
     """Per measure, what is known of each channel: registered or not, its offset from the
     anchor, whether its burst has ended and its pulse count.
 
-    ``clear`` (while idle) forgets which channels are registered, and the flags. On ``hit`` channel ``sel`` is registered
-    with offset ``rel``; ``miss`` flags the measure rejected. While ``track``, a registered
+    ``clear`` (while idle) forgets which channels are registered, and the flags. While
+    ``present``, channel ``sel``'s offset is ``rel``; on ``hit`` the channel is registered,
+    ``miss`` flags the measure rejected. While ``track``, a registered
     channel's burst end is noted with its pulse count; when tracking stops (``finish``, the
     drain ends) a registered channel whose burst has not ended keeps its count so far, and
     the measure is flagged incomplete. ``saturated``: a registered channel's count has.
 
     Members
     -------
-    clear, track, finish, hit, miss : In(1)
+    clear, track, finish, present, hit, miss : In(1)
     sel : In(range(channels))
     rel : In(signed(window_width + 1))
     ended, saturated_in : In(channels)
@@ -268,6 +272,7 @@ class ChannelBook(wiring.Component):
             "clear":        In(1),
             "track":        In(1),
             "finish":       In(1),
+            "present":      In(1),
             "hit":          In(1),
             "miss":         In(1),
             "sel":          In(range(channels)),
@@ -297,8 +302,10 @@ class ChannelBook(wiring.Component):
         # used, so `clear` leaves them: each is a plain load, no logic in front of it.)
         with m.If(self.clear):
             m.d.sync += [registered.eq(0), drained.eq(0), self.rejected.eq(0), incomplete.eq(0)]
+        with m.If(self.present):        # (in range or not: from flip-flops alone, for timing)
+            m.d.sync += offset[self.sel].eq(self.rel)
         with m.If(self.hit):
-            m.d.sync += [registered.bit_select(self.sel, 1).eq(1), offset[self.sel].eq(self.rel)]
+            m.d.sync += registered.bit_select(self.sel, 1).eq(1)
         with m.If(self.miss):
             m.d.sync += self.rejected.eq(1)
         for k in range(n):

@@ -19,8 +19,9 @@ class TrainSignature(wiring.Signature):
     accept : Out(1)
         Strobe, one cycle: the current train has just reached the required pulse count.
     arrival : Out(timestamp_width)
-        Timestamp of the first rising edge of the current train. Valid from the cycle of
-        ``accept`` until the next train starts, but kept while ``hold``.
+        Timestamp of the first rising edge of the current train. Valid in the cycle after
+        ``accept`` and the one after it, and until the next train starts; kept while
+        ``hold``.
     hold : In(1)
         From the capture unit: keep ``arrival`` (a train that starts meanwhile does not
         load it; the capture unit then takes none of that train's acceptances).
@@ -376,10 +377,18 @@ class USChecker(wiring.Component):
             with m.Else():
                 m.d.comb += [ended.eq(active & accepted), accept.eq(required_is1)]
                 m.d.sync += [count.eq(1), active.eq(1), saturated.eq(0), accepted.eq(required_is1)]
-                with m.If(~self.train.hold):
-                    m.d.sync += arrival.eq(cand_ts)
         with m.Elif(silent & active):
             m.d.comb += ended.eq(accepted)
             m.d.sync += [count.eq(0), active.eq(0), accepted.eq(0)]
+
+        # The arrival of a new train, unless held (the capture unit is reading it; it takes
+        # none of that train's acceptances). In the cycle after an acceptance the capture
+        # unit reads it too, so a train that starts then loads it a cycle later: that
+        # needs no hold from the capture unit, whose hold is then a flip-flop of its own.
+        # (cand_ts is still the train's first edge then: the next rising edge comes later.)
+        after_accept, late = Signal(), Signal()
+        m.d.sync += [after_accept.eq(self.train.accept), late.eq(start & after_accept)]
+        with m.If((start & ~after_accept | late) & ~self.train.hold):
+            m.d.sync += arrival.eq(cand_ts)
 
         return m

@@ -22,6 +22,7 @@ from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
+from hdl.fsm import OneHotFSM
 from hdl.uart import UartRx, UartTx
 from .wishbone import Transport, WishboneSignature
 
@@ -67,82 +68,98 @@ class UartBridge(wiring.Component):
 
         is_read, is_write = Signal(), Signal()     # the request's command
         address = Signal(16)
-        data = Signal(32)               # write data; then the read data to send
-        status = Signal(8)
-        count = Signal(range(5))
+        # One shift register for the write data coming in, the read data and the bytes
+        # going out (most significant first): every byte moves it by 8 bits the same way.
+        data = Signal(32)
+        status = Signal(3)              # the status codes fit 3 bits
+        count = Signal(range(5))        # bytes of the field being received
         timer = Signal(range(TIMEOUT_CYC + 1))
         timed_out = Signal()
         out_bytes = Signal(range(6))    # bytes left to send
-        out_shift = Signal(40)          # status then data, most significant byte first
-        # The phase, one-hot (a flip-flop per phase keeps the control logic shallow). BUS
-        # drives cyc and stb straight from its flip-flop.
-        phase = {name: Signal(init=name == "COMMAND", name=f"phase_{name.lower()}")
-                 for name in ("COMMAND", "ADDRESS", "DATA", "BUS", "LOAD", "SEND")}
-
-        def goto(current, following):
-            m.d.sync += [phase[current].eq(0), phase[following].eq(1)]
+        first = Signal()                # the next byte sent is the status
+        # The phase, one-hot (hdl.fsm). BUS drives cyc and stb straight from its flip-flop.
+        fsm = OneHotFSM(m, ("COMMAND", "ADDRESS", "DATA", "BUS", "SEND"), init="COMMAND", name="phase")
 
         bus = self.bus
         m.d.comb += [bus.adr.eq(address[2:]), bus.dat_w.eq(data), bus.sel.eq(0b1111),
-                     bus.cyc.eq(phase["BUS"]), bus.stb.eq(phase["BUS"]), bus.we.eq(is_write)]
+                     bus.cyc.eq(fsm.ongoing("BUS")), bus.stb.eq(fsm.ongoing("BUS")), bus.we.eq(is_write)]
 
-        def respond(current, code):
-            """A status (and, for a read, 4 zero data bytes) without a bus access."""
-            m.d.sync += [status.eq(code), data.eq(0)]
-            goto(current, "LOAD")
+        blank = Signal()                # the data bytes sent are zeros (no read data)
 
-        def start_bus(current):
+        def send(code=None):
+            """Answer: the status (and, for a read, 4 data bytes)."""
+            if code is not None:                    # a status without a bus access
+                m.d.sync += [status.eq(code), blank.eq(1)]
+            fsm.next("SEND")
+
+        def start_bus():
             m.d.sync += [timer.eq(0), timed_out.eq(0)]
-            goto(current, "BUS")
+            fsm.next("BUS")
 
         # The received byte, registered with its compares (bytes come a frame apart).
         got, bad, byte, byte_r, byte_w = Signal(), Signal(), Signal(8), Signal(), Signal()
         m.d.sync += [got.eq(urx.valid), bad.eq(urx.error), byte.eq(urx.data),
                      byte_r.eq(urx.data == CMD_READ), byte_w.eq(urx.data == CMD_WRITE)]
 
-        with m.If(phase["COMMAND"]):
+        with fsm.state("COMMAND"):
             with m.If(got):
-                m.d.sync += [is_read.eq(byte_r), is_write.eq(byte_w),
-                             count.eq(2), data.eq(0)]
+                m.d.sync += [is_read.eq(byte_r), is_write.eq(byte_w), count.eq(2)]
                 with m.If(byte_r | byte_w):
-                    goto("COMMAND", "ADDRESS")
+                    fsm.next("ADDRESS")
                 with m.Else():
-                    respond("COMMAND", 0x02)
-        with m.If(phase["ADDRESS"]):
+                    send(0x02)
+        with fsm.state("ADDRESS"):
             with m.If(bad):
-                respond("ADDRESS", 0x03)
+                send(0x03)
             with m.Elif(got):
                 m.d.sync += [address.eq(Cat(byte, address[:8])), count.eq(count - 1)]
                 with m.If(count == 1):
                     with m.If(is_write):
                         m.d.sync += count.eq(4)
-                        goto("ADDRESS", "DATA")
+                        fsm.next("DATA")
                     with m.Else():
-                        start_bus("ADDRESS")
-        with m.If(phase["DATA"]):
+                        start_bus()
+        with fsm.state("DATA"):
             with m.If(bad):
-                respond("DATA", 0x03)
+                send(0x03)
             with m.Elif(got):
-                m.d.sync += [data.eq(Cat(byte, data[:24])), count.eq(count - 1)]
+                m.d.sync += count.eq(count - 1)
                 with m.If(count == 1):
-                    start_bus("DATA")
-        with m.If(phase["BUS"]):
+                    start_bus()
+        with fsm.state("BUS"):
             m.d.sync += [timer.eq(timer + 1), timed_out.eq(timer == TIMEOUT_CYC - 1)]
             with m.If(bus.ack | bus.err | timed_out):
                 # Status 0x00 ack, 0x01 bus error, 0x04 timeout; read data only with ack.
-                m.d.sync += [status.eq(Cat(bus.err, Const(0, 1), ~bus.ack & ~bus.err)),
-                             data.eq(bus.dat_r & bus.ack.replicate(32))]
-                goto("BUS", "LOAD")
-        with m.If(phase["LOAD"]):
-            # A read answers with the status and 4 data bytes; anything else with the status.
-            m.d.sync += [out_shift.eq(Cat(data, status)), out_bytes.eq(Mux(is_read, 5, 1))]
-            goto("LOAD", "SEND")
-        with m.If(phase["SEND"]):
-            with m.If(out_bytes == 0):
-                goto("SEND", "COMMAND")
-            with m.Elif(utx.ready):
-                m.d.comb += [utx.data.eq(out_shift[32:40]), utx.start.eq(1)]
-                m.d.sync += [out_shift.eq(out_shift << 8), out_bytes.eq(out_bytes - 1)]
+                m.d.sync += [status.eq(Cat(bus.err, Const(0, 1), ~bus.ack & ~bus.err)), blank.eq(~bus.ack)]
+                send()
+        # What to send, set in every cycle before SEND, so that no transition has to (a
+        # request's is_read is known after its command byte; a bad command sends 1 byte).
+        # The byte to send and whether none is left are registered too, and SEND waits a
+        # cycle after it starts for them (the transmitter's ready is the only late input).
+        out_zero, tx_byte, settled = Signal(), Signal(8), Signal()
+        m.d.sync += [tx_byte.eq(Mux(first, status, Mux(blank, 0, data[24:]))), settled.eq(fsm.ongoing("SEND"))]
+        with m.If(~fsm.ongoing("SEND")):
+            m.d.sync += [out_bytes.eq(Mux(is_read & ~fsm.ongoing("COMMAND"), 5, 1)), out_zero.eq(0),
+                         first.eq(1)]
+        sending = Signal()
+        m.d.comb += utx.data.eq(tx_byte)
+        with fsm.state("SEND"):
+            with m.If(out_zero):
+                fsm.next("COMMAND")
+            with m.Elif(settled & utx.ready):
+                m.d.comb += [utx.start.eq(1), sending.eq(1)]
+                m.d.sync += [out_bytes.eq(out_bytes - 1), out_zero.eq(out_bytes == 1), first.eq(0)]
+
+        # The data register's two operations, outside the phase logic so that its enables
+        # stay shallow: load the read data, or shift a byte in (a write's data) or out.
+        # A byte sent moves the register a cycle later (the transmitter has latched it,
+        # and takes no other for a frame): its enable comes from flip-flops alone.
+        receiving, sent = fsm.ongoing("DATA") & got & ~bad, Signal()
+        m.d.sync += sent.eq(sending & ~first)
+        with m.If(fsm.ongoing("BUS") & ~is_write):        # (a write's data stays on dat_w)
+            m.d.sync += data.eq(bus.dat_r)
+        with m.Elif(receiving | sent):
+            m.d.sync += data.eq(Cat(byte & fsm.ongoing("DATA").replicate(8), data[:24]))
         return m
 
 

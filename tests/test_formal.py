@@ -67,10 +67,12 @@ class CaptureSpec(Elaboratable):
             for port in (ch.arrival, ch.busy, ch.quiet, ch.ended, ch.pulses, ch.saturated):
                 m.d.comb += port.eq(AnySeq(len(port)))
             m.d.comb += ch.accept.eq(accept_now[k])
-            # The checker's contract (tests/test_us_checker.py): its arrival is steady in
-            # the cycle after an acceptance, and from one cycle to the next while held.
-            steady, arrival_prev = Signal(name=f"steady{k}"), Signal(len(ch.arrival), name=f"arrival_prev{k}")
-            m.d.sync += [steady.eq(ch.accept | ch.hold), arrival_prev.eq(ch.arrival)]
+            # The checker's contract (tests/test_us_checker.py): its arrival is steady from
+            # the cycle after an acceptance to the next, and from one cycle to the next
+            # while held.
+            steady, after, arrival_prev = (Signal(name=f"steady{k}"), Signal(name=f"after{k}"),
+                                           Signal(len(ch.arrival), name=f"arrival_prev{k}"))
+            m.d.sync += [after.eq(ch.accept), steady.eq(after | ch.hold), arrival_prev.eq(ch.arrival)]
             with m.If(steady):
                 m.d.comb += Assume(ch.arrival == arrival_prev)
         m.d.comb += [dut.trigger.eq(trigger), settings.window.eq(window), settings.guard.eq(guard)]

@@ -1,7 +1,7 @@
 """US checker: pulse counting, period window, glitches, silence, burst length."""
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 from amaranth.sim import Simulator
 
 from hdl.us_checker import USChecker
@@ -178,10 +178,14 @@ def test_accepts_match_the_reference_model(gaps_and_highs):
 
 
 @settings(max_examples=60, deadline=None)
-@given(runs_strategy, st.lists(st.booleans(), min_size=8, max_size=8))
-def test_arrival_is_steady_after_an_acceptance_and_while_held(gaps_and_highs, hold_pattern):
+@example([(2, 1), (2, 1), (2, 1), (25, 1), (2, 1)], [False] * 8, 1, 1)   # pulses two cycles apart
+@given(runs_strategy, st.lists(st.booleans(), min_size=8, max_size=8), st.sampled_from([1, 2]),
+       st.sampled_from([1, 3]))
+def test_arrival_is_steady_after_an_acceptance_and_while_held(gaps_and_highs, hold_pattern, min_high, required):
     """The contract the capture unit relies on instead of copying arrivals: the arrival is
-    the same in the cycle after `accept`, and from one cycle to the next while `hold`."""
+    the same in the cycle after `accept` and the next, and from one cycle to the next while
+    `hold`. (A minimum high time of 1 lets pulses come two cycles apart: a train can
+    start in the cycle after an acceptance.)"""
     runs, t = [], 5
     for gap, high in gaps_and_highs:
         runs.append((t, min(high, gap - 1) if gap > 1 else 1))
@@ -195,9 +199,9 @@ def test_arrival_is_steady_after_an_acceptance_and_while_held(gaps_and_highs, ho
     broken = []
 
     async def testbench(ctx):
-        for name, value in SETTINGS.items():
+        for name, value in {**SETTINGS, "min_high": min_high, "pulses_required": required}.items():
             ctx.set(dut.settings[name], value)
-        steady, last = False, None
+        steady, after, last = False, False, None
         for c in range(cycles):
             ctx.set(dut.rx, level[c])
             ctx.set(dut.timestamp, c)
@@ -206,7 +210,8 @@ def test_arrival_is_steady_after_an_acceptance_and_while_held(gaps_and_highs, ho
             arrival = ctx.get(dut.train.arrival)
             if steady and arrival != last:
                 broken.append(c)
-            steady, last = bool(ctx.get(dut.train.accept)) or hold, arrival
+            steady, last = after or hold, arrival
+            after = bool(ctx.get(dut.train.accept))
             await ctx.tick()
 
     sim = Simulator(dut)
