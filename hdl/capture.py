@@ -18,13 +18,18 @@ __all__ = ["Mode", "MeasureSignature", "MeasureTimer", "FrontEnd", "ChannelBook"
 class MeasureSignature(wiring.Signature):
     """A closed measure, as the capture unit presents it.
 
-    Every member but ``done`` holds its value from the cycle of ``done`` until the cycle
-    before the next one.
+    Every member but ``done`` holds its value from the cycle of ``done`` until the consumer
+    is ``ready`` again: the consumer reads the record from the measure's own registers,
+    without a copy. The producer changes them only while ``ready`` and strobes ``done``
+    only while ``ready``.
 
     Members
     -------
     done : Out(1)
         Strobe, one cycle: a new measure is presented.
+    ready : In(1)
+        The consumer can take a measure (it has finished reading the last one). Reset
+        value 1: a unit with no consumer presents every measure.
     mode : Out(Mode)
         The :class:`~hdl.settings.Mode` the measure was taken in.
     valid : Out(channels)
@@ -61,6 +66,7 @@ class MeasureSignature(wiring.Signature):
     def __init__(self, *, channels, timestamp_width, delay_width, pulse_width):
         super().__init__({
             "done":       Out(1),
+            "ready":      In(1, init=1),
             "mode":       Out(Mode),
             "valid":      Out(channels),
             "first":      Out(range(channels)),
@@ -171,7 +177,8 @@ class Capture(wiring.Component):
     *Drain*: the guard timer starts when the measure closes. The measure waits for the
     bursts of its registered channels to end so that their pulse counts are known (or for
     the guard time to run out, which sets ``incomplete``), then computes the first channel
-    and the differences (``2 * channels + 4`` cycles) and strobes ``measure.done``.
+    and the differences (``2 * channels + 4`` cycles, and waits for ``measure.ready``
+    before it writes them) and strobes ``measure.done``.
 
     *Guard*: acceptances are ignored until ``guard`` cycles after the close. A channel also
     stays *disarmed* after the guard until its checker has been quiet once: a channel still
@@ -332,7 +339,7 @@ class Capture(wiring.Component):
             with m.Elif(close):
                 fsm.next("DRAIN")
         for state, following, done in (("DRAIN", "SCAN", drain_done), ("SCAN", "REFER", scan.last),
-                                       ("REFER", "RESULT", 1), ("RESULT", "PUBLISH", 1)):
+                                       ("REFER", "RESULT", self.measure.ready), ("RESULT", "PUBLISH", 1)):
             with fsm.state(state):
                 with m.If(abort):
                     fsm.next("GUARD")

@@ -3,7 +3,7 @@
 import operator
 from functools import reduce
 
-from amaranth import Cat, Const, Module, Mux, Signal
+from amaranth import Array, Cat, Const, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -37,13 +37,19 @@ def pack(parts):
 class RecordRing(wiring.Component):
     """The RAM ring of measure records: the writer, the commit hold and the overflow count.
 
-    When ``measure.done`` is strobed the record is latched (``deferred``) and, unless
-    ``hold``, written to slot ``wseq % depth`` over ``record.words`` cycles, the sequence
-    word last; ``seq`` changes when the whole record is in RAM (``complete`` strobes in the
-    cycle its sequence word is written). A measure that arrives while the previous one is
-    still waiting or being written is dropped; a record that overwrites one not yet
-    acknowledged (``wseq - acked >= depth``) carries its ``OVERFLOW`` flag. Either is
-    counted in ``overflows`` (saturating) and strobed on ``lost``, a cycle later.
+    When ``measure.done`` is strobed the record waits (``deferred``) while ``hold``, then
+    is written to slot ``wseq % depth`` over ``record.words`` cycles, the sequence word
+    last, straight from the measure's registers (no copy: the capture unit keeps them
+    until ``measure.ready``, which is low from ``done`` until the record is in RAM).
+    ``seq`` changes when the whole record is in RAM (``complete`` strobes in the cycle its
+    sequence word is written). A record that overwrites one not yet acknowledged
+    (``wseq - ACK >= depth``) carries its ``OVERFLOW`` flag, is counted in ``overflows``
+    (saturating) and strobed on ``lost``, a cycle later.
+
+    The ring does not compare sequence numbers: it counts ``behind = min(wseq - ACK,
+    depth + 1)``, one more at each record it starts, and set to the bus's ``commit_behind``
+    at each ``commit`` (the bus computes it from its own compare of the committed value).
+    ``fill = min(seq - ACK, depth)`` (``STATUS.FILL``) follows from it.
 
     Why a torn record is never taken for a good one. The reader reads a record's words,
     then writes its sequence number ``v`` to ``ACK``; the bus answers that commit with
@@ -53,11 +59,11 @@ class RecordRing(wiring.Component):
     and the writer starts no record while it is high. So no record starts between the
     commit's compare and its answer: an ``ack`` means that no word of ``v``'s slot was
     written after the reader's reads, which all came before the commit. And the writer's
-    overwrite decision, pipelined over two cycles, uses a ``wseq`` and an ``acked`` that no
-    commit changes meanwhile: a record that takes the slot of one not acknowledged is
+    overwrite decision, registered, uses a ``behind`` that no commit changes meanwhile: a record that takes the slot of one not acknowledged is
     counted, and a commit of that record is answered ``err``. Every measure is therefore
     either read intact or counted in ``overflows`` (``tests/test_regfile.py`` sweeps a
-    record's arrival across a commit, cycle by cycle).
+    record's arrival across a commit, cycle by cycle; ``tests/test_formal_ring.py`` proves
+    it).
 
     Parameters
     ----------
@@ -66,8 +72,10 @@ class RecordRing(wiring.Component):
     Members
     -------
     measure : In(MeasureSignature)
-    acked : In(32)
-        The ``ACK`` register.
+    commit : In(1)
+        An ``ACK`` commit was answered in the last cycle (ACK has its value).
+    commit_behind : In(range(depth + 2))
+        ``min(wseq - value, depth + 1)`` of that commit.
     hold : In(1)
         An ``ACK`` commit is in the bus pipeline or in the two cycles after it.
     read_addr : In(range(depth * stride)), read_data : Out(32)
@@ -75,15 +83,17 @@ class RecordRing(wiring.Component):
     seq, wseq : Out(32)
         Newest complete record; newest record whose writing has started.
     overflows : Out(32)
+    fill : Out(range(depth + 1))
+        ``min(seq - ACK, depth)``, a cycle late.
     complete, lost : Out(1)
 
     Attributes
     ----------
     ram : Memory
-    staged : list of Signal
-        The latched record, by word.
     deferred, busy : Signal
-        A record is latched and waits to start; a record is being written.
+        A record waits to start; a record is being written.
+    behind : Signal
+        ``min(wseq - ACK, depth + 1)``.
     wseq_step, overflows_step : SplitIncrement
         The counters' increments. (These are what ``tests/test_formal_ring.py`` states
         its invariants on.)
@@ -94,44 +104,68 @@ class RecordRing(wiring.Component):
         ring_words = regmap.ring_depth * regmap.record.stride
         super().__init__({
             "measure":   In(MeasureSignature.of(regmap.params)),
-            "acked":     In(32),
+            "commit":    In(1),
+            "commit_behind": In(range(regmap.ring_depth + 2)),
             "hold":      In(1),
             "read_addr": In(range(ring_words)),
             "read_data": Out(32),
             "seq":       Out(32),
             "wseq":      Out(32),
             "overflows": Out(32),
+            "fill":      Out(range(regmap.ring_depth + 1)),
             "complete":  Out(1),
             "lost":      Out(1),
         })
-        # The RAM and the latched record (attributes, for the formal check's invariants).
+        # The RAM and the writer's state (attributes, for the formal check's invariants).
         self.ram = Memory(shape=32, depth=ring_words, init=[])
-        self.staged = [Signal(32, name=f"staged_{name.lower()}") for name in regmap.record.word_names()]
         self.deferred = Signal()
         self.busy = Signal()        # a record is being written
+        self.behind = Signal(range(regmap.ring_depth + 2))
         self.wseq_step = SplitIncrement(self.wseq)
         self.overflows_step = SplitIncrement(self.overflows)
+
+    def words(self, overflow):
+        """The record's words, by index, from the measure's registers and ``wseq``."""
+        layout, meas, p = self.regmap.record, self.measure, self.regmap.params
+        flags = {
+            "VALID": meas.valid, "FIRST": meas.first, "TIMEOUT": meas.timeout,
+            "REJECTED": meas.rejected, "INCOMPLETE": meas.incomplete,
+            "SATURATED": meas.saturated, "MODE": meas.mode, "OVERFLOW": overflow,
+        }
+        words = [Const(0, 32)] * layout.words
+        words[layout.SEQ] = self.wseq
+        words[layout.FLAGS] = pack([(offset, width, flags[name])
+                                    for name, (offset, width, _) in layout.FLAG_FIELDS.items()])
+        words[layout.T_FIRST] = meas.t_first
+        for k in range(p.channels):
+            words[layout.DELAY0 + k] = meas.delay[k].as_signed()
+        for w in range((p.channels + 3) // 4):
+            counts = [meas.pulses[k] for k in range(4 * w, min(4 * w + 4, p.channels))]
+            words[layout.pulses0 + w] = Cat(*(c[:8] for c in counts))
+        return words
 
     def elaborate(self, platform):
         m = Module()
         rm = self.regmap
-        p = rm.params
         layout = rm.record
         depth = rm.ring_depth
-        seq, wseq, acked, overflows, hold = self.seq, self.wseq, self.acked, self.overflows, self.hold
+        seq, wseq = self.seq, self.wseq
 
         m.submodules.ram = ring = self.ram
         wr = ring.write_port()
         rd = ring.read_port()
         m.d.comb += [rd.addr.eq(self.read_addr), self.read_data.eq(rd.data)]
 
-        staged = self.staged
-        busy = self.busy
+        busy, deferred = self.busy, self.deferred
+        m.d.comb += self.measure.ready.eq(~busy & ~deferred)
+        overflow = Signal()         # the record being written overwrote an unread one
         index = Signal(range(layout.words))
         slot = Signal(range(depth))
+        words = [Signal(32, name=f"word_{name.lower()}") for name in layout.word_names()]
+        m.d.comb += [word.eq(value) for word, value in zip(words, self.words(overflow))]   # (delays sign-extended)
         m.d.comb += [
             wr.addr.eq(slot * layout.stride + index),
-            wr.data.eq(Cat(staged).word_select(index, 32)),
+            wr.data.eq(Array(words)[index]),
             wr.en.eq(busy),
         ]
 
@@ -144,62 +178,40 @@ class RecordRing(wiring.Component):
             with m.Else():
                 m.d.sync += [index.eq(index - 1), last.eq(index == 1)]
 
-        # A record about to be written overwrites one not yet acknowledged, pipelined over
-        # two cycles: wseq and ACK are steady for that long before any record starts (a
-        # record takes more cycles to write; for ACK, see `hold`).
+        # Records started and not acknowledged, saturating above the depth; FILL is the
+        # same count without the record being written.
+        behind = self.behind
+        with m.If(self.commit):
+            m.d.sync += behind.eq(self.commit_behind)
+        unread = Signal(range(depth + 2))
+        m.d.comb += unread.eq(behind - busy)
+        m.d.sync += self.fill.eq(Mux(unread >= depth, depth, unread))       # (a cycle late)
+        # A record about to be written overwrites one not yet acknowledged, registered:
+        # `behind` is steady for a cycle before any record starts (a record takes more
+        # cycles to write; for a commit, see `hold`).
         assert layout.words >= 4
-        behind = difference_parts(m, wseq, acked, "behind")
         overwrite = Signal()
-        m.d.sync += overwrite.eq(behind.at_least(depth))
+        m.d.sync += overwrite.eq(behind >= depth)
         # An ACK commit compares its value with wseq while it goes through the bus pipeline,
         # and its result must agree with the `overwrite` decision of the next record: no
         # record starts while `hold` (a commit is in the pipeline or in the two cycles after
-        # it). The measure is latched meanwhile (`deferred`) and its record starts after.
-        deferred = self.deferred
-
-        wseq_step = self.wseq_step
-        new_seq = Signal(32)
-        m.d.comb += new_seq.eq(wseq_step.next)
-        lost = Signal()        # a record lost this cycle (dropped or overwritten unread)
-        meas = self.measure
-        with m.If(meas.done):
-            with m.If(busy | deferred):
-                m.d.comb += lost.eq(1)
-            with m.Else():
-                flags = {
-                    "VALID": meas.valid, "FIRST": meas.first, "TIMEOUT": meas.timeout,
-                    "REJECTED": meas.rejected, "INCOMPLETE": meas.incomplete,
-                    "SATURATED": meas.saturated, "MODE": meas.mode, "OVERFLOW": Const(0),
-                }
-                flag_word = pack([(offset, width, flags[name])
-                                  for name, (offset, width, _) in layout.FLAG_FIELDS.items()])
-                m.d.sync += [
-                    staged[layout.FLAGS].eq(flag_word),
-                    staged[layout.T_FIRST].eq(meas.t_first),
-                    deferred.eq(1),
-                ]
-                for k in range(p.channels):
-                    m.d.sync += staged[layout.DELAY0 + k].eq(meas.delay[k].as_signed())
-                for w in range((p.channels + 3) // 4):
-                    counts = [meas.pulses[k] for k in range(4 * w, min(4 * w + 4, p.channels))]
-                    m.d.sync += staged[layout.pulses0 + w].eq(Cat(*(c[:8] for c in counts)))
-        with m.Elif(deferred & ~hold):
-            overflow_bit = layout.FLAG_FIELDS["OVERFLOW"][0]
+        # it). The measure waits meanwhile (`deferred`) and its record starts after.
+        lost = Signal()        # a record overwritten unread starts this cycle
+        with m.If(self.measure.done):
+            m.d.sync += deferred.eq(1)
+        with m.Elif(deferred & ~busy & ~self.hold):
             m.d.comb += lost.eq(overwrite)
-            m.d.sync += [deferred.eq(0), staged[layout.SEQ].eq(new_seq),
-                         staged[layout.FLAGS][overflow_bit].eq(overwrite),
-                         slot.eq(new_seq[:max(1, (depth - 1).bit_length())]),
-                         busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1)]
-            wseq_step.step(m)
-        # The count of losses, saturating. Losses can come in consecutive cycles (a drop,
-        # then an overwrite), so whether the count is full is known from the last cycle's
-        # compares (registered, for timing) and whether it stepped then.
+            m.d.sync += [deferred.eq(0), overflow.eq(overwrite),
+                         slot.eq(self.wseq_step.next[:max(1, (depth - 1).bit_length())]),
+                         busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1),
+                         behind.eq(Mux(behind == depth + 1, depth + 1, behind + 1))]
+            self.wseq_step.step(m)
+        # The count of losses, saturating. Losses come a record apart at least, so whether
+        # the count is full is known from the last cycle's compares (registered, for timing).
         lost_q = self.lost
-        was_full, was_near, stepped = Signal(), Signal(), Signal()
-        step = lost_q & ~(was_full | (was_near & stepped))
-        m.d.sync += [lost_q.eq(lost), was_full.eq(overflows == 0xFFFF_FFFF),
-                     was_near.eq(overflows == 0xFFFF_FFFE), stepped.eq(step)]
-        with m.If(step):
+        was_full = Signal()
+        m.d.sync += [lost_q.eq(lost), was_full.eq(self.overflows == 0xFFFF_FFFF)]
+        with m.If(lost_q & ~was_full):
             self.overflows_step.step(m)
 
         return m
@@ -246,6 +258,8 @@ class RegisterFile(wiring.Component):
     ----------
     ring : RecordRing
         The ring's writer, a submodule (its ports are what a formal check observes).
+    acked : Signal(32)
+        The ``ACK`` register.
     """
 
     def __init__(self, regmap=RegisterMap()):
@@ -253,6 +267,8 @@ class RegisterFile(wiring.Component):
             raise TypeError(f"regmap must be a RegisterMap, not {regmap!r}")
         self.regmap = regmap
         self.ring = RecordRing(regmap)
+        #: The ``ACK`` register (an attribute: a formal check states invariants on it).
+        self.acked = Signal(32, name="ack_seq")
         p = regmap.params
         super().__init__({
             "bus":             In(WishboneSignature(regmap.addr_width)),
@@ -272,16 +288,16 @@ class RegisterFile(wiring.Component):
         bus = self.bus
 
         store = self._storage(rm)
-        acked = store["ACK", "SEQ"]
+        store["ACK", "SEQ"] = acked = self.acked
         # The ring, and the commit pipeline that holds its writer (see RecordRing).
         m.submodules.ring = ring = self.ring
         seq, wseq = ring.seq, ring.wseq
         commit = [Signal(name=f"commit_{i}") for i in range(4)]
         hold = Signal()         # Cat(*commit).any(), from its own flip-flop
         wiring.connect(m, wiring.flipped(self.measure), ring.measure)
-        m.d.comb += [ring.acked.eq(acked), ring.hold.eq(hold)]
+        m.d.comb += ring.hold.eq(hold)
 
-        live = self._live(m, ring, acked)
+        live = self._live(ring)
 
         m.d.comb += [setting(self.settings, s.name).eq(store[rm.setting_location(s.name)]) for s in SETTINGS]
         m.d.comb += self.irq.eq(store["CTRL", "IRQ_ENABLE"] & store["STATUS", "IRQ_PENDING"])
@@ -298,8 +314,6 @@ class RegisterFile(wiring.Component):
         a_adr = Signal.like(bus.adr)
         a_we, a_whole = Signal(), Signal()
         a_dat = Signal(32)
-        # ~a_dat and ~(a_dat + depth - 1), so that the commit compares are plain additions.
-        a_dat_n, a_dat_low_n = Signal(32), Signal(32)
         a_hit = Signal(len(regs))
         a_read_hit = Signal(len(regs))    # a_hit of a read: the read multiplexer's selects
         a_ring = Signal()
@@ -310,7 +324,8 @@ class RegisterFile(wiring.Component):
                     for i, reg in enumerate(regs)]
         b_ok = Signal(len(regs))    # the access is a write to setting i that fits it
         b_fits = Signal()           # b_ok.any()
-        b_ahead, b_gone = Signal(), Signal()
+        b_busy, b_gone = Signal(), Signal()
+        a_dat_low_n = Signal(32)    # ~(a_dat + depth - 1), so that the gone compare is an addition
 
         # An access is in the pipeline (a_valid, b_valid, or answered this cycle), from a
         # flip-flop of its own: the request enables most of stage A.
@@ -318,8 +333,7 @@ class RegisterFile(wiring.Component):
         request = bus.cyc & bus.stb & ~in_pipeline
         m.d.sync += [a_valid.eq(request), in_pipeline.eq(request | a_valid | b_valid)]
         with m.If(request):
-            m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w), a_dat_n.eq(~bus.dat_w),
-                         a_dat_low_n.eq(~(bus.dat_w + depth - 1)[:32]),
+            m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w), a_dat_low_n.eq(~(bus.dat_w + depth - 1)[:32]),
                          a_whole.eq(bus.sel == 0b1111),
                          a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
                          a_read_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs) & ~bus.we.replicate(len(regs))),
@@ -341,6 +355,13 @@ class RegisterFile(wiring.Component):
         held = Signal()
         m.d.comb += held.eq(bus.cyc & bus.stb)
         a_live = a_valid & held
+        # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
+        # else v is behind wseq by SEQ - v + busy (wseq is SEQ, or the record being
+        # written). SEQ - v as the registered parts of a carry-select subtractor, read in
+        # stage B (its operands are stage A's and SEQ of that cycle).
+        since_v = difference_parts(m, seq, a_dat, "since_v")
+        k = (depth - 1).bit_length() + 1        # bits of 2 * depth - 1
+        b_ahead = since_v.negative
         b_read, b_refused, b_setting, b_commit = Signal(), Signal(), Signal(), Signal()
         m.d.sync += [
             b_valid.eq(a_valid),
@@ -351,18 +372,27 @@ class RegisterFile(wiring.Component):
             b_rdata.eq(reduce(operator.or_, readable)),
             b_ok.eq(Cat(*hit_fits)),
             b_fits.eq(Cat(hit_fits[i] for i in settings).any()),
-            # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
-            # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten),
-            # (v + depth - 1 - wseq) mod 2**32 >= 2**31. As additions of flip-flops (~x =
-            # -x - 1), one carry chain each and no LUT before it: SEQ - v = SEQ + ~v + 1,
-            # and x - wseq = ~(~x + wseq).
-            b_ahead.eq(sign_of_sum(seq, a_dat_n, carry=1)),
-            b_gone.eq(~sign_of_sum(a_dat_low_n, wseq)),
+            b_busy.eq(ring.busy),
+            # Gone if v is before wseq - (depth - 1) (its slot is being or was rewritten):
+            # (v + depth - 1 - wseq) mod 2**32 >= 2**31, as a carry chain of flip-flops
+            # (x - wseq = ~(~x + wseq)).
+            b_gone.eq(~sign_of_sum(a_dat_low_n, ring.wseq)),
         ]
 
         # Stage C: the answer, and the write, if the master still holds the access.
         setting_ok, setting_bad = b_setting & b_fits & held, b_setting & ~b_fits & held
         commit_taken = b_commit & ~b_ahead & held
+        # wseq - v; the commit's record is gone (its slot rewritten, or being) if at least
+        # the depth. (No record starts while a commit is in the pipeline: wseq is steady.)
+        big, low = since_v.at_least(1 << k), since_v.low[:k]
+        # The ring's count follows a cycle after the answer (no record starts for two
+        # more), from the parts registered with it.
+        c_commit, c_big, c_low, c_busy = Signal(), Signal(), Signal(k), Signal()
+        m.d.sync += [c_commit.eq(commit_taken), c_big.eq(big), c_low.eq(low), c_busy.eq(b_busy)]
+        behind = Signal(k + 1)
+        m.d.comb += behind.eq(Mux(c_big, depth + 1, c_low + c_busy))
+        m.d.comb += [ring.commit.eq(c_commit),
+                     ring.commit_behind.eq(Mux(behind > depth + 1, depth + 1, behind))]
         write_error = setting_bad | (b_commit & b_ahead & held)
         m.d.sync += [bus.ack.eq(held & b_read | setting_ok | (commit_taken & ~b_gone)),
                      bus.err.eq(held & b_refused | write_error | (commit_taken & b_gone))]
@@ -385,15 +415,10 @@ class RegisterFile(wiring.Component):
             m.d.sync += store["STATUS", "WRITE_ERROR"].eq(1)
         return m
 
-    def _live(self, m, ring, acked):
+    def _live(self, ring):
         """The fields read from the hardware, by ``(register, field)``."""
-        # STATUS.FILL = min(seq - acked, depth), pipelined (a status read may be 2 cycles old).
-        depth = self.regmap.ring_depth
-        unread = difference_parts(m, ring.seq, acked, "unread")
-        unread_low, unread_full = Signal(16), Signal()
-        m.d.sync += [unread_low.eq(unread.low), unread_full.eq(unread.at_least(depth))]
         return {
-            ("STATUS", "FILL"): Mux(unread_full, depth, unread_low),
+            ("STATUS", "FILL"): ring.fill,
             ("STATUS", "OPEN"): self.open,
             ("STATUS", "GUARDING"): self.guarding,
             ("OVERFLOWS", "COUNT"): ring.overflows,

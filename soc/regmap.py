@@ -125,7 +125,7 @@ class RecordLayout:
         "INCOMPLETE": (22, 1, "a burst had not ended when the guard ran out; its pulse count is partial"),
         "SATURATED":  (23, 1, "a pulse count saturated"),
         "MODE":       (24, 1, "0 DTOA (differences to channel 0), 1 TOA (to the trigger)"),
-        "OVERFLOW":   (25, 1, "writing this record overwrote (or dropped) an unread one"),
+        "OVERFLOW":   (25, 1, "writing this record overwrote an unread one"),
     }
 
     @property
@@ -292,7 +292,7 @@ class RegisterMap:
                       "leave it alone)"),
             ), "Status"),
             Register("OVERFLOWS", 0x028, (Field("COUNT", 0, 32, R, 0,
-                     "records lost, saturating: overwritten before ACK, or dropped while a record was being written"),),
+                     "records lost, saturating: overwritten before their ACK"),),
                      "Ring overflow count"),
             Register("SEQ", 0x02C, (Field("SEQ", 0, 32, R, 0,
                      "sequence number of the newest complete record (0: none yet); changes only after the record is written"),),

@@ -5,7 +5,9 @@ import re
 import textwrap
 from pathlib import Path
 
+from amaranth import Signal
 from amaranth.back import rtlil
+from amaranth.hdl import Assume
 from amaranth.hdl._ast import AnySeq
 
 from toolchain import run_sby
@@ -13,11 +15,21 @@ from toolchain import run_sby
 
 def free_register_file_inputs(m, dut, bus):
     """Drive every input of a register file freely: the master's side of ``bus`` (its own
-    bus, or the outer side of a bridge to it), the capture status and the measures."""
+    bus, or the outer side of a bridge to it), the capture status and the measures, these
+    as a producer may (:class:`hdl.capture.MeasureSignature`): the fields change only while
+    the ring is ready, and ``done`` comes only then."""
     for port in (bus.adr, bus.dat_w, bus.sel, bus.cyc, bus.stb, bus.we, dut.timestamp, dut.open, dut.guarding):
         m.d.comb += port.eq(AnySeq(len(port)))
-    for _, _, value in dut.measure.signature.flatten(dut.measure):
+    measure = dut.measure
+    for path, _, value in measure.signature.flatten(measure):
+        if path == ("ready",):
+            continue
         m.d.comb += value.eq(AnySeq(len(value)))
+        if path != ("done",):
+            previous = Signal.like(value, name=f"{value.name}_prev")
+            m.d.sync += previous.eq(value)
+            m.d.comb += Assume(measure.ready | (value == previous))
+    m.d.comb += Assume(~measure.done | measure.ready)
 
 
 def run_check(spec, directory, *, mode, depth, name="check"):

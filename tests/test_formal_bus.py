@@ -50,7 +50,7 @@ class BusSpec(Elaboratable):
         self._bridge(m, outer, dut.bus)
 
         watched = Cat(*(setting(dut.settings, s.name) for s in SETTINGS if s.name != "clear"),
-                      dut.ring.acked)
+                      dut.acked)
         before = Signal.like(watched)
         m.d.sync += before.eq(watched)
         with m.If(props.settled & (watched != before)):

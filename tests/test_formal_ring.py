@@ -4,7 +4,7 @@ with that sequence number, whole; every measure is published or counted in OVERF
 every published record is committed or counted. Each property with a mutation that fails."""
 
 import pytest
-from amaranth import Cat, Elaboratable, Module, Signal
+from amaranth import Cat, Elaboratable, Module, Mux, Signal
 from amaranth.hdl import Assert, Assume
 from amaranth.hdl._ast import AnyConst
 
@@ -46,8 +46,9 @@ class RingSpec(Elaboratable):
     ``v`` still in its slot, and the words kept are one measure's with ``v`` as their
     sequence word.
 
-    Accounting, for a measure of any tag ``T`` (made once): unless dropped on arrival (the
-    ring strobes ``lost``), it is the next record to be published; when that record's slot
+    Accounting, for a measure of any tag ``T`` (made once, and presented as the capture
+    unit presents it, when the ring is ready): it is the next record to be published;
+    when that record's slot
     is taken by a new one, it was committed (``ACK`` at or after it) or ``lost`` strobes;
     and ``OVERFLOWS`` counts every ``lost`` strobe, saturating.
 
@@ -106,6 +107,9 @@ class RingSpec(Elaboratable):
         age = (ring.wseq - v)[:32]
         with m.If(born):
             m.d.comb += Assume(~age[31])
+        # Likewise the records not acknowledged: fewer than 2**31 (the ring counts them
+        # saturating above its depth, where a modular compare would wrap after 2**32).
+        m.d.comb += Assume(~(ring.wseq - dut.acked)[31])
         gone = age >= REGMAP.ring_depth       # v's slot has been taken by a newer record
         ready = Signal()                      # SEQ was read at or after v, published
         with m.If(born & read_ack & (req_adr == REGMAP.address("SEQ") // 4) & modular_before(v, bus.dat_r)):
@@ -131,7 +135,7 @@ class RingSpec(Elaboratable):
         m.d.sync += just_arrived.eq(arrives)
         with m.If(arrives):
             m.d.sync += arrived.eq(1)
-        with m.If(just_arrived & ~ring.lost):               # not dropped: latched
+        with m.If(just_arrived):                            # (never dropped: done comes when ready)
             m.d.sync += waiting.eq(1)
         with m.If(waiting & ring.complete):
             check(tag(ram_word(slot_of(ring.wseq), LAYOUT.T_FIRST)) == target, REPLACED)
@@ -139,7 +143,7 @@ class RingSpec(Elaboratable):
         # The slot of record s is taken when record s + depth starts (wseq becomes it, and
         # lost strobes in the same cycle if s was not committed).
         was_wseq, was_acked = Signal(32), Signal(32)
-        m.d.sync += [was_wseq.eq(ring.wseq), was_acked.eq(ring.acked)]
+        m.d.sync += [was_wseq.eq(ring.wseq), was_acked.eq(dut.acked)]
         with m.If(published & (ring.wseq != was_wseq) & (ring.wseq == (s + REGMAP.ring_depth)[:32])):
             check(ring.lost | modular_before(s, was_acked), UNCOUNTED)
             m.d.sync += published.eq(0)
@@ -164,14 +168,21 @@ class RingSpec(Elaboratable):
                 with m.If(ready & got):
                     m.d.comb += Assert(value == ram_word(slot, w), "aux: a kept word is not the slot's")
         m.d.comb += Assert(ring.wseq == (ring.seq + ring.busy)[:32], "aux: wseq is not SEQ or the record being written")
+        unacked = (ring.wseq - dut.acked)[:32]
+        with m.If(~ring.commit):           # (it follows a commit a cycle late)
+            m.d.comb += Assert(ring.behind == Mux(unacked > REGMAP.ring_depth, REGMAP.ring_depth + 1, unacked),
+                               "aux: the ring's count of records not acknowledged")
+        with m.Else():
+            m.d.comb += Assert(ring.commit_behind == Mux(unacked > REGMAP.ring_depth, REGMAP.ring_depth + 1,
+                                                         unacked), "aux: a commit's count")
         m.d.comb += Assert(ring.wseq_step.consistent, "aux: wseq's carry flip-flop")
         m.d.comb += Assert(ring.overflows_step.consistent, "aux: OVERFLOWS' carry flip-flop")
-        with m.If(ring.deferred):
-            m.d.comb += Assert(tag(ring.staged[LAYOUT.T_FIRST]) == tag(ring.staged[LAYOUT.DELAY0]),
-                               "aux: the latched record is torn")
+        with m.If(ring.deferred | ring.busy):
+            m.d.comb += Assert(tag(measure.t_first) == tag(measure.delay[0].as_unsigned()),
+                               "aux: the record being written is torn")
         with m.If(waiting):
-            m.d.comb += Assert((ring.deferred | ring.busy) & (tag(ring.staged[LAYOUT.T_FIRST]) == target),
-                               "aux: the measure waiting is not the one latched")
+            m.d.comb += Assert((ring.deferred | ring.busy) & (tag(measure.t_first) == target),
+                               "aux: the measure waiting is not the one being written")
         return m
 
 
@@ -205,12 +216,18 @@ class SilentDrops(RewiredRing):
     port = "lost"
 
 
-class BelievesAllCommitted(RewiredRing):
-    """Takes every record as committed (ACK = the newest record): overwrites go uncounted."""
-    port = "acked"
+class AlwaysReady(RecordRing):
+    """Tells the producer it is ready while it is still writing a record from its registers."""
 
-    def rewire(self, m, replacement, real):
-        m.d.comb += replacement.eq(self.wseq)
+    def elaborate(self, platform):
+        m = super().elaborate(platform)
+        m.d.comb += self.measure.ready.eq(1)
+        return m
+
+
+class BelievesAllCommitted(RewiredRing):
+    """Takes every commit as one of the newest record: overwrites go uncounted."""
+    port = "commit_behind"
 
 
 class ReadsTheOtherSlot(RewiredRing):
@@ -229,7 +246,7 @@ def mutant_register_file(mutant):
         return dut
     dut = RegisterFile(REGMAP)
     dut.ring._MustUse__silence = True
-    dut.ring = {"ignores commits": IgnoresCommits, "silent drops": SilentDrops,
+    dut.ring = {"ignores commits": IgnoresCommits, "silent drops": SilentDrops, "always ready": AlwaysReady,
                 "believes all committed": BelievesAllCommitted,
                 "reads the other slot": ReadsTheOtherSlot}[mutant](REGMAP)
     return dut
@@ -243,7 +260,7 @@ def test_the_ring_is_consistent(tmp_path):
 @pytest.mark.parametrize("mutant, name", [
     ("deeper compare", "GONE"), ("reads the other slot", "WHOLE"),
     ("ignores commits", "GONE"),
-    ("silent drops", "REPLACED"), ("silent drops", "COUNT"),
+    ("always ready", "REPLACED"), ("silent drops", "COUNT"),
     ("believes all committed", "UNCOUNTED"),
 ])
 def test_each_ring_property_can_fail(tmp_path, mutant, name):

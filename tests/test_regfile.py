@@ -40,7 +40,10 @@ def identity(ident, channels=3):
 
 
 async def inject(ctx, dut, ident):
+    """Present measure ``ident`` as the capture unit does: when the ring is ready for it."""
     m = dut.measure
+    while not ctx.get(m.ready):
+        await ctx.tick()
     values = identity(ident, len(m.delay))
     for name in ("valid", "first", "t_first"):
         ctx.set(getattr(m, name), values[name])
