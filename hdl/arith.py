@@ -24,12 +24,6 @@ class DifferenceParts:
         """The low half of the difference."""
         return self._low[:len(self._high)]
 
-    @property
-    def negative(self):
-        """The difference's top bit: ``a - b`` is at least ``2**(width - 1)`` modulo
-        ``2**width`` (``b`` after ``a``, in modular order). A pick of two flip-flops."""
-        return Mux(self._low[-1], self._high_borrowed[-1], self._high[-1])
-
     def at_least(self, power_of_two):
         """Whether the difference is at least ``power_of_two`` (which fits the low half):
         some bit from its position up is set. Three OR-trees side by side, then a pick."""

@@ -337,10 +337,13 @@ class USChecker(wiring.Component):
         # enables much of the train logic): the values active and cand_ok have in the next
         # cycle, when the pulse is seen as pulse_q. (Two pulses are at least two cycles
         # apart, so pulse_q does not set active then; a silence may clear it.)
-        extends = Signal()
-        m.d.sync += extends.eq(active & ~silent & Mux(rise, period_ok, cand_ok))
+        extends, extends_next = Signal(), Signal()
+        m.d.comb += extends_next.eq(active & ~silent & Mux(rise, period_ok, cand_ok))
+        m.d.sync += extends.eq(extends_next)
         start = Signal()
         m.d.comb += start.eq(pulse_q & ~extends)
+        starting = Signal()     # start, from a flip-flop of its own (it enables the arrival)
+        m.d.sync += starting.eq(pulse & ~extends_next)
 
         if self.fast_forward:
             m.d.comb += self.waiting.eq(since_pulse[pw] & ~pending)
@@ -387,8 +390,8 @@ class USChecker(wiring.Component):
         # needs no hold from the capture unit, whose hold is then a flip-flop of its own.
         # (cand_ts is still the train's first edge then: the next rising edge comes later.)
         after_accept, late = Signal(), Signal()
-        m.d.sync += [after_accept.eq(self.train.accept), late.eq(start & after_accept)]
-        with m.If((start & ~after_accept | late) & ~self.train.hold):
+        m.d.sync += [after_accept.eq(self.train.accept), late.eq(starting & after_accept)]
+        with m.If((starting & ~after_accept | late) & ~self.train.hold):
             m.d.sync += arrival.eq(cand_ts)
 
         return m

@@ -324,8 +324,9 @@ class RegisterFile(wiring.Component):
                     for i, reg in enumerate(regs)]
         b_ok = Signal(len(regs))    # the access is a write to setting i that fits it
         b_fits = Signal()           # b_ok.any()
-        b_busy, b_gone = Signal(), Signal()
-        a_dat_low_n = Signal(32)    # ~(a_dat + depth - 1), so that the gone compare is an addition
+        b_busy, b_ahead, b_gone = Signal(), Signal(), Signal()
+        # ~a_dat and ~(a_dat + depth - 1), so that the commit compares are plain additions.
+        a_dat_n, a_dat_low_n = Signal(32), Signal(32)
 
         # An access is in the pipeline (a_valid, b_valid, or answered this cycle), from a
         # flip-flop of its own: the request enables most of stage A.
@@ -333,7 +334,8 @@ class RegisterFile(wiring.Component):
         request = bus.cyc & bus.stb & ~in_pipeline
         m.d.sync += [a_valid.eq(request), in_pipeline.eq(request | a_valid | b_valid)]
         with m.If(request):
-            m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w), a_dat_low_n.eq(~(bus.dat_w + depth - 1)[:32]),
+            m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w), a_dat_n.eq(~bus.dat_w),
+                         a_dat_low_n.eq(~(bus.dat_w + depth - 1)[:32]),
                          a_whole.eq(bus.sel == 0b1111),
                          a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
                          a_read_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs) & ~bus.we.replicate(len(regs))),
@@ -355,13 +357,12 @@ class RegisterFile(wiring.Component):
         held = Signal()
         m.d.comb += held.eq(bus.cyc & bus.stb)
         a_live = a_valid & held
-        # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
-        # else v is behind wseq by SEQ - v + busy (wseq is SEQ, or the record being
-        # written). SEQ - v as the registered parts of a carry-select subtractor, read in
-        # stage B (its operands are stage A's and SEQ of that cycle).
+        # A commit of record v leaves wseq - v = SEQ - v + busy records not acknowledged
+        # (wseq is SEQ, or the record being written), for the ring's count. SEQ - v as the
+        # registered parts of a carry-select subtractor, read in stage B (its operands are
+        # stage A's and SEQ of that cycle), then registered with the answer.
         since_v = difference_parts(m, seq, a_dat, "since_v")
         k = (depth - 1).bit_length() + 1        # bits of 2 * depth - 1
-        b_ahead = since_v.negative
         b_read, b_refused, b_setting, b_commit = Signal(), Signal(), Signal(), Signal()
         m.d.sync += [
             b_valid.eq(a_valid),
@@ -373,9 +374,12 @@ class RegisterFile(wiring.Component):
             b_ok.eq(Cat(*hit_fits)),
             b_fits.eq(Cat(hit_fits[i] for i in settings).any()),
             b_busy.eq(ring.busy),
-            # Gone if v is before wseq - (depth - 1) (its slot is being or was rewritten):
-            # (v + depth - 1 - wseq) mod 2**32 >= 2**31, as a carry chain of flip-flops
-            # (x - wseq = ~(~x + wseq)).
+            # Commit of record v: refused if v is after SEQ, (SEQ - v) mod 2**32 >= 2**31;
+            # gone if v is before wseq - (depth - 1) (its slot is being or was rewritten),
+            # (v + depth - 1 - wseq) mod 2**32 >= 2**31. As additions of flip-flops (~x =
+            # -x - 1), one carry chain each and no LUT before it: SEQ - v = SEQ + ~v + 1,
+            # and x - wseq = ~(~x + wseq).
+            b_ahead.eq(sign_of_sum(seq, a_dat_n, carry=1)),
             b_gone.eq(~sign_of_sum(a_dat_low_n, ring.wseq)),
         ]
 
@@ -384,15 +388,13 @@ class RegisterFile(wiring.Component):
         commit_taken = b_commit & ~b_ahead & held
         # wseq - v; the commit's record is gone (its slot rewritten, or being) if at least
         # the depth. (No record starts while a commit is in the pipeline: wseq is steady.)
-        big, low = since_v.at_least(1 << k), since_v.low[:k]
         # The ring's count follows a cycle after the answer (no record starts for two
         # more), from the parts registered with it.
-        c_commit, c_big, c_low, c_busy = Signal(), Signal(), Signal(k), Signal()
-        m.d.sync += [c_commit.eq(commit_taken), c_big.eq(big), c_low.eq(low), c_busy.eq(b_busy)]
-        behind = Signal(k + 1)
-        m.d.comb += behind.eq(Mux(c_big, depth + 1, c_low + c_busy))
+        c_commit, c_big, c_sum = Signal(), Signal(), Signal(k + 1)
+        m.d.sync += [c_commit.eq(commit_taken), c_big.eq(since_v.at_least(1 << k)),
+                     c_sum.eq(since_v.low[:k] + b_busy)]
         m.d.comb += [ring.commit.eq(c_commit),
-                     ring.commit_behind.eq(Mux(behind > depth + 1, depth + 1, behind))]
+                     ring.commit_behind.eq(Mux(c_big | (c_sum > depth + 1), depth + 1, c_sum))]
         write_error = setting_bad | (b_commit & b_ahead & held)
         m.d.sync += [bus.ack.eq(held & b_read | setting_ok | (commit_taken & ~b_gone)),
                      bus.err.eq(held & b_refused | write_error | (commit_taken & b_gone))]
