@@ -8,7 +8,7 @@ from .arith import at_least
 from .settings import group_layout
 
 
-__all__ = ["TrainSignature", "PulseDetector", "USChecker"]
+__all__ = ["TrainSignature", "LimitsSignature", "CheckerLimits", "PulseDetector", "USChecker"]
 
 
 class TrainSignature(wiring.Signature):
@@ -223,6 +223,9 @@ class USChecker(wiring.Component):
         Width of ``timestamp`` and ``train.arrival``, bits.
     pulse_width : int
         Width of the pulse counter and of ``pulses_required``, bits.
+    shared_limits : bool
+        Take the registered settings from a shared :class:`CheckerLimits` (``limits``)
+        instead of registering ``settings`` itself.
     fast_forward : bool
         Simulation only: add ``waiting`` (below).
 
@@ -233,8 +236,12 @@ class USChecker(wiring.Component):
     timestamp : In(timestamp_width)
         Free-running cycle counter shared by all checkers.
     settings : In(group_layout("checker", ...))
-        The checker's run-time settings (:mod:`hdl.settings`): ``pulses_required``,
-        ``period_min``, ``period_max``, ``min_high`` (cycles but the pulse count).
+        (Unless ``shared_limits``.) The checker's run-time settings (:mod:`hdl.settings`):
+        ``pulses_required``, ``period_min``, ``period_max``, ``min_high`` (cycles but the
+        pulse count), registered by a :class:`CheckerLimits` of its own.
+    limits : In(LimitsSignature)
+        (``shared_limits``) The settings as a :class:`CheckerLimits` shared by several
+        checkers makes them.
     train : Out(TrainSignature)
         Acceptance, arrival, train end and pulse count.
     waiting : Out(1)
