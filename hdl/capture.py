@@ -322,10 +322,12 @@ class Capture(wiring.Component):
                         init="IDLE", name="phase")
         m.d.comb += self.phases_one_hot.eq(fsm.one_hot)
         with fsm.state("IDLE"):
-            # The mode and the anchor follow their sources while idle and keep the
-            # values of the opening cycle.
-            m.d.sync += [mode.eq(settings.mode),
-                         anchor.eq(Mux(settings.mode == Mode.TOA, skipped(trigger_ts), front.opener))]
+            # The mode (and in TOA mode the anchor, the trigger's timestamp) follow their
+            # sources while idle and keep the values of the opening cycle. A DTOA anchor
+            # comes from the front end's stage B in the measure's first cycle.
+            m.d.sync += mode.eq(settings.mode)
+            with m.If(settings.mode == Mode.TOA):
+                m.d.sync += anchor.eq(skipped(trigger_ts))
             with m.If(abort):
                 fsm.next("GUARD")
             with m.Elif(settings.mode == Mode.TOA):
@@ -374,6 +376,8 @@ class Capture(wiring.Component):
                      front.window_ok.eq(window.within), front.anchor.eq(anchor),
                      front.window.eq(window.limit_q), front.window_n.eq(window.limit_n)]
         m.d.comb += [front.arrival[k].eq(self.rx[k].arrival) for k in range(n)]
+        with m.If(front.opener_ready):
+            m.d.sync += anchor.eq(front.opener)
         m.d.comb += [self.rx[k].hold.eq(front.hold[k]) for k in range(n)]
 
         m.d.comb += [book.clear.eq(idle), book.track.eq(opened | draining),

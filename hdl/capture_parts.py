@@ -134,12 +134,15 @@ class FrontEnd(wiring.Component):
     arrival : In(timestamp_width).array(channels)
     abort, run, clear, take, toa, window_ok : In(1)
     anchor : In(timestamp_width)
+        The anchor (from ``opener`` in DTOA mode: used from stage C's second channel on).
     window, window_n : In(window_width)
         The window, registered, and its complement.
     acc_q : Out(channels)
         Stage A's acceptances.
-    opener : Out(timestamp_width)
-        The arrival of stage A's lowest-index accepting channel.
+    opener : Out(timestamp_width), opener_ready : Out(1)
+        The arrival of a DTOA measure's opening channel (the lowest-index one of the
+        opening acceptances), to take as the anchor while ``opener_ready``: stage B reads
+        it in the measure's first cycle, and its own offset is 0.
     hold : Out(channels)
         To the checkers: keep the arrival.
     incoming : Out(channels)
@@ -170,6 +173,7 @@ class FrontEnd(wiring.Component):
             "window_n":  In(window_width),
             "acc_q":     Out(channels),
             "opener":    Out(timestamp_width),
+            "opener_ready": Out(1),
             "hold":      Out(channels),
             "incoming":  Out(channels),
             "in_flight": Out(1),
@@ -185,17 +189,11 @@ class FrontEnd(wiring.Component):
         n, tw, rw = self.channels, self.timestamp_width, self.window_width + 1
         acc_q = self.acc_q
         m.d.sync += acc_q.eq(self.accept & self.armed & ~self.abort.replicate(n))
-        # A checker's arrival is steady in the cycle after its acceptance (stage A), and
-        # from then on while `hold`: the arrivals are read where the checkers keep them.
-        for k in reversed(range(n)):
-            with m.If(acc_q[k]):
-                m.d.comb += self.opener.eq(self.arrival[k])
-
+        # The arrivals are read where the checkers keep them: a checker keeps its arrival
+        # steady in the cycle after its acceptance (stage A) by itself, and while `hold`,
+        # which is high while its channel waits for stage B.
         taken, pend = Signal(n), Signal(n)
         arrival = Array(self.arrival)
-        # Held from the cycle a channel is taken until stage B has read its arrival.
-        # Held while waiting for stage B (the checker keeps it steady in the cycle after
-        # its acceptance, stage A, by itself).
         m.d.comb += self.hold.eq(pend)
         # The range check's lower addend: low >= -window is low + window >= 0 (low >= 0 in
         # TOA mode).
@@ -203,6 +201,10 @@ class FrontEnd(wiring.Component):
         m.d.sync += lower_add.eq(Mux(self.toa, 0, self.window))
 
         valid_b, sel_b, arr_b_n = Signal(), Signal(range(n)), Signal(tw)   # arr_b_n: ~arrival
+        # The opening channels are the first taken (the lowest index goes first): stage B's
+        # first channel of a DTOA measure is the opener, whose arrival is the anchor.
+        opening, first_b = Signal(), Signal()
+        m.d.comb += [self.opener_ready.eq(self.run & first_b), self.opener.eq(~arr_b_n)]
         valid_c, sel_c, diff_c = Signal(), Signal(range(n)), Signal(tw)
         valid_d, zeros_d, ones_d, above_d, below_d = Signal(), Signal(), Signal(), Signal(), Signal()
         m.d.comb += [self.incoming.eq(acc_q & ~taken & self.window_ok.replicate(n)),
@@ -212,7 +214,8 @@ class FrontEnd(wiring.Component):
                      self.hit.eq(self.run & valid_d & in_range), self.miss.eq(self.run & valid_d & ~in_range)]
 
         with m.If(self.clear):
-            m.d.sync += [taken.eq(0), pend.eq(0), valid_b.eq(0), valid_c.eq(0), valid_d.eq(0)]
+            m.d.sync += [taken.eq(0), pend.eq(0), valid_b.eq(0), valid_c.eq(0), valid_d.eq(0),
+                         opening.eq(self.take & acc_q.any())]
             with m.If(self.take):
                 m.d.sync += [pend.eq(acc_q), taken.eq(acc_q)]
         with m.If(self.run):
@@ -224,8 +227,13 @@ class FrontEnd(wiring.Component):
                 with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
                     m.d.sync += [valid_b.eq(1), sel_b.eq(k), arr_b_n.eq(~arrival[k]),
                                  pend.bit_select(k, 1).eq(0)]
-            # ~(~x + a) = x - a
-            m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b), diff_c.eq(~add(arr_b_n, self.anchor, tw))]
+            m.d.sync += [first_b.eq(opening), opening.eq(0)]
+            # ~(~x + a) = x - a; the opener's is 0 (the anchor is taken from it now).
+            m.d.sync += [valid_c.eq(valid_b), sel_c.eq(sel_b)]
+            with m.If(first_b):
+                m.d.sync += diff_c.eq(0)
+            with m.Else():
+                m.d.sync += diff_c.eq(~add(arr_b_n, self.anchor, tw))
             # The difference is modular: it is in range if its high bits are a sign
             # extension and a narrow compare says so. The bounds are additions with
             # registered addends: low + lower_add >= 0 and low <= window, which is
