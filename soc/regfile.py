@@ -59,8 +59,10 @@ class RecordRing(wiring.Component):
     and the writer starts no record while it is high. So no record starts between the
     commit's compare and its answer: an ``ack`` means that no word of ``v``'s slot was
     written after the reader's reads, which all came before the commit. And the writer's
-    overwrite decision, registered, uses a ``behind`` that no commit changes meanwhile: a record that takes the slot of one not acknowledged is
-    counted, and a commit of that record is answered ``err``. Every measure is therefore
+    overwrite decision, registered, uses a ``behind`` that no commit changes meanwhile (a
+    commit sets it a cycle after its answer, within the hold): a record that takes the
+    slot of one not acknowledged is counted, and a commit of that record is answered
+    ``err``. Every measure is therefore
     either read intact or counted in ``overflows`` (``tests/test_regfile.py`` sweeps a
     record's arrival across a commit, cycle by cycle; ``tests/test_formal_ring.py`` proves
     it).
