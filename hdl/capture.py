@@ -381,7 +381,8 @@ class Capture(wiring.Component):
         m.d.comb += [self.rx[k].hold.eq(front.hold[k]) for k in range(n)]
 
         m.d.comb += [book.clear.eq(idle), book.track.eq(opened | draining),
-                     book.finish.eq(draining & drain_done), book.present.eq(front.present), book.hit.eq(front.hit), book.miss.eq(front.miss),
+                     book.finish.eq(draining & drain_done), book.present.eq(front.present),
+                     book.hit.eq(front.hit), book.miss.eq(front.miss),
                      book.sel.eq(front.sel), book.rel.eq(front.rel),
                      book.ended.eq(Cat(ch.ended for ch in self.rx)),
                      book.saturated_in.eq(Cat(ch.saturated for ch in self.rx))]

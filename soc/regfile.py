@@ -382,14 +382,12 @@ class RegisterFile(wiring.Component):
             # -x - 1), one carry chain each and no LUT before it: SEQ - v = SEQ + ~v + 1,
             # and x - wseq = ~(~x + wseq).
             b_ahead.eq(sign_of_sum(seq, a_dat_n, carry=1)),
-            b_gone.eq(~sign_of_sum(a_dat_low_n, ring.wseq)),
+            b_gone.eq(~sign_of_sum(a_dat_low_n, wseq)),
         ]
 
         # Stage C: the answer, and the write, if the master still holds the access.
         setting_ok, setting_bad = b_setting & b_fits & held, b_setting & ~b_fits & held
         commit_taken = b_commit & ~b_ahead & held
-        # wseq - v; the commit's record is gone (its slot rewritten, or being) if at least
-        # the depth. (No record starts while a commit is in the pipeline: wseq is steady.)
         # The ring's count follows a cycle after the answer (no record starts for two
         # more), from the parts registered with it.
         c_commit, c_big, c_sum = Signal(), Signal(), Signal(k + 1)
