@@ -1,14 +1,14 @@
 """The capture unit: turns the acceptances of N US checkers into measures (seed 002 §4, seed 000 §4–5.2)."""
 
-from amaranth import Cat, Module, Mux, Signal, signed
+from amaranth import Array, Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .arith import add, extend
-from .capture_parts import ChannelBook, FirstChannel, FrontEnd, MeasureTimer
+from .capture_parts import ChannelBook, EdgeStore, FirstChannel, FrontEnd, MeasureTimer, edge_block
 from .fsm import OneHotFSM
 from .settings import Mode, group_layout
-from .us_checker import TrainSignature
+from .us_checker import EDGE_WIDTH, TrainSignature, centre_sum_width
 
 
 __all__ = ["Mode", "MeasureSignature", "MeasureTimer", "FrontEnd", "ChannelBook", "FirstChannel", "Result",
@@ -55,16 +55,42 @@ class MeasureSignature(wiring.Signature):
         count is the count so far.
     saturated : Out(1)
         A registered channel's pulse count saturated.
+
+    With ``edge_pulses`` (the edges of the first pulses of each registered train):
+
+    centre_sum : Out(centre_sum_width).array(channels)
+        The sum of the rising and falling edges of channel k's first ``centre_count[k]``
+        pulses, cycles from its first rising edge: its walk-free arrival (the mean centre
+        of those pulses) is ``delay[k] + centre_sum[k] / (2 * centre_count[k])``, minus the
+        same term of the reference channel in DTOA mode. 0 for a channel that is not valid.
+    centre_count : Out(range(edge_pulses + 1)).array(channels)
+        Pulses of channel k whose edges were timed: ``centre_pulses``, or fewer for a
+        shorter train. 0 for a channel that is not valid.
+    edge_addr : In(range(channels * edge_block(edge_pulses)))
+    edge_data : Out(32)
+        Read port of the edges (a cycle of latency): at ``k * edge_block + i``, pulse i of
+        channel k as ``rise | fall << 16``, cycles from the channel's first rising edge;
+        0 for ``i >= centre_count[k]``.
     """
 
     @classmethod
     def of(cls, params):
         """The signature for a :class:`~hdl.params.ReceiveParams`."""
         return cls(channels=params.channels, timestamp_width=params.timestamp_width,
-                   delay_width=params.delay_width, pulse_width=params.pulse_width)
+                   delay_width=params.delay_width, pulse_width=params.pulse_width,
+                   edge_pulses=params.edge_pulses)
 
-    def __init__(self, *, channels, timestamp_width, delay_width, pulse_width):
+    def __init__(self, *, channels, timestamp_width, delay_width, pulse_width, edge_pulses=0):
+        edges = {}
+        if edge_pulses:
+            edges = {
+                "centre_sum":   Out(centre_sum_width(edge_pulses)).array(channels),
+                "centre_count": Out(range(edge_pulses + 1)).array(channels),
+                "edge_addr":    In(range(channels * edge_block(edge_pulses))),
+                "edge_data":    Out(32),
+            }
         super().__init__({
+            **edges,
             "done":       Out(1),
             "ready":      In(1, init=1),
             "mode":       Out(Mode),
@@ -100,13 +126,29 @@ class Result(wiring.Component):
     best_offset : In(signed(window_width + 1))
     anchor : In(timestamp_width)
     rejected, incomplete, saturated : In(1)
+    centre_sum : In(centre_sum_width).array(channels)
+    centre_count : In(range(edge_pulses + 1)).array(channels)
+        (With ``edge_pulses``.) The edge store's sums and the checkers' counts, presented
+        for the valid channels (0 for the others).
+    edge_addr : Out(range(channels * edge_block)), edge_data : In(32)
+        (With ``edge_pulses``.) The edge store's read port, passed on.
     measure : Out(MeasureSignature)
     """
 
-    def __init__(self, *, channels, timestamp_width, window_width, pulse_width):
+    def __init__(self, *, channels, timestamp_width, window_width, pulse_width, edge_pulses=0):
         self.channels, self.timestamp_width, self.window_width = channels, timestamp_width, window_width
+        self.edge_pulses = edge_pulses
         rw = window_width + 1
+        edges = {}
+        if edge_pulses:
+            edges = {
+                "centre_sum":   In(centre_sum_width(edge_pulses)).array(channels),
+                "centre_count": In(range(edge_pulses + 1)).array(channels),
+                "edge_addr":    Out(range(channels * edge_block(edge_pulses))),
+                "edge_data":    In(32),
+            }
         super().__init__({
+            **edges,
             "refer":       In(1),
             "compute":     In(1),
             "publish":     In(1),
@@ -121,7 +163,8 @@ class Result(wiring.Component):
             "incomplete":  In(1),
             "saturated":   In(1),
             "measure":     Out(MeasureSignature(channels=channels, timestamp_width=timestamp_width,
-                                                delay_width=window_width + 2, pulse_width=pulse_width)),
+                                                delay_width=window_width + 2, pulse_width=pulse_width,
+                                                edge_pulses=edge_pulses)),
         })
 
     def elaborate(self, platform):
@@ -155,6 +198,12 @@ class Result(wiring.Component):
                          measure.incomplete.eq(self.incomplete), measure.saturated.eq(self.saturated)]
         with m.If(measure.done):
             m.d.sync += measure.done.eq(0)
+        if self.edge_pulses:
+            # Masked with `valid`, which is steady from `done` until `ready`, as the sums are.
+            valid = measure.valid
+            m.d.comb += [measure.centre_sum[k].eq(Mux(valid[k], self.centre_sum[k], 0)) for k in range(n)]
+            m.d.comb += [measure.centre_count[k].eq(Mux(valid[k], self.centre_count[k], 0)) for k in range(n)]
+            m.d.comb += [self.edge_addr.eq(measure.edge_addr), measure.edge_data.eq(self.edge_data)]
         return m
 
 
@@ -184,6 +233,16 @@ class Capture(wiring.Component):
     stays *disarmed* after the guard until its checker has been quiet once: a channel still
     ringing (or hearing an echo) when the guard ends cannot start a half measure.
 
+    *Edges* (with ``edge_pulses``): from idle until the drain ends, an :class:`EdgeStore`
+    takes the pairs of edges the checkers offer (``rx[k].edge``) into a block RAM; after
+    the scan it sums each channel's pairs (``n * edge_block + 4`` cycles); the record
+    reads them from there (``measure.edge_addr``/``edge_data``), with each registered
+    channel's centre sum and count. A checker keeps presenting the
+    train of a taken channel (``rx[k].hold``, from its taking until idle), and every
+    checker while the store is not taking pairs; a guard time also lasts until the
+    record is read (``measure.ready``), so that the next measure's edges cannot reach
+    the store before.
+
     Timestamps are compared modulo ``2**timestamp_width``, which is exact while a measure
     spans less than half the counter range (guaranteed by the window width).
 
@@ -209,6 +268,8 @@ class Capture(wiring.Component):
         Number of receivers, at least 2.
     timestamp_width, window_width, pulse_width : int
         Widths of the timestamps, the window and guard settings, and the pulse counts, bits.
+    edge_pulses : int
+        Pulses whose edges a record keeps per channel (0: none, the default).
     fast_forward : bool
         Simulation only: add ``skip``, ``settled`` and ``span`` (below).
 
@@ -246,7 +307,8 @@ class Capture(wiring.Component):
         invariants on their ports).
     """
 
-    def __init__(self, *, channels=3, timestamp_width=32, window_width=23, pulse_width=8, fast_forward=False):
+    def __init__(self, *, channels=3, timestamp_width=32, window_width=23, pulse_width=8, edge_pulses=0,
+                 fast_forward=False):
         if not isinstance(channels, int) or isinstance(channels, bool):
             raise TypeError(f"channel count must be an integer, not {channels!r}")
         if channels < 2:
@@ -261,8 +323,9 @@ class Capture(wiring.Component):
         self.window_width = window_width
         self.pulse_width = pulse_width
         self.delay_width = window_width + 2
+        self.edge_pulses = edge_pulses
         self.fast_forward = fast_forward
-        train = TrainSignature(timestamp_width=timestamp_width, pulse_width=pulse_width)
+        train = TrainSignature(timestamp_width=timestamp_width, pulse_width=pulse_width, edge_pulses=edge_pulses)
         #: High while exactly one phase flag is set (for the formal check; not a port).
         self.phases_one_hot = Signal()
         super().__init__({
@@ -274,7 +337,8 @@ class Capture(wiring.Component):
                             init={"enable": 1, "window": (1 << window_width) - 1,
                                   "guard": (1 << window_width) - 1}),
             "measure":   Out(MeasureSignature(channels=channels, timestamp_width=timestamp_width,
-                                              delay_width=self.delay_width, pulse_width=pulse_width)),
+                                              delay_width=self.delay_width, pulse_width=pulse_width,
+                                              edge_pulses=edge_pulses)),
             "open":      Out(1),
             "guarding":  Out(1),
         })
@@ -285,7 +349,11 @@ class Capture(wiring.Component):
         self.front = FrontEnd(channels=n, timestamp_width=tw, window_width=ww)
         self.book = ChannelBook(channels=n, window_width=ww, pulse_width=pw)
         self.scan = FirstChannel(channels=n, window_width=ww)
-        self.result = Result(channels=n, timestamp_width=tw, window_width=ww, pulse_width=pw)
+        self.result = Result(channels=n, timestamp_width=tw, window_width=ww, pulse_width=pw,
+                             edge_pulses=edge_pulses)
+        if edge_pulses:
+            self.edges = EdgeStore(channels=n, edge_pulses=edge_pulses, edge_width=EDGE_WIDTH,
+                                   sum_width=centre_sum_width(edge_pulses))
 
     def elaborate(self, platform):
         m = Module()
@@ -318,8 +386,9 @@ class Capture(wiring.Component):
         close, drain_done = Signal(), Signal()
 
         # One flip-flop a phase (hdl.fsm: a binary m.FSM measured 47.8 MHz on the iCEBreaker).
-        fsm = OneHotFSM(m, ("IDLE", "OPEN", "DRAIN", "SCAN", "REFER", "RESULT", "PUBLISH", "GUARD"),
-                        init="IDLE", name="phase")
+        phases = ("IDLE", "OPEN", "DRAIN", "SCAN", *(("CENTRE",) if self.edge_pulses else ()),
+                  "REFER", "RESULT", "PUBLISH", "GUARD")
+        fsm = OneHotFSM(m, phases, init="IDLE", name="phase")
         m.d.comb += self.phases_one_hot.eq(fsm.one_hot)
         with fsm.state("IDLE"):
             # The mode (and in TOA mode the anchor, the trigger's timestamp) follow their
@@ -340,8 +409,11 @@ class Capture(wiring.Component):
                 fsm.next("GUARD")
             with m.Elif(close):
                 fsm.next("DRAIN")
-        for state, following, done in (("DRAIN", "SCAN", drain_done), ("SCAN", "REFER", scan.last),
-                                       ("REFER", "RESULT", self.measure.ready), ("RESULT", "PUBLISH", 1)):
+        steps = [("DRAIN", "SCAN", drain_done), ("SCAN", "REFER", scan.last),
+                 ("REFER", "RESULT", self.measure.ready), ("RESULT", "PUBLISH", 1)]
+        if self.edge_pulses:
+            steps[1:2] = [("SCAN", "CENTRE", scan.last), ("CENTRE", "REFER", self.edges.summed)]
+        for state, following, done in steps:
             with fsm.state(state):
                 with m.If(abort):
                     fsm.next("GUARD")
@@ -350,7 +422,7 @@ class Capture(wiring.Component):
         with fsm.state("PUBLISH"):
             fsm.next("GUARD")
         with fsm.state("GUARD"):
-            with m.If(~abort & guard.reached):
+            with m.If(~abort & guard.reached & (self.measure.ready if self.edge_pulses else 1)):
                 fsm.next("IDLE")
         idle, opened, draining = fsm.ongoing("IDLE"), fsm.ongoing("OPEN"), fsm.ongoing("DRAIN")
 
@@ -378,7 +450,8 @@ class Capture(wiring.Component):
         m.d.comb += [front.arrival[k].eq(self.rx[k].arrival) for k in range(n)]
         with m.If(front.opener_ready):
             m.d.sync += anchor.eq(front.opener)
-        m.d.comb += [self.rx[k].hold.eq(front.hold[k]) for k in range(n)]
+        if not self.edge_pulses:
+            m.d.comb += [self.rx[k].hold.eq(front.hold[k]) for k in range(n)]
 
         m.d.comb += [book.clear.eq(idle), book.track.eq(opened | draining),
                      book.finish.eq(draining & drain_done), book.present.eq(front.present),
@@ -400,6 +473,8 @@ class Capture(wiring.Component):
         m.d.comb += [result.offset[k].eq(book.offset[k]) for k in range(n)]
         m.d.comb += [result.pulses[k].eq(book.pulses[k]) for k in range(n)]
         wiring.connect(m, result.measure, wiring.flipped(self.measure))
+        if self.edge_pulses:
+            self._edges(m, fsm, front)
 
         # The close, a cycle late: when it holds, nothing can come in any more (the window
         # is over, or every channel is registered); the end of the drain (every burst
@@ -414,3 +489,23 @@ class Capture(wiring.Component):
                          self.settled.eq(idle | guarding & ~guard.near),
                          self.span.eq(Mux(guarding, guard.span, ~0))]
         return m
+
+    def _edges(self, m, fsm, front):
+        """The edge store, the checkers' hold, and what the record takes of them."""
+        n, result = self.channels, self.result
+        m.submodules.edges = store = self.edges
+        # The store takes pairs from idle until the drain ends (a cycle late, from a
+        # flip-flop: it fans out to every checker; the scan gives the last pair taken time
+        # to be counted before the sums are made, in CENTRE).
+        run = Signal()
+        m.d.sync += run.eq(fsm.ongoing("IDLE") | fsm.ongoing("OPEN") | fsm.ongoing("DRAIN"))
+        m.d.comb += [store.run.eq(run), store.sum.eq(fsm.ongoing("CENTRE")),
+                     store.edge.eq(Cat(ch.edge for ch in self.rx)),
+                     store.read_addr.eq(result.edge_addr), result.edge_data.eq(store.read_data)]
+        for k in range(n):
+            m.d.comb += [store.index[k].eq(self.rx[k].edge_index), store.rise[k].eq(self.rx[k].edge_rise),
+                         store.fall[k].eq(self.rx[k].edge_fall), self.rx[k].edge_taken.eq(store.taken[k]),
+                         self.rx[k].hold.eq(front.hold[k] | front.taken[k] | ~run),
+                         store.count[k].eq(self.rx[k].centre_count),
+                         result.centre_sum[k].eq(store.centre_sum[k]),
+                         result.centre_count[k].eq(self.rx[k].centre_count)]

@@ -1,15 +1,16 @@
 """The capture unit's parts that take the channels in (see :class:`hdl.capture.Capture`): the
-front end, the per-channel bookkeeping, the first-channel scan, and the window and guard
-timers. The record's arithmetic and the unit itself are in :mod:`hdl.capture`."""
+front end, the per-channel bookkeeping, the first-channel scan, the window and guard
+timers, and the store of the pulses' edges. The record's arithmetic and the unit itself are in :mod:`hdl.capture`."""
 
 from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from .arith import SplitIncrement, add, at_least, extend, sign_of_sum
 
 
-__all__ = ["MeasureTimer", "FrontEnd", "ChannelBook", "FirstChannel", "FF_MARGIN"]
+__all__ = ["MeasureTimer", "FrontEnd", "ChannelBook", "FirstChannel", "EdgeStore", "edge_block", "FF_MARGIN"]
 
 #: Fast-forward (simulation only, see :class:`soc.peripheral.Peripheral`): a running timer
 #: is "near" its limit this many cycles before it (and is then simulated cycle by cycle),
@@ -145,6 +146,8 @@ class FrontEnd(wiring.Component):
         it in the measure's first cycle, and its own offset is 0.
     hold : Out(channels)
         To the checkers: keep the arrival.
+    taken : Out(channels)
+        Channels taken in this measure (a train of theirs that starts now cannot be).
     incoming : Out(channels)
         Channels accepted now within the window and not yet taken.
     in_flight : Out(1)
@@ -175,6 +178,7 @@ class FrontEnd(wiring.Component):
             "opener":    Out(timestamp_width),
             "opener_ready": Out(1),
             "hold":      Out(channels),
+            "taken":     Out(channels),
             "incoming":  Out(channels),
             "in_flight": Out(1),
             "present":   Out(1),
@@ -192,7 +196,7 @@ class FrontEnd(wiring.Component):
         # The arrivals are read where the checkers keep them: a checker keeps its arrival
         # steady in the cycle after its acceptance (stage A) by itself, and while `hold`,
         # which is high while its channel waits for stage B.
-        taken, pend = Signal(n), Signal(n)
+        taken, pend = self.taken, Signal(n)
         arrival = Array(self.arrival)
         m.d.comb += self.hold.eq(pend)
         # The range check's lower addend: low >= -window is low + window >= 0 (low >= 0 in
@@ -387,3 +391,115 @@ class FirstChannel(wiring.Component):
         with m.If(compared & (~found | before)):
             m.d.sync += [found.eq(1), self.best.eq(cand_k), self.best_offset.eq(~cand_rel_n)]
         return m
+
+
+def edge_block(edge_pulses):
+    """Words a channel's pairs take in the edge store and in a record: ``edge_pulses``
+    rounded up to a power of two."""
+    return 1 << (edge_pulses - 1).bit_length()
+
+
+class EdgeStore(wiring.Component):
+    """The pairs of edges the checkers time, in a block RAM, and their sums: one word a
+    pulse, ``rise | fall << 16``, at ``channel * edge_block + index``.
+
+    While ``run`` it takes one waiting pair a cycle, from the channels in turn (each
+    channel's turn comes every ``channels`` cycles). While ``sum`` it reads every word once
+    and adds each channel's first ``count[k]`` pairs (rise + fall) into ``centre_sum[k]``;
+    ``summed`` is high from the cycle after the last addition until ``sum`` falls. The read
+    port (a cycle of latency, when not summing) gives the pair at ``read_addr``, or 0 for a
+    pulse at or beyond its channel's ``count`` (its word may hold an older train's).
+
+    Members
+    -------
+    run, sum : In(1)
+    edge : In(channels)
+    index : In(range(edge_pulses)).array(channels)
+    rise, fall : In(EDGE_WIDTH).array(channels)
+    taken : Out(channels)
+    count : In(range(edge_pulses + 1)).array(channels)
+    centre_sum : Out(sum_width).array(channels)
+    summed : Out(1)
+    read_addr : In(range(channels * edge_block))
+    read_data : Out(32)
+
+    Attributes
+    ----------
+    ram : Memory
+    """
+
+    def __init__(self, *, channels, edge_pulses, edge_width, sum_width):
+        self.channels, self.edge_pulses, self.edge_width = channels, edge_pulses, edge_width
+        self.block = edge_block(edge_pulses)
+        super().__init__({
+            "run":        In(1),
+            "sum":        In(1),
+            "edge":       In(channels),
+            "index":      In(range(edge_pulses)).array(channels),
+            "rise":       In(edge_width).array(channels),
+            "fall":       In(edge_width).array(channels),
+            "taken":      Out(channels),
+            "count":      In(range(edge_pulses + 1)).array(channels),
+            "centre_sum": Out(sum_width).array(channels),
+            "summed":     Out(1),
+            "read_addr":  In(range(channels * self.block)),
+            "read_data":  Out(32),
+        })
+        self.ram = Memory(shape=32, depth=channels * self.block, init=[])
+
+    def elaborate(self, platform):
+        m = Module()
+        n, ew, words = self.channels, self.edge_width, self.channels * self.block
+        bits = (self.block - 1).bit_length()
+        m.submodules.ram = ram = self.ram
+        wr, rd = ram.write_port(), ram.read_port()
+
+        # Taking: at most one channel a cycle, its fields the OR of the masked ones.
+        turn = Signal(n, init=1)        # one-hot
+        m.d.sync += turn.eq(turn.rotate_left(1))
+        taken = self.taken
+        m.d.comb += taken.eq(self.edge & turn & self.run.replicate(n))
+
+        def chosen(values):
+            return _or([Mux(taken[k], values[k], 0) for k in range(n)])
+        channel, index = Signal(range(n)), Signal(range(self.edge_pulses))
+        m.d.comb += [channel.eq(chosen(list(range(n)))), index.eq(chosen(self.index))]
+        m.d.comb += [wr.en.eq(taken.any()),
+                     wr.addr.eq(Cat(index[:bits], channel) if bits else channel),
+                     wr.data.eq(Cat(chosen(self.rise)[:ew], chosen(self.fall)[:ew]))]
+
+        # Reading, for the sums or through the read port; a pulse beyond its channel's
+        # count reads 0.
+        step = Signal(range(words + 1))         # the sum's next address
+        addr = Signal(range(words))
+        m.d.comb += [addr.eq(Mux(self.sum, step, self.read_addr)), rd.addr.eq(addr)]
+        keep = Signal()
+        counts = Array(self.count)
+        m.d.sync += keep.eq(addr[:bits] < counts[addr[bits:]] if bits else counts[addr] != 0)
+        data = Signal(32)
+        m.d.comb += [data.eq(Mux(keep, rd.data, 0)), self.read_data.eq(data)]
+
+        # The sums: address `step` read in one cycle, its pair added in the next two
+        # (the pair's sum registered first, for timing); a channel's first word restarts it.
+        read_ch, read_first, read_valid = Signal(range(n)), Signal(), Signal()
+        pair, pair_ch, pair_first, pair_valid = Signal(ew + 1), Signal(range(n)), Signal(), Signal()
+        with m.If(self.sum):
+            with m.If(step != words):
+                m.d.sync += step.eq(step + 1)
+            m.d.sync += [read_valid.eq(step != words), read_ch.eq(step[bits:]), read_first.eq(step[:bits] == 0)]
+        with m.Else():
+            m.d.sync += [step.eq(0), read_valid.eq(0)]
+        m.d.sync += [pair.eq(data[:ew] + data[ew:2 * ew]), pair_ch.eq(read_ch), pair_first.eq(read_first),
+                     pair_valid.eq(read_valid & self.sum)]
+        sums = Array(self.centre_sum)
+        with m.If(pair_valid):
+            m.d.sync += sums[pair_ch].eq(Mux(pair_first, 0, sums[pair_ch]) + pair)
+        m.d.sync += self.summed.eq(self.sum & (step == words) & ~read_valid & ~pair_valid)
+        return m
+
+
+def _or(values):
+    out = values[0]
+    for value in values[1:]:
+        out = out | value
+    return out

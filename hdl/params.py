@@ -67,6 +67,10 @@ class ReceiveParams:
     max_window_s : float
         Longest measurement window or guard time the hardware can hold, seconds. Default 0.1 s
         (one burst period of seed 002 §4). Sets the width of the window and guard counters.
+    edge_pulses : int
+        Pulses a channel's record keeps both edges of, 1 to 15 (the most the ``centre_pulses``
+        setting can ask for). Default 8. Each edge is kept as a 16-bit offset from the
+        train's first rising edge, so ``edge_pulses * 2**period_width`` must fit 16 bits.
 
     Raises
     ------
@@ -79,6 +83,7 @@ class ReceiveParams:
     timestamp_width: int = 32
     pulse_width: int = 8
     max_window_s: float = 0.1
+    edge_pulses: int = 8
 
     def __post_init__(self):
         if not isinstance(self.clk_freq, (int, float)) or not math.isfinite(self.clk_freq):
@@ -101,6 +106,16 @@ class ReceiveParams:
             raise ValueError(f"maximum window must be a positive number of seconds, not {self.max_window_s!r}")
         if not isinstance(self.timestamp_width, int) or self.timestamp_width > 64:
             raise ValueError(f"timestamp width must be an integer of at most 64 bits, not {self.timestamp_width!r}")
+        if not isinstance(self.edge_pulses, int) or isinstance(self.edge_pulses, bool) \
+                or not 1 <= self.edge_pulses <= 15:
+            raise ValueError(f"edge pulses must be an integer from 1 to 15, not {self.edge_pulses!r}")
+        # The last counted fall lies less than edge_pulses periods (each at most
+        # 2**period_width cycles) after the first rise.
+        if self.edge_pulses << self.period_width > 1 << self.EDGE_WIDTH:
+            raise ValueError(
+                f"{self.edge_pulses} edge pulses of up to {(1 << self.period_width) - 1} cycles do not fit "
+                f"{self.EDGE_WIDTH}-bit edge offsets at {self.clk_freq:g} Hz: at most "
+                f"{(1 << self.EDGE_WIDTH) >> self.period_width} at this clock")
         # Differences of timestamps are taken modulo 2**timestamp_width and must stay
         # unambiguous: twice the longest window has to fit in half the counter range.
         if self.timestamp_width < self.window_width + 2:
@@ -117,6 +132,14 @@ class ReceiveParams:
     def period_width(self):
         """Width of the pulse-period and high-time counters: holds twice the carrier period."""
         return (2 * self.carrier_cyc).bit_length()
+
+    #: Width of an edge offset in a record, bits (two to a word).
+    EDGE_WIDTH = 16
+
+    @property
+    def centre_sum_width(self):
+        """Width of a channel's centre sum: ``2 * edge_pulses`` offsets of ``EDGE_WIDTH`` bits."""
+        return self.EDGE_WIDTH + (2 * self.edge_pulses - 1).bit_length()    # (see hdl.us_checker)
 
     @property
     def window_width(self):

@@ -103,16 +103,19 @@ class ReceivePath(wiring.Component):
 
         m.submodules.capture = capture = Capture(
             channels=p.channels, timestamp_width=p.timestamp_width,
-            window_width=p.window_width, pulse_width=p.pulse_width, fast_forward=self.fast_forward)
+            window_width=p.window_width, pulse_width=p.pulse_width, edge_pulses=p.edge_pulses,
+            fast_forward=self.fast_forward)
         waiting = []
         # The checkers' settings, registered with their derived values once for all of them.
-        m.submodules.limits = limits = CheckerLimits(period_width=p.period_width, pulse_width=p.pulse_width)
+        m.submodules.limits = limits = CheckerLimits(period_width=p.period_width, pulse_width=p.pulse_width,
+                                                     edge_pulses=p.edge_pulses)
         m.d.comb += limits.settings.eq(self.settings.checker)
 
         for k in range(p.channels):
             m.submodules[f"rx{k}_sync"] = FFSynchronizer(self.rx[k], self.rx_sync[k])
             checker = USChecker(period_width=p.period_width, timestamp_width=p.timestamp_width,
-                                pulse_width=p.pulse_width, shared_limits=True, fast_forward=self.fast_forward)
+                                pulse_width=p.pulse_width, edge_pulses=p.edge_pulses, shared_limits=True,
+                                fast_forward=self.fast_forward)
             m.submodules[f"checker{k}"] = checker
             if self.fast_forward:
                 waiting.append(checker.waiting)

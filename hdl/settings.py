@@ -76,7 +76,8 @@ def _period_top(p):
 
 
 def _widths(p):
-    return dict(pulse_width=p.pulse_width, period_width=p.period_width, window_width=p.window_width)
+    return dict(pulse_width=p.pulse_width, period_width=p.period_width, window_width=p.window_width,
+                edge_count_width=p.edge_pulses.bit_length())
 
 
 #: Every run-time setting, in the order of the layout.
@@ -89,6 +90,9 @@ SETTINGS = (
             "period_width", lambda p: p.default_period_max_cyc, minimum=1, maximum=_period_top),
     Setting("min_high", "checker", "cycles", "shortest high time of a pulse, cycles; shorter is a glitch",
             "period_width", lambda p: p.default_min_high_cyc, minimum=1),
+    Setting("centre_pulses", "checker", "pulses",
+            "pulses of an accepted train whose two edges are timed (the walk-free arrival is their mean centre)",
+            "edge_count_width", lambda p: p.edge_pulses, minimum=1, maximum=lambda p: p.edge_pulses),
     Setting("enable", "capture", "flag", "measure; 0 abandons the measure in progress",
             1, lambda p: 1),
     Setting("mode", "capture", "flag", "0 DTOA (first acceptance opens), 1 TOA (trigger opens)",
@@ -104,7 +108,8 @@ SETTINGS = (
 _BY_NAME = {s.name: s for s in SETTINGS}
 #: How error messages name the settings given in seconds or pulses.
 _WHAT = {"window": "window", "guard": "guard time", "period_min": "shortest period",
-         "period_max": "longest period", "min_high": "minimum high time", "pulses_required": "pulses required"}
+         "period_max": "longest period", "min_high": "minimum high time", "pulses_required": "pulses required",
+         "centre_pulses": "centre pulses"}
 
 
 def group_layout(group, **widths):
@@ -146,6 +151,8 @@ class Settings:
         Seconds.
     pulses : int or None
         Consecutive carrier pulses that accept a burst.
+    centre_pulses : int or None
+        Pulses of a train whose two edges are timed for the walk-free arrival.
     """
 
     mode: str = "dtoa"
@@ -155,6 +162,7 @@ class Settings:
     period_max_s: float = None
     min_high_s: float = None
     pulses: int = None
+    centre_pulses: int = None
 
     def cycles(self, params):
         """The settings given, name -> value in the hardware's unit; checked against the
@@ -175,6 +183,8 @@ class Settings:
                for name, seconds in given.items() if seconds is not None}
         if self.pulses is not None:
             out["pulses_required"] = self.pulses
+        if self.centre_pulses is not None:
+            out["centre_pulses"] = self.centre_pulses
         for name, value in out.items():
             low, high = _BY_NAME[name].range(params)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:

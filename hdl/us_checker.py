@@ -5,7 +5,17 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .arith import at_least
+from .params import ReceiveParams
 from .settings import group_layout
+
+
+#: Width of an edge offset, bits.
+EDGE_WIDTH = ReceiveParams.EDGE_WIDTH
+
+
+def centre_sum_width(edge_pulses):
+    """Width of the sum of ``2 * edge_pulses`` edge offsets."""
+    return EDGE_WIDTH + (2 * edge_pulses - 1).bit_length()
 
 
 __all__ = ["TrainSignature", "LimitsSignature", "CheckerLimits", "PulseDetector", "USChecker"]
@@ -37,10 +47,34 @@ class TrainSignature(wiring.Signature):
         (a cycle late) otherwise. Saturates at ``2**pulse_width - 1``.
     saturated : Out(1)
         The pulse count of the current (or just ended) train has saturated.
+
+    With ``edge_pulses`` (the edges of the first pulses, :class:`USChecker`):
+
+    edge : Out(1)
+        A pair of edges waits to be taken: pulse ``edge_index`` of the train whose
+        ``arrival`` is presented rose ``edge_rise`` and fell ``edge_fall`` cycles after
+        the train's first rising edge.
+    edge_index : Out(range(edge_pulses))
+    edge_rise, edge_fall : Out(EDGE_WIDTH)
+    edge_taken : In(1)
+        The pair is taken this cycle (only while ``edge``).
+    centre_count : Out(range(edge_pulses + 1))
+        Pairs taken of that train (it changes only when one is).
     """
 
-    def __init__(self, *, timestamp_width, pulse_width):
+    def __init__(self, *, timestamp_width, pulse_width, edge_pulses=0):
+        edges = {}
+        if edge_pulses:
+            edges = {
+                "edge":         Out(1),
+                "edge_index":   Out(range(edge_pulses)),
+                "edge_rise":    Out(EDGE_WIDTH),
+                "edge_fall":    Out(EDGE_WIDTH),
+                "edge_taken":   In(1),
+                "centre_count": Out(range(edge_pulses + 1)),
+            }
         super().__init__({
+            **edges,
             "accept":    Out(1),
             "arrival":   Out(timestamp_width),
             "hold":      In(1),
@@ -76,9 +110,11 @@ class LimitsSignature(wiring.Signature):
     required_is1 : Out(1)
     required_m1_n : Out(pulse_width)
         ``~(required - 1)``.
+    centre_pulses : Out(range(edge_pulses + 1))
+        (With ``edge_pulses``.) Pulses whose edges are timed (0 acts as 1).
     """
 
-    def __init__(self, *, period_width, pulse_width):
+    def __init__(self, *, period_width, pulse_width, edge_pulses=0):
         pw, cw = period_width, pulse_width
         # After reset the values are the most conservative ones (the longest periods: the
         # complements start at 0, which on an iCE40 costs no inverter in front of a carry
@@ -96,7 +132,17 @@ class LimitsSignature(wiring.Signature):
             "required":        Out(cw, init=1),
             "required_is1":    Out(1, init=1),
             "required_m1_n":   Out(cw),
+            **({"centre_pulses": Out(range(edge_pulses + 1), init=edge_pulses)} if edge_pulses else {}),
         })
+
+
+def _checker_settings(period_width, pulse_width, edge_pulses):
+    """The checker group's layout and reset value."""
+    layout = group_layout("checker", period_width=period_width, pulse_width=pulse_width,
+                          edge_count_width=max(1, edge_pulses.bit_length()))
+    init = {"pulses_required": 3, "period_max": (1 << period_width) - 2, "min_high": 1,
+            "centre_pulses": max(1, edge_pulses)}
+    return In(layout, init=init)
 
 
 class CheckerLimits(wiring.Component):
@@ -112,13 +158,12 @@ class CheckerLimits(wiring.Component):
     limits : Out(LimitsSignature)
     """
 
-    def __init__(self, *, period_width, pulse_width):
-        self.period_width, self.pulse_width = period_width, pulse_width
+    def __init__(self, *, period_width, pulse_width, edge_pulses=0):
+        self.period_width, self.pulse_width, self.edge_pulses = period_width, pulse_width, edge_pulses
         super().__init__({
-            "settings": In(group_layout("checker", period_width=period_width, pulse_width=pulse_width),
-                           init={"pulses_required": 3, "period_max": (1 << period_width) - 2,
-                                 "min_high": 1}),
-            "limits":   Out(LimitsSignature(period_width=period_width, pulse_width=pulse_width)),
+            "settings": _checker_settings(period_width, pulse_width, edge_pulses),
+            "limits":   Out(LimitsSignature(period_width=period_width, pulse_width=pulse_width,
+                                            edge_pulses=edge_pulses)),
         })
 
     def elaborate(self, platform):
@@ -133,6 +178,9 @@ class CheckerLimits(wiring.Component):
                      q.period_max_n.eq(~s.period_max),
                      q.required.eq(Mux(s.pulses_required == 0, 1, s.pulses_required)),
                      q.required_is1.eq(q.required == 1), q.required_m1_n.eq(~(q.required - 1)[:cw])]
+        if self.edge_pulses:
+            wanted = s.centre_pulses
+            m.d.sync += q.centre_pulses.eq(Mux(wanted == 0, 1, Mux(wanted > self.edge_pulses, self.edge_pulses, wanted)))
         return m
 
 
@@ -141,22 +189,24 @@ class PulseDetector(wiring.Component):
 
     ``pulse`` is high in the cycle in which a high run reaches ``min_high`` cycles (once a
     run), ``pending`` while a high run is shorter (it may still become a pulse), ``rise`` on
-    the first cycle of a high run. ``min_high`` and the values derived from it come from
+    the first cycle of a high run, ``fall`` on the first low cycle after one. ``min_high`` and the values derived from it come from
     :class:`CheckerLimits`.
 
     Members
     -------
     rx : In(1)
     limits : In(LimitsSignature)
-    rise, pulse, pending : Out(1)
+    rise, fall, pulse, pending : Out(1)
     """
 
-    def __init__(self, *, period_width, pulse_width):
+    def __init__(self, *, period_width, pulse_width, edge_pulses=0):
         self.width = period_width
         super().__init__({
             "rx":      In(1),
-            "limits":  In(LimitsSignature(period_width=period_width, pulse_width=pulse_width)),
+            "limits":  In(LimitsSignature(period_width=period_width, pulse_width=pulse_width,
+                                          edge_pulses=edge_pulses)),
             "rise":    Out(1),
+            "fall":    Out(1),
             "pulse":   Out(1),
             "pending": Out(1),
         })
@@ -168,7 +218,7 @@ class PulseDetector(wiring.Component):
         rx_prev = Signal()
         m.d.sync += rx_prev.eq(self.rx)
         rise = self.rise
-        m.d.comb += rise.eq(self.rx & ~rx_prev)
+        m.d.comb += [rise.eq(self.rx & ~rx_prev), self.fall.eq(~self.rx & rx_prev)]
 
         # togo = min_high - 1 - (length of the current high run, counting this cycle): the
         # run becomes a pulse in the cycle in which it reaches min_high (togo would go from 0
@@ -210,6 +260,18 @@ class USChecker(wiring.Component):
     train ends, ``train.ended`` is strobed with its pulse count, so that transmitters can be
     told apart by burst length.
 
+    With ``edge_pulses``, the checker also times both edges of the first ``centre_pulses``
+    pulses of each train whose arrival it loads (glitches are no pulses; a pulse that
+    starts a new train starts its edges again): at each such pulse's fall it offers the
+    pair ``(rise, fall)``, in cycles from the train's first rising edge, on ``train.edge``
+    until the capture unit takes it (``train.edge_taken``), and counts the pairs taken in
+    ``train.centre_count``. A train that starts while ``hold`` (its
+    arrival is not loaded) has no edges. A pair offered while the previous one still waits
+    ends the train's edges there (``centre_count`` says how many were taken): with the
+    capture unit taking one channel a cycle in turn, that cannot happen while
+    ``min_high >= channels - 1`` (two falls of a channel are ``min_high + 1`` cycles apart
+    at least).
+
     Timing: ``accept`` is strobed two cycles after the one in which the high run of the
     accepting pulse reaches ``min_high`` cycles; ``ended`` three cycles after the silence
     limit is passed (or two after the new train's first pulse, on a restart). The outputs
@@ -223,6 +285,8 @@ class USChecker(wiring.Component):
         Width of ``timestamp`` and ``train.arrival``, bits.
     pulse_width : int
         Width of the pulse counter and of ``pulses_required``, bits.
+    edge_pulses : int
+        Pulses whose edges a train can have timed (0: no edges; the default).
     shared_limits : bool
         Take the registered settings from a shared :class:`CheckerLimits` (``limits``)
         instead of registering ``settings`` itself.
@@ -250,7 +314,8 @@ class USChecker(wiring.Component):
         settles within a few cycles and holds (see :class:`soc.peripheral.Peripheral`).
     """
 
-    def __init__(self, *, period_width, timestamp_width, pulse_width, shared_limits=False, fast_forward=False):
+    def __init__(self, *, period_width, timestamp_width, pulse_width, edge_pulses=0, shared_limits=False,
+                 fast_forward=False):
         for name, value in (("period width", period_width), ("timestamp width", timestamp_width),
                             ("pulse width", pulse_width)):
             if not isinstance(value, int) or isinstance(value, bool):
@@ -262,20 +327,22 @@ class USChecker(wiring.Component):
         self.pulse_width = pulse_width
         self.fast_forward = fast_forward
         self.shared_limits = shared_limits
-        widths = dict(period_width=period_width, pulse_width=pulse_width)
+        self.edge_pulses = edge_pulses
+        if edge_pulses and edge_pulses << period_width > 1 << EDGE_WIDTH:
+            raise ValueError(f"{edge_pulses} pulses of up to 2**{period_width} cycles do not fit "
+                             f"{EDGE_WIDTH}-bit edge offsets")
         if shared_limits:
-            source = {"limits": In(LimitsSignature(**widths))}
+            source = {"limits": In(LimitsSignature(period_width=period_width, pulse_width=pulse_width,
+                                                   edge_pulses=edge_pulses))}
         else:
-            source = {"settings": In(group_layout("checker", **widths),
-                                     init={"pulses_required": 3, "period_max": (1 << period_width) - 2,
-                                           "min_high": 1})}
+            source = {"settings": _checker_settings(period_width, pulse_width, edge_pulses)}
         super().__init__({
             **({"waiting": Out(1)} if fast_forward else {}),
             "rx":              In(1),
             "timestamp":       In(timestamp_width),
             **source,
-            "train":           Out(TrainSignature(timestamp_width=timestamp_width,
-                                                  pulse_width=pulse_width)),
+            "train":           Out(TrainSignature(timestamp_width=timestamp_width, pulse_width=pulse_width,
+                                                  edge_pulses=edge_pulses)),
         })
 
     def elaborate(self, platform):
@@ -287,10 +354,10 @@ class USChecker(wiring.Component):
         if self.shared_limits:
             lim = self.limits
         else:
-            m.submodules.limits = own = CheckerLimits(period_width=pw, pulse_width=cw)
+            m.submodules.limits = own = CheckerLimits(period_width=pw, pulse_width=cw, edge_pulses=self.edge_pulses)
             m.d.comb += own.settings.eq(self.settings)
             lim = own.limits
-        m.submodules.pulses = detector = PulseDetector(period_width=pw, pulse_width=cw)
+        m.submodules.pulses = detector = PulseDetector(period_width=pw, pulse_width=cw, edge_pulses=self.edge_pulses)
         m.d.comb += detector.rx.eq(self.rx)
         wiring.connect(m, wiring.flipped(lim) if self.shared_limits else lim, detector.limits)
         rise, pulse, pending, min_high = detector.rise, detector.pulse, detector.pending, lim.min_high
@@ -398,7 +465,84 @@ class USChecker(wiring.Component):
         # (cand_ts is still the train's first edge then: the next rising edge comes later.)
         after_accept, late = Signal(), Signal()
         m.d.sync += [after_accept.eq(self.train.accept), late.eq(starting & after_accept)]
-        with m.If((starting & ~after_accept | late) & ~self.train.hold):
+        load = Signal()
+        m.d.comb += load.eq((starting & ~after_accept | late) & ~self.train.hold)
+        with m.If(load):
             m.d.sync += arrival.eq(cand_ts)
 
+        if self.edge_pulses:
+            self._edges(m, detector=detector, lim=lim, arrival=arrival, since_pulse=since_pulse,
+                        cand_ts=cand_ts, pulse=pulse, pulse_q=pulse_q, active=active, silent=silent, starting=starting,
+                        late=late, load=load)
         return m
+
+    def _edges(self, m, *, detector, lim, arrival, since_pulse, cand_ts, pulse, pulse_q, active, silent, starting, late,
+               load):
+        """The edges of the first pulses of a train, and their sum (see the class docstring)."""
+        train, ew = self.train, EDGE_WIDTH
+        # The high run is a pulse (it reached min_high); it falls in the first low cycle.
+        in_pulse = Signal()
+        with m.If(~self.rx):
+            m.d.sync += in_pulse.eq(0)
+        with m.Elif(pulse):
+            m.d.sync += in_pulse.eq(1)
+        # A pulse belongs to the current train from the cycle its start or extension is
+        # decided (pulse_q, the cycle after it reached min_high: a fall can come then)
+        # until the train ends.
+        fell = Signal()
+        m.d.comb += fell.eq(detector.fall & in_pulse & (pulse_q | active & ~silent))
+        # The train whose arrival was loaded is the one whose edges are offered: a train
+        # starts (`starting`) a cycle or two before its arrival is loaded (`load`).
+        tracked = Signal()
+        with m.If(load):
+            m.d.sync += tracked.eq(1)
+        with m.Elif(starting):
+            m.d.sync += tracked.eq(0)
+
+        # Offsets from the train's first rising edge. since_pulse counts from the rising
+        # edge of the pulse that falls now (cand_ts): the first pulse's offsets are (0,
+        # since_pulse) even before the arrival is loaded; later ones are taken from the
+        # arrival (all of a train's offsets fit EDGE_WIDTH bits, see ReceiveParams).
+        index = Signal(range(self.edge_pulses + 1))     # pulses of the train with a pair
+        lost = Signal()                                 # the train's edges stopped
+        index_now = Signal.like(index)
+        m.d.comb += index_now.eq(Mux(starting, 0, index))
+        first = Signal()
+        m.d.comb += first.eq(index_now == 0)
+        since_arrival = Signal(ew)
+        m.d.comb += since_arrival.eq(self.timestamp[:ew] - arrival[:ew])
+        fall_at = Signal(ew)
+        rise_at = Signal(ew)
+        m.d.comb += [fall_at.eq(Mux(first, since_pulse, since_arrival)),
+                     rise_at.eq(Mux(first, 0, cand_ts[:ew] - arrival[:ew]))]
+        # Whether the train has its centre_pulses pairs (index >= centre_pulses), from a
+        # flip-flop of its own: set at the pair that reaches the count.
+        full = Signal()
+        offer = Signal()
+        m.d.comb += offer.eq(fell & ~((full | lost) & ~starting))
+
+        waiting = Signal()      # a pair waits (of the train being tracked, or of one not loaded)
+        taken = train.edge_taken
+        m.d.comb += train.edge.eq(waiting & tracked)
+        with m.If(starting):
+            m.d.sync += [index.eq(0), lost.eq(0), full.eq(0)]
+        # The pair's registers load at every pulse's fall unless a pair waits (a shallow
+        # enable, for timing); whether it is a pair of the train is decided beside them.
+        free = Signal()
+        m.d.comb += free.eq(~waiting | taken)
+        with m.If(detector.fall & in_pulse & free):
+            m.d.sync += [train.edge_index.eq(index_now), train.edge_rise.eq(rise_at), train.edge_fall.eq(fall_at)]
+        with m.If(offer):
+            with m.If(~free):
+                m.d.sync += lost.eq(1)
+            with m.Else():
+                m.d.sync += [waiting.eq(1), index.eq(index_now + 1), full.eq(index_now + 1 >= lim.centre_pulses)]
+        # A pair of a train whose arrival was not loaded is dropped once that is known
+        # (not while a load may still come, in the two cycles after a start).
+        with m.Elif(taken | ~tracked & ~starting & ~late):
+            m.d.sync += waiting.eq(0)
+
+        with m.If(taken):
+            m.d.sync += train.centre_count.eq(train.edge_index + 1)
+        with m.If(load):
+            m.d.sync += train.centre_count.eq(0)

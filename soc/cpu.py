@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .regmap import ID_WORD, VERSION, RecordLayout, RegisterMap
+from .regmap import ID_WORD, VERSION, RegisterMap
 from .wishbone import BusError, Transport, cycles_until
 
 
@@ -102,6 +102,12 @@ class Record:
     pulses : tuple of int
     clk_freq : float
         Hz, from the CLK_FREQ register.
+    centre_sums : tuple of int
+        Per channel, the sum of the rising and falling edges of its timed pulses, cycles
+        from its first rising edge (0 for a missing channel).
+    edges_cyc : tuple of tuple
+        Per channel, ``(rise, fall)`` of each timed pulse, cycles from its first rising
+        edge (empty for a missing channel).
     """
 
     seq: int
@@ -113,6 +119,48 @@ class Record:
     arrivals_cyc: tuple
     pulses: tuple
     clk_freq: float
+    centre_sums: tuple = ()
+    edges_cyc: tuple = ()
+
+    @property
+    def centre_counts(self):
+        """Per channel, the pulses whose edges were timed."""
+        return tuple(len(e) for e in self.edges_cyc)
+
+    def _reference(self):
+        """The channel the DTOA differences are taken to (channel 0, else the first); None in TOA mode."""
+        if self.mode == "toa":
+            return None
+        return 0 if self.valid & 1 else self.first
+
+    @property
+    def centre_arrivals_cyc(self):
+        """Per channel, the walk-free arrival: the mean centre of its timed pulses, cycles,
+        with the reference of ``arrivals_cyc`` (the mean centre of the reference channel's
+        pulses in DTOA mode); None where a channel (or the reference) has no timed pulse."""
+        if not self.edges_cyc:
+            return tuple(None for _ in self.arrivals_cyc)
+        centre = [None if a is None or not n else a + s / (2 * n)
+                  for a, s, n in zip(self.arrivals_cyc, self.centre_sums, self.centre_counts)]
+        ref = self._reference()
+        if ref is None:
+            return tuple(centre)
+        if centre[ref] is None:
+            return tuple(None for _ in centre)
+        base = centre[ref] - self.arrivals_cyc[ref]
+        return tuple(None if c is None else c - base for c in centre)
+
+    @property
+    def centre_arrivals_s(self):
+        """``centre_arrivals_cyc`` in seconds, as an ndarray; NaN where missing."""
+        return np.array([np.nan if c is None else c / self.clk_freq for c in self.centre_arrivals_cyc])
+
+    @property
+    def pulse_edges_s(self):
+        """Per channel, ``[rise, fall]`` of each timed pulse, seconds, with the reference of
+        ``arrivals_s`` (the reference channel's first rising edge, or the trigger)."""
+        return [[[(a + r) / self.clk_freq, (a + f) / self.clk_freq] for r, f in edges] if a is not None else []
+                for a, edges in zip(self.arrivals_cyc, self.edges_cyc or [()] * len(self.arrivals_cyc))]
 
     @property
     def arrivals_s(self):
@@ -129,6 +177,8 @@ class Record:
             "arrivals_s": [None if a is None else a / self.clk_freq for a in self.arrivals_cyc],
             "arrivals_cyc": list(self.arrivals_cyc), "pulses": list(self.pulses),
             "flags": list(self.flags), "t_first_s": self.t_first_s,
+            "centre_arrivals_s": [None if c is None else c / self.clk_freq for c in self.centre_arrivals_cyc],
+            "pulse_edges_s": self.pulse_edges_s,
         }
 
 
@@ -160,7 +210,7 @@ class SoftCPU:
 
     def __init__(self, bus, regmap=RegisterMap()):
         self.bus, self.map = bus, regmap
-        self.layout = RecordLayout(regmap.params.channels)
+        self.layout = regmap.record
         self.last_seq = 0
         self.records_read = 0
         self.lost_seen = 0
@@ -229,13 +279,19 @@ class SoftCPU:
         n = self.map.params.channels
         arrivals = tuple(_signed32(words[lay.DELAY0 + k]) if valid >> k & 1 else None for k in range(n))
         pulses = tuple((words[lay.pulses0 + k // 4] >> (8 * (k % 4))) & 0xFF for k in range(n))
+        centre_sums, edges = (), ()
+        if lay.edge_pulses:
+            centre_sums = tuple(words[lay.centre0 + k] for k in range(n))
+            counts = [(words[lay.counts0 + k // 4] >> (8 * (k % 4))) & 0xFF for k in range(n)]
+            edges = tuple(tuple((words[lay.edge_word(k, i)] & 0xFFFF, words[lay.edge_word(k, i)] >> 16)
+                                for i in range(min(counts[k], lay.edge_pulses))) for k in range(n))
         return Record(
             seq=words[lay.SEQ], valid=valid, first=flag("FIRST"),
             mode="toa" if flag("MODE") else "dtoa",
             flags=tuple(name.lower() for name in ("TIMEOUT", "REJECTED", "INCOMPLETE", "SATURATED", "OVERFLOW")
                         if flag(name)),
             t_first_cyc=words[lay.T_FIRST], arrivals_cyc=arrivals, pulses=pulses,
-            clk_freq=self.clk_freq)
+            clk_freq=self.clk_freq, centre_sums=centre_sums, edges_cyc=edges)
 
     async def poll(self):
         """Read every record newer than the last one read; return them in order."""

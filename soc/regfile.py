@@ -38,7 +38,7 @@ class RecordRing(wiring.Component):
     """The RAM ring of measure records: the writer, the commit hold and the overflow count.
 
     When ``measure.done`` is strobed the record waits (``deferred``) while ``hold``, then
-    is written to slot ``wseq % depth`` over ``record.words`` cycles, the sequence word
+    is written to slot ``wseq % depth`` over ``record.words + 2`` cycles, the sequence word
     last, straight from the measure's registers (no copy: the capture unit keeps them
     until ``measure.ready``, which is low from ``done`` until the record is in RAM).
     ``seq`` changes when the whole record is in RAM (``complete`` strobes in the cycle its
@@ -127,14 +127,15 @@ class RecordRing(wiring.Component):
         self.overflows_step = SplitIncrement(self.overflows)
 
     def words(self, overflow):
-        """The record's words, by index, from the measure's registers and ``wseq``."""
+        """The record's words before its edges, by index, from the measure's registers and
+        ``wseq``."""
         layout, meas, p = self.regmap.record, self.measure, self.regmap.params
         flags = {
             "VALID": meas.valid, "FIRST": meas.first, "TIMEOUT": meas.timeout,
             "REJECTED": meas.rejected, "INCOMPLETE": meas.incomplete,
             "SATURATED": meas.saturated, "MODE": meas.mode, "OVERFLOW": overflow,
         }
-        words = [Const(0, 32)] * layout.words
+        words = [Const(0, 32)] * layout.edges0
         words[layout.SEQ] = self.wseq
         words[layout.FLAGS] = pack([(offset, width, flags[name])
                                     for name, (offset, width, _) in layout.FLAG_FIELDS.items()])
@@ -144,6 +145,12 @@ class RecordRing(wiring.Component):
         for w in range((p.channels + 3) // 4):
             counts = [meas.pulses[k] for k in range(4 * w, min(4 * w + 4, p.channels))]
             words[layout.pulses0 + w] = Cat(*(c[:8] for c in counts))
+        if layout.edge_pulses:
+            for k in range(p.channels):
+                words[layout.centre0 + k] = meas.centre_sum[k]
+            for w in range((p.channels + 3) // 4):
+                counts = [meas.centre_count[k] for k in range(4 * w, min(4 * w + 4, p.channels))]
+                words[layout.counts0 + w] = Cat(*(Cat(c, Const(0, 8 - len(c))) for c in counts))
         return words
 
     def elaborate(self, platform):
@@ -163,22 +170,37 @@ class RecordRing(wiring.Component):
         overflow = Signal()         # the record being written overwrote an unread one
         index = Signal(range(layout.words))
         slot = Signal(range(depth))
-        words = [Signal(32, name=f"word_{name.lower()}") for name in layout.word_names()]
+        words = [Signal(32, name=f"word_{name.lower()}") for name in layout.word_names()[:layout.edges0]]
         m.d.comb += [word.eq(value) for word, value in zip(words, self.words(overflow))]   # (delays sign-extended)
-        m.d.comb += [
-            wr.addr.eq(slot * layout.stride + index),
-            wr.data.eq(Array(words)[index]),
-            wr.en.eq(busy),
-        ]
-
-        complete = self.complete    # the sequence word of a record is written this cycle
-        last = Signal()        # index == 0, from its own flip-flop
-        with m.If(busy):
+        data = Array(words)[index[:max(1, (layout.edges0 - 1).bit_length())]]
+        # The writer: a first cycle (`prime`) in which the edges' read port gets the address
+        # of the last edge word, then a word a cycle from the last (`emit`: index counts
+        # down; the edges' address a cycle ahead of it), each written to RAM a cycle later
+        # from registers (`w_*`: the word multiplexer is deep). `busy` lasts until the
+        # sequence word is in RAM.
+        prime, emit, last = Signal(), Signal(), Signal()      # last: index == 0, a flip-flop
+        w_en, w_index, w_data, w_last = Signal(), Signal.like(index), Signal(32), Signal()
+        if layout.edge_pulses:
+            data = Mux(index >= layout.edges0, self.measure.edge_data, data)
+            with m.If(prime | emit):
+                m.d.sync += self.measure.edge_addr.eq(self.measure.edge_addr - 1)
+        m.d.sync += [w_en.eq(emit), w_index.eq(index), w_data.eq(data), w_last.eq(last), prime.eq(0)]
+        with m.If(prime):
+            m.d.sync += emit.eq(1)
+        with m.If(emit):
             with m.If(last):
-                m.d.comb += complete.eq(1)
-                m.d.sync += [busy.eq(0), seq.eq(wseq)]
+                m.d.sync += emit.eq(0)
             with m.Else():
                 m.d.sync += [index.eq(index - 1), last.eq(index == 1)]
+        m.d.comb += [
+            wr.addr.eq(slot * layout.stride + w_index),
+            wr.data.eq(w_data),
+            wr.en.eq(w_en),
+        ]
+        complete = self.complete    # the sequence word of a record is written this cycle
+        with m.If(w_en & w_last):
+            m.d.comb += complete.eq(1)
+            m.d.sync += [busy.eq(0), seq.eq(wseq)]
 
         # Records started and not acknowledged, saturating above the depth; FILL is the
         # same count without the record being written.
@@ -205,8 +227,10 @@ class RecordRing(wiring.Component):
             m.d.comb += lost.eq(overwrite)
             m.d.sync += [deferred.eq(0), overflow.eq(overwrite),
                          slot.eq(self.wseq_step.next[:max(1, (depth - 1).bit_length())]),
-                         busy.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1),
+                         busy.eq(1), prime.eq(1), index.eq(layout.words - 1), last.eq(layout.words == 1),
                          behind.eq(Mux(behind == depth + 1, depth + 1, behind + 1))]
+            if layout.edge_pulses:
+                m.d.sync += self.measure.edge_addr.eq(layout.words - 1 - layout.edges0)
             self.wseq_step.step(m)
         # The count of losses, saturating. Losses come a record apart at least, so whether
         # the count is full is known from the last cycle's compares (registered, for timing).

@@ -14,7 +14,7 @@ __all__ = ["Access", "Field", "Register", "RecordLayout", "RegisterMap", "ID_WOR
 #: Identification word: ASCII "DTOA".
 ID_WORD = 0x44544F41
 #: Register-map version, major.minor; the major number changes when an address moves.
-VERSION = (1, 0)
+VERSION = (2, 0)
 
 
 class Access(enum.Enum):
@@ -106,10 +106,14 @@ class RecordLayout:
 
     Word 0 is the record's sequence number, word 1 its flags, word 2 the first-arrival
     timestamp, then one signed arrival difference per channel, then the pulse counts,
-    four 8-bit counts per word (channel k in byte k % 4 of word k // 4).
+    four 8-bit counts per word (channel k in byte k % 4 of word k // 4). With
+    ``edge_pulses``: then one centre sum per channel, the centre counts (packed as the
+    pulse counts), zeros up to ``edges0`` (a multiple of ``edge_block``), and for each
+    channel ``edge_block`` words of pulse edges, ``rise | fall << 16``.
     """
 
     channels: int
+    edge_pulses: int = 0
 
     SEQ = 0
     FLAGS = 1
@@ -133,8 +137,40 @@ class RecordLayout:
         return self.DELAY0 + self.channels
 
     @property
+    def _packed(self):
+        """Words of four 8-bit counts a channel."""
+        return (self.channels + 3) // 4
+
+    @property
+    def centre0(self):
+        return self.pulses0 + self._packed
+
+    @property
+    def counts0(self):
+        return self.centre0 + self.channels
+
+    @property
+    def edge_block(self):
+        """Words of edges a channel: ``edge_pulses`` rounded up to a power of two."""
+        return 1 << (self.edge_pulses - 1).bit_length() if self.edge_pulses else 0
+
+    @property
+    def head(self):
+        """Words before the edges."""
+        return self.counts0 + self._packed if self.edge_pulses else self.centre0
+
+    @property
+    def edges0(self):
+        block = self.edge_block or 1
+        return -(-self.head // block) * block
+
+    def edge_word(self, channel, pulse):
+        """Index of the word with the edges of pulse ``pulse`` of channel ``channel``."""
+        return self.edges0 + channel * self.edge_block + pulse
+
+    @property
     def words(self):
-        return self.pulses0 + (self.channels + 3) // 4
+        return self.edges0 + self.channels * self.edge_block
 
     @property
     def stride(self):
@@ -142,10 +178,15 @@ class RecordLayout:
         return 1 << (self.words - 1).bit_length()
 
     def word_names(self):
+        packed = [f"{4 * w}_{min(4 * w + 3, self.channels - 1)}" for w in range(self._packed)]
         names = ["SEQ", "FLAGS", "T_FIRST"]
         names += [f"DELAY{k}" for k in range(self.channels)]
-        names += [f"PULSES{4 * w}_{min(4 * w + 3, self.channels - 1)}"
-                  for w in range((self.channels + 3) // 4)]
+        names += [f"PULSES{w}" for w in packed]
+        if self.edge_pulses:
+            names += [f"CENTRE{k}" for k in range(self.channels)]
+            names += [f"CENTRE_COUNTS{w}" for w in packed]
+            names += [f"PAD{i}" for i in range(self.edges0 - self.head)]
+            names += [f"EDGES{k}_{i}" for k in range(self.channels) for i in range(self.edge_block)]
         return names
 
 
@@ -174,7 +215,7 @@ class RegisterMap:
 
     @property
     def record(self):
-        return RecordLayout(self.params.channels)
+        return RecordLayout(self.params.channels, self.params.edge_pulses)
 
     @property
     def ring_bytes(self):
@@ -226,6 +267,7 @@ class RegisterMap:
         "min_high":        ("MIN_HIGH", 0x04C, "CYC", "US checker: minimum high time"),
         "window":          ("WINDOW", 0x050, "CYC", "Measurement window"),
         "guard":           ("GUARD", 0x054, "CYC", "Guard time"),
+        "centre_pulses":   ("CENTRE_PULSES", 0x058, "COUNT", "Walk-free arrival: pulses whose edges are timed"),
     }
     #: The fields of CTRL that are settings: name -> field.
     SETTING_FIELDS = {"enable": "ENABLE", "mode": "MODE", "clear": "CLEAR"}
