@@ -8,7 +8,7 @@ from .arith import add, extend
 from .capture_parts import ChannelBook, EdgeStore, FirstChannel, FrontEnd, MeasureTimer, edge_block
 from .fsm import OneHotFSM
 from .settings import Mode, group_layout
-from .us_checker import EDGE_WIDTH, TrainSignature, centre_sum_width
+from .us_checker import EDGE_WIDTH, TrainSignature
 
 
 __all__ = ["Mode", "MeasureSignature", "MeasureTimer", "FrontEnd", "ChannelBook", "FirstChannel", "Result",
@@ -58,19 +58,19 @@ class MeasureSignature(wiring.Signature):
 
     With ``edge_pulses`` (the edges of the first pulses of each registered train):
 
-    centre_sum : Out(centre_sum_width).array(channels)
-        The sum of the rising and falling edges of channel k's first ``centre_count[k]``
-        pulses, cycles from its first rising edge: its walk-free arrival (the mean centre
-        of those pulses) is ``delay[k] + centre_sum[k] / (2 * centre_count[k])``, minus the
-        same term of the reference channel in DTOA mode. 0 for a channel that is not valid.
-    centre_count : Out(range(edge_pulses + 1)).array(channels)
-        Pulses of channel k whose edges were timed: ``centre_pulses``, or fewer for a
-        shorter train. 0 for a channel that is not valid.
-    edge_addr : In(range(channels * edge_block(edge_pulses)))
+    edge_addr : In(range((edge_block + 1) * channels))
     edge_data : Out(32)
-        Read port of the edges (a cycle of latency): at ``k * edge_block + i``, pulse i of
-        channel k as ``rise | fall << 16``, cycles from the channel's first rising edge;
-        0 for ``i >= centre_count[k]``.
+        Read port of the edge store (:class:`~hdl.capture_parts.EdgeStore`, a cycle of
+        latency). Word ``k * edge_block + i`` holds pulse i of channel k as ``rise | fall
+        << 16``, cycles from the channel's first rising edge (0 for ``i >= count``). Word
+        ``channels * edge_block + k`` is channel k's centre word, ``sum | count << 24``: ``count`` pulses
+        of its train were timed (``centre_pulses``, or fewer for a shorter train; 0 for a
+        channel that is not valid) and ``sum`` is the sum of their rising and falling
+        edges, cycles from the channel's first rising edge, so that its walk-free arrival
+        (the mean centre of those pulses) is ``delay[k] + sum / (2 * count)``, minus the
+        same term of the reference channel in DTOA mode. Word ``centre_words + k *
+        edge_block + i`` holds pulse i of channel k as ``rise | fall << 16``, cycles from
+        the channel's first rising edge (0 for ``i >= count``).
     """
 
     @classmethod
@@ -83,12 +83,8 @@ class MeasureSignature(wiring.Signature):
     def __init__(self, *, channels, timestamp_width, delay_width, pulse_width, edge_pulses=0):
         edges = {}
         if edge_pulses:
-            edges = {
-                "centre_sum":   Out(centre_sum_width(edge_pulses)).array(channels),
-                "centre_count": Out(range(edge_pulses + 1)).array(channels),
-                "edge_addr":    In(range(channels * edge_block(edge_pulses))),
-                "edge_data":    Out(32),
-            }
+            size = (edge_block(edge_pulses) + 1) * channels
+            edges = {"edge_addr": In(range(size)), "edge_data": Out(32)}
         super().__init__({
             **edges,
             "done":       Out(1),
@@ -126,12 +122,8 @@ class Result(wiring.Component):
     best_offset : In(signed(window_width + 1))
     anchor : In(timestamp_width)
     rejected, incomplete, saturated : In(1)
-    centre_sum : In(centre_sum_width).array(channels)
-    centre_count : In(range(edge_pulses + 1)).array(channels)
-        (With ``edge_pulses``.) The edge store's sums and the checkers' counts, presented
-        for the valid channels (0 for the others).
-    edge_addr : Out(range(channels * edge_block)), edge_data : In(32)
-        (With ``edge_pulses``.) The edge store's read port, passed on.
+    edge_addr : Out(range(edge store)), edge_data : In(32)
+        (With ``edge_pulses``.) The edge store's read port, passed on to ``measure``.
     measure : Out(MeasureSignature)
     """
 
@@ -141,12 +133,8 @@ class Result(wiring.Component):
         rw = window_width + 1
         edges = {}
         if edge_pulses:
-            edges = {
-                "centre_sum":   In(centre_sum_width(edge_pulses)).array(channels),
-                "centre_count": In(range(edge_pulses + 1)).array(channels),
-                "edge_addr":    Out(range(channels * edge_block(edge_pulses))),
-                "edge_data":    In(32),
-            }
+            size = (edge_block(edge_pulses) + 1) * channels
+            edges = {"edge_addr": Out(range(size)), "edge_data": In(32)}
         super().__init__({
             **edges,
             "refer":       In(1),
@@ -199,10 +187,6 @@ class Result(wiring.Component):
         with m.If(measure.done):
             m.d.sync += measure.done.eq(0)
         if self.edge_pulses:
-            # Masked with `valid`, which is steady from `done` until `ready`, as the sums are.
-            valid = measure.valid
-            m.d.comb += [measure.centre_sum[k].eq(Mux(valid[k], self.centre_sum[k], 0)) for k in range(n)]
-            m.d.comb += [measure.centre_count[k].eq(Mux(valid[k], self.centre_count[k], 0)) for k in range(n)]
             m.d.comb += [self.edge_addr.eq(measure.edge_addr), measure.edge_data.eq(self.edge_data)]
         return m
 
@@ -235,9 +219,9 @@ class Capture(wiring.Component):
 
     *Edges* (with ``edge_pulses``): from idle until the drain ends, an :class:`EdgeStore`
     takes the pairs of edges the checkers offer (``rx[k].edge``) into a block RAM; after
-    the scan it sums each channel's pairs (``n * edge_block + 4`` cycles); the record
-    reads them from there (``measure.edge_addr``/``edge_data``), with each registered
-    channel's centre sum and count. A checker keeps presenting the
+    the scan it sums each registered channel's pairs into its centre word (``n *
+    edge_block + 5`` cycles); the record reads both from there (``measure.edge_addr`` /
+    ``edge_data``). A checker keeps presenting the
     train of a taken channel (``rx[k].hold``, from its taking until idle), and every
     checker while the store is not taking pairs; a guard time also lasts until the
     record is read (``measure.ready``), so that the next measure's edges cannot reach
@@ -352,8 +336,7 @@ class Capture(wiring.Component):
         self.result = Result(channels=n, timestamp_width=tw, window_width=ww, pulse_width=pw,
                              edge_pulses=edge_pulses)
         if edge_pulses:
-            self.edges = EdgeStore(channels=n, edge_pulses=edge_pulses, edge_width=EDGE_WIDTH,
-                                   sum_width=centre_sum_width(edge_pulses))
+            self.edges = EdgeStore(channels=n, edge_pulses=edge_pulses, edge_width=EDGE_WIDTH)
 
     def elaborate(self, platform):
         m = Module()
@@ -506,6 +489,4 @@ class Capture(wiring.Component):
             m.d.comb += [store.index[k].eq(self.rx[k].edge_index), store.rise[k].eq(self.rx[k].edge_rise),
                          store.fall[k].eq(self.rx[k].edge_fall), self.rx[k].edge_taken.eq(store.taken[k]),
                          self.rx[k].hold.eq(front.hold[k] | front.taken[k] | ~run),
-                         store.count[k].eq(self.rx[k].centre_count),
-                         result.centre_sum[k].eq(store.centre_sum[k]),
-                         result.centre_count[k].eq(self.rx[k].centre_count)]
+                         store.count[k].eq(Mux(self.book.registered[k], self.rx[k].centre_count, 0))]

@@ -400,15 +400,18 @@ def edge_block(edge_pulses):
 
 
 class EdgeStore(wiring.Component):
-    """The pairs of edges the checkers time, in a block RAM, and their sums: one word a
-    pulse, ``rise | fall << 16``, at ``channel * edge_block + index``.
+    """The pairs of edges the checkers time, in a block RAM, and their sums.
+
+    Word ``k * edge_block + i`` holds pulse i of channel k, ``rise | fall << 16``; word
+    ``channels * edge_block + k`` is channel k's *centre word*, ``sum | count << 24``:
+    the sum of the rising and falling edges of its first ``count`` pulses.
 
     While ``run`` it takes one waiting pair a cycle, from the channels in turn (each
-    channel's turn comes every ``channels`` cycles). While ``sum`` it reads every word once
-    and adds each channel's first ``count[k]`` pairs (rise + fall) into ``centre_sum[k]``;
-    ``summed`` is high from the cycle after the last addition until ``sum`` falls. The read
-    port (a cycle of latency, when not summing) gives the pair at ``read_addr``, or 0 for a
-    pulse at or beyond its channel's ``count`` (its word may hold an older train's).
+    channel's turn comes every ``channels`` cycles). While ``sum`` it reads every pair once
+    and writes each channel's centre word from its first ``count[k]`` pairs; ``summed`` is
+    high from the cycle after the last is written until ``sum`` falls. The read port (a
+    cycle of latency, when not summing) gives the word at ``read_addr``; a pulse at or
+    beyond its channel's ``count`` reads 0 (its word may hold an older train's).
 
     Members
     -------
@@ -418,9 +421,8 @@ class EdgeStore(wiring.Component):
     rise, fall : In(EDGE_WIDTH).array(channels)
     taken : Out(channels)
     count : In(range(edge_pulses + 1)).array(channels)
-    centre_sum : Out(sum_width).array(channels)
     summed : Out(1)
-    read_addr : In(range(channels * edge_block))
+    read_addr : In(range((edge_block + 1) * channels))
     read_data : Out(32)
 
     Attributes
@@ -428,9 +430,11 @@ class EdgeStore(wiring.Component):
     ram : Memory
     """
 
-    def __init__(self, *, channels, edge_pulses, edge_width, sum_width):
+    def __init__(self, *, channels, edge_pulses, edge_width):
         self.channels, self.edge_pulses, self.edge_width = channels, edge_pulses, edge_width
         self.block = edge_block(edge_pulses)
+        self.centres = channels * self.block      # the first centre word
+        self.size = self.centres + channels
         super().__init__({
             "run":        In(1),
             "sum":        In(1),
@@ -440,17 +444,16 @@ class EdgeStore(wiring.Component):
             "fall":       In(edge_width).array(channels),
             "taken":      Out(channels),
             "count":      In(range(edge_pulses + 1)).array(channels),
-            "centre_sum": Out(sum_width).array(channels),
             "summed":     Out(1),
-            "read_addr":  In(range(channels * self.block)),
+            "read_addr":  In(range(self.size)),
             "read_data":  Out(32),
         })
-        self.ram = Memory(shape=32, depth=channels * self.block, init=[])
+        self.ram = Memory(shape=32, depth=self.size, init=[])
 
     def elaborate(self, platform):
         m = Module()
-        n, ew, words = self.channels, self.edge_width, self.channels * self.block
-        bits = (self.block - 1).bit_length()
+        n, ew, block = self.channels, self.edge_width, self.block
+        bits = (block - 1).bit_length()
         m.submodules.ram = ram = self.ram
         wr, rd = ram.write_port(), ram.read_port()
 
@@ -464,37 +467,47 @@ class EdgeStore(wiring.Component):
             return _or([Mux(taken[k], values[k], 0) for k in range(n)])
         channel, index = Signal(range(n)), Signal(range(self.edge_pulses))
         m.d.comb += [channel.eq(chosen(list(range(n)))), index.eq(chosen(self.index))]
-        m.d.comb += [wr.en.eq(taken.any()),
-                     wr.addr.eq(Cat(index[:bits], channel) if bits else channel),
-                     wr.data.eq(Cat(chosen(self.rise)[:ew], chosen(self.fall)[:ew]))]
+        pair_addr = Signal(range(self.size))
+        m.d.comb += pair_addr.eq(Cat(index[:bits], channel) if bits else channel)
 
-        # Reading, for the sums or through the read port; a pulse beyond its channel's
-        # count reads 0.
-        step = Signal(range(words + 1))         # the sum's next address
-        addr = Signal(range(words))
+        # Reading, for the sums or through the read port; a pulse at or beyond its
+        # channel's count reads 0 (the counts are steady while anything is read: registered).
+        step = Signal(range(n * block + 1))     # the sum's next pair
+        addr = Signal(range(self.size))
         m.d.comb += [addr.eq(Mux(self.sum, step, self.read_addr)), rd.addr.eq(addr)]
+        count_q = Array(Signal(range(self.edge_pulses + 1), name=f"count_q{k}") for k in range(n))
+        m.d.sync += [count_q[k].eq(self.count[k]) for k in range(n)]
         keep = Signal()
-        counts = Array(self.count)
-        m.d.sync += keep.eq(addr[:bits] < counts[addr[bits:]] if bits else counts[addr] != 0)
+        pulse = addr[:bits] if bits else 0
+        m.d.sync += keep.eq((addr >= self.centres) | (pulse < count_q[addr[bits:]]))
         data = Signal(32)
         m.d.comb += [data.eq(Mux(keep, rd.data, 0)), self.read_data.eq(data)]
 
-        # The sums: address `step` read in one cycle, its pair added in the next two
-        # (the pair's sum registered first, for timing); a channel's first word restarts it.
-        read_ch, read_first, read_valid = Signal(range(n)), Signal(), Signal()
-        pair, pair_ch, pair_first, pair_valid = Signal(ew + 1), Signal(range(n)), Signal(), Signal()
+        # The sums: pair `step` read in one cycle, added in the next two (the pair's own
+        # sum registered first, for timing); after a channel's last pair its centre word
+        # is written, a cycle later.
+        read_ch, read_first, read_last, read_valid = Signal(range(n)), Signal(), Signal(), Signal()
+        pair, pair_ch, pair_first, pair_last, pair_valid = Signal(ew + 1), Signal(range(n)), Signal(), Signal(), Signal()
+        total, total_ch, total_ready = Signal(24), Signal(range(n)), Signal()
         with m.If(self.sum):
-            with m.If(step != words):
+            with m.If(step != n * block):
                 m.d.sync += step.eq(step + 1)
-            m.d.sync += [read_valid.eq(step != words), read_ch.eq(step[bits:]), read_first.eq(step[:bits] == 0)]
+            m.d.sync += [read_valid.eq(step != n * block), read_ch.eq(step[bits:]),
+                         read_first.eq(step[:bits] == 0 if bits else 1),
+                         read_last.eq(step[:bits] == block - 1 if bits else 1)]
         with m.Else():
             m.d.sync += [step.eq(0), read_valid.eq(0)]
         m.d.sync += [pair.eq(data[:ew] + data[ew:2 * ew]), pair_ch.eq(read_ch), pair_first.eq(read_first),
-                     pair_valid.eq(read_valid & self.sum)]
-        sums = Array(self.centre_sum)
+                     pair_last.eq(read_last), pair_valid.eq(read_valid & self.sum),
+                     total_ready.eq(pair_valid & pair_last), total_ch.eq(pair_ch)]
         with m.If(pair_valid):
-            m.d.sync += sums[pair_ch].eq(Mux(pair_first, 0, sums[pair_ch]) + pair)
-        m.d.sync += self.summed.eq(self.sum & (step == words) & ~read_valid & ~pair_valid)
+            m.d.sync += total.eq(Mux(pair_first, 0, total) + pair)
+        m.d.sync += self.summed.eq(self.sum & (step == n * block) & ~read_valid & ~pair_valid & ~total_ready)
+
+        m.d.comb += [wr.en.eq(taken.any() | total_ready),
+                     wr.addr.eq(Mux(total_ready, self.centres + total_ch, pair_addr)),
+                     wr.data.eq(Mux(total_ready, Cat(total, count_q[total_ch]),
+                                    Cat(chosen(self.rise)[:ew], chosen(self.fall)[:ew])))]
         return m
 
 

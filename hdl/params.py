@@ -137,11 +137,6 @@ class ReceiveParams:
     EDGE_WIDTH = 16
 
     @property
-    def centre_sum_width(self):
-        """Width of a channel's centre sum: ``2 * edge_pulses`` offsets of ``EDGE_WIDTH`` bits."""
-        return self.EDGE_WIDTH + (2 * self.edge_pulses - 1).bit_length()    # (see hdl.us_checker)
-
-    @property
     def window_width(self):
         """Width of the window and guard counters, bits."""
         return math.ceil(self.max_window_s * self.clk_freq).bit_length()

@@ -13,11 +13,6 @@ from .settings import group_layout
 EDGE_WIDTH = ReceiveParams.EDGE_WIDTH
 
 
-def centre_sum_width(edge_pulses):
-    """Width of the sum of ``2 * edge_pulses`` edge offsets."""
-    return EDGE_WIDTH + (2 * edge_pulses - 1).bit_length()
-
-
 __all__ = ["TrainSignature", "LimitsSignature", "CheckerLimits", "PulseDetector", "USChecker"]
 
 

@@ -281,8 +281,8 @@ class SoftCPU:
         pulses = tuple((words[lay.pulses0 + k // 4] >> (8 * (k % 4))) & 0xFF for k in range(n))
         centre_sums, edges = (), ()
         if lay.edge_pulses:
-            centre_sums = tuple(words[lay.centre0 + k] for k in range(n))
-            counts = [(words[lay.counts0 + k // 4] >> (8 * (k % 4))) & 0xFF for k in range(n)]
+            centre_sums = tuple(words[lay.centre0 + k] & 0xFF_FFFF for k in range(n))
+            counts = [words[lay.centre0 + k] >> 24 for k in range(n)]
             edges = tuple(tuple((words[lay.edge_word(k, i)] & 0xFFFF, words[lay.edge_word(k, i)] >> 16)
                                 for i in range(min(counts[k], lay.edge_pulses))) for k in range(n))
         return Record(

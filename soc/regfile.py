@@ -127,15 +127,14 @@ class RecordRing(wiring.Component):
         self.overflows_step = SplitIncrement(self.overflows)
 
     def words(self, overflow):
-        """The record's words before its edges, by index, from the measure's registers and
-        ``wseq``."""
+        """The record's words from the measure's registers and ``wseq`` (its head), by index."""
         layout, meas, p = self.regmap.record, self.measure, self.regmap.params
         flags = {
             "VALID": meas.valid, "FIRST": meas.first, "TIMEOUT": meas.timeout,
             "REJECTED": meas.rejected, "INCOMPLETE": meas.incomplete,
             "SATURATED": meas.saturated, "MODE": meas.mode, "OVERFLOW": overflow,
         }
-        words = [Const(0, 32)] * layout.edges0
+        words = [Const(0, 32)] * layout.head
         words[layout.SEQ] = self.wseq
         words[layout.FLAGS] = pack([(offset, width, flags[name])
                                     for name, (offset, width, _) in layout.FLAG_FIELDS.items()])
@@ -145,12 +144,6 @@ class RecordRing(wiring.Component):
         for w in range((p.channels + 3) // 4):
             counts = [meas.pulses[k] for k in range(4 * w, min(4 * w + 4, p.channels))]
             words[layout.pulses0 + w] = Cat(*(c[:8] for c in counts))
-        if layout.edge_pulses:
-            for k in range(p.channels):
-                words[layout.centre0 + k] = meas.centre_sum[k]
-            for w in range((p.channels + 3) // 4):
-                counts = [meas.centre_count[k] for k in range(4 * w, min(4 * w + 4, p.channels))]
-                words[layout.counts0 + w] = Cat(*(Cat(c, Const(0, 8 - len(c))) for c in counts))
         return words
 
     def elaborate(self, platform):
@@ -170,9 +163,9 @@ class RecordRing(wiring.Component):
         overflow = Signal()         # the record being written overwrote an unread one
         index = Signal(range(layout.words))
         slot = Signal(range(depth))
-        words = [Signal(32, name=f"word_{name.lower()}") for name in layout.word_names()[:layout.edges0]]
+        words = [Signal(32, name=f"word_{name.lower()}") for name in layout.word_names()[:layout.head]]
         m.d.comb += [word.eq(value) for word, value in zip(words, self.words(overflow))]   # (delays sign-extended)
-        data = Array(words)[index[:max(1, (layout.edges0 - 1).bit_length())]]
+        data = Array(words)[index[:max(1, (layout.head - 1).bit_length())]]
         # The writer: a first cycle (`prime`) in which the edges' read port gets the address
         # of the last edge word, then a word a cycle from the last (`emit`: index counts
         # down; the edges' address a cycle ahead of it), each written to RAM a cycle later

@@ -107,9 +107,10 @@ class RecordLayout:
     Word 0 is the record's sequence number, word 1 its flags, word 2 the first-arrival
     timestamp, then one signed arrival difference per channel, then the pulse counts,
     four 8-bit counts per word (channel k in byte k % 4 of word k // 4). With
-    ``edge_pulses``: then one centre sum per channel, the centre counts (packed as the
-    pulse counts), zeros up to ``edges0`` (a multiple of ``edge_block``), and for each
-    channel ``edge_block`` words of pulse edges, ``rise | fall << 16``.
+    ``edge_pulses``, the capture unit's edge store follows from word ``edges0`` (the head
+    rounded up to a multiple of 8): for each channel ``edge_block`` words of pulse edges,
+    ``rise | fall << 16``, then from ``centre0`` one centre word per channel, ``sum | count
+    << 24`` (see :class:`hdl.capture.MeasureSignature`).
     """
 
     channels: int
@@ -142,12 +143,9 @@ class RecordLayout:
         return (self.channels + 3) // 4
 
     @property
-    def centre0(self):
+    def head(self):
+        """Words written from the measure's registers."""
         return self.pulses0 + self._packed
-
-    @property
-    def counts0(self):
-        return self.centre0 + self.channels
 
     @property
     def edge_block(self):
@@ -155,14 +153,13 @@ class RecordLayout:
         return 1 << (self.edge_pulses - 1).bit_length() if self.edge_pulses else 0
 
     @property
-    def head(self):
-        """Words before the edges."""
-        return self.counts0 + self._packed if self.edge_pulses else self.centre0
+    def edges0(self):
+        """First word of the edge store (the edges)."""
+        return -(-self.head // 8) * 8 if self.edge_pulses else self.head
 
     @property
-    def edges0(self):
-        block = self.edge_block or 1
-        return -(-self.head // block) * block
+    def centre0(self):
+        return self.edges0 + self.channels * self.edge_block
 
     def edge_word(self, channel, pulse):
         """Index of the word with the edges of pulse ``pulse`` of channel ``channel``."""
@@ -170,7 +167,7 @@ class RecordLayout:
 
     @property
     def words(self):
-        return self.edges0 + self.channels * self.edge_block
+        return self.centre0 + (self.channels if self.edge_pulses else 0)
 
     @property
     def stride(self):
@@ -183,10 +180,9 @@ class RecordLayout:
         names += [f"DELAY{k}" for k in range(self.channels)]
         names += [f"PULSES{w}" for w in packed]
         if self.edge_pulses:
-            names += [f"CENTRE{k}" for k in range(self.channels)]
-            names += [f"CENTRE_COUNTS{w}" for w in packed]
             names += [f"PAD{i}" for i in range(self.edges0 - self.head)]
             names += [f"EDGES{k}_{i}" for k in range(self.channels) for i in range(self.edge_block)]
+            names += [f"CENTRE{k}" for k in range(self.channels)]
         return names
 
 
