@@ -60,8 +60,8 @@ class MeasureSignature(wiring.Signature):
 
     edge_addr : In(range((edge_block + 1) * channels))
     edge_data : Out(32)
-        Read port of the edge store (:class:`~hdl.capture_parts.EdgeStore`, a cycle of
-        latency). Word ``k * edge_block + i`` holds pulse i of channel k as ``rise | fall
+        Read port of the edge store (:class:`~hdl.capture_parts.EdgeStore`, two cycles
+        of latency). Word ``k * edge_block + i`` holds pulse i of channel k as ``rise | fall
         << 16``, cycles from the channel's first rising edge (0 for ``i >= count``). Word
         ``channels * edge_block + k`` is channel k's centre word, ``sum | count << 24``: ``count`` pulses
         of its train were timed (``centre_pulses``, or fewer for a shorter train; 0 for a
@@ -489,4 +489,5 @@ class Capture(wiring.Component):
             m.d.comb += [store.index[k].eq(self.rx[k].edge_index), store.rise[k].eq(self.rx[k].edge_rise),
                          store.fall[k].eq(self.rx[k].edge_fall), self.rx[k].edge_taken.eq(store.taken[k]),
                          self.rx[k].hold.eq(front.hold[k] | front.taken[k] | ~run),
-                         store.count[k].eq(Mux(self.book.registered[k], self.rx[k].centre_count, 0))]
+                         store.count[k].eq(Mux(self.book.registered[k], self.rx[k].centre_count, 0)),
+                         store.arrival[k].eq(self.rx[k].arrival[:EDGE_WIDTH])]

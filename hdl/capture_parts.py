@@ -402,16 +402,18 @@ def edge_block(edge_pulses):
 class EdgeStore(wiring.Component):
     """The pairs of edges the checkers time, in a block RAM, and their sums.
 
-    Word ``k * edge_block + i`` holds pulse i of channel k, ``rise | fall << 16``; word
+    Word ``k * edge_block + i`` holds pulse i of channel k, ``rise | fall << 16`` (as
+    timestamps; read as offsets from the channel's arrival); word
     ``channels * edge_block + k`` is channel k's *centre word*, ``sum | count << 24``:
     the sum of the rising and falling edges of its first ``count`` pulses.
 
     While ``run`` it takes one waiting pair a cycle, from the channels in turn (each
     channel's turn comes every ``channels`` cycles). While ``sum`` it reads every pair once
     and writes each channel's centre word from its first ``count[k]`` pairs; ``summed`` is
-    high from the cycle after the last is written until ``sum`` falls. The read port (a
-    cycle of latency, when not summing) gives the word at ``read_addr``; a pulse at or
-    beyond its channel's ``count`` reads 0 (its word may hold an older train's).
+    high from the cycle after the last is written until ``sum`` falls. The read port (two
+    cycles of latency, when not summing) gives the word at ``read_addr``, a pair as
+    offsets from its channel's arrival; a pulse at or beyond its channel's ``count``
+    reads 0 (its word may hold an older train's).
 
     Members
     -------
@@ -421,6 +423,8 @@ class EdgeStore(wiring.Component):
     rise, fall : In(EDGE_WIDTH).array(channels)
     taken : Out(channels)
     count : In(range(edge_pulses + 1)).array(channels)
+    arrival : In(EDGE_WIDTH).array(channels)
+        The low bits of each channel's arrival: a pair's offsets are its timestamps minus it.
     summed : Out(1)
     read_addr : In(range((edge_block + 1) * channels))
     read_data : Out(32)
@@ -444,6 +448,7 @@ class EdgeStore(wiring.Component):
             "fall":       In(edge_width).array(channels),
             "taken":      Out(channels),
             "count":      In(range(edge_pulses + 1)).array(channels),
+            "arrival":    In(edge_width).array(channels),
             "summed":     Out(1),
             "read_addr":  In(range(self.size)),
             "read_data":  Out(32),
@@ -470,25 +475,35 @@ class EdgeStore(wiring.Component):
         pair_addr = Signal(range(self.size))
         m.d.comb += pair_addr.eq(Cat(index[:bits], channel) if bits else channel)
 
-        # Reading, for the sums or through the read port; a pulse at or beyond its
-        # channel's count reads 0 (the counts are steady while anything is read: registered).
+        # Reading, for the sums or through the read port, in two cycles: the RAM, then the
+        # offsets (a pair's timestamps minus its channel's arrival; 0 for a pulse at or
+        # beyond its channel's count) into `data`. The counts and arrivals are steady
+        # while anything is read: the counts are registered.
         step = Signal(range(n * block + 1))     # the sum's next pair
         addr = Signal(range(self.size))
         m.d.comb += [addr.eq(Mux(self.sum, step, self.read_addr)), rd.addr.eq(addr)]
         count_q = Array(Signal(range(self.edge_pulses + 1), name=f"count_q{k}") for k in range(n))
         m.d.sync += [count_q[k].eq(self.count[k]) for k in range(n)]
-        keep = Signal()
-        pulse = addr[:bits] if bits else 0
-        m.d.sync += keep.eq((addr >= self.centres) | (pulse < count_q[addr[bits:]]))
-        data = Signal(32)
-        m.d.comb += [data.eq(Mux(keep, rd.data, 0)), self.read_data.eq(data)]
+        keep, is_pair, read_of = Signal(), Signal(), Signal(range(n))
+        m.d.sync += [keep.eq((addr >= self.centres) | ((addr[:bits] if bits else 0) < count_q[addr[bits:]])),
+                     is_pair.eq(addr < self.centres), read_of.eq(addr[bits:])]
+        base = Array(self.arrival)[read_of]
+        data = self.read_data
+        with m.If(~keep):
+            m.d.sync += data.eq(0)
+        with m.Elif(is_pair):
+            m.d.sync += data.eq(Cat((rd.data[:ew] - base)[:ew], (rd.data[ew:2 * ew] - base)[:ew]))
+        with m.Else():
+            m.d.sync += data.eq(rd.data)
 
-        # The sums: pair `step` read in one cycle, added in the next two (the pair's own
-        # sum registered first, for timing); after a channel's last pair its centre word
-        # is written, a cycle later.
+        # The sums: pair `step` read in one cycle, its offsets ready two cycles later,
+        # added up in the next two (the pair's own sum registered first, for timing); after
+        # a channel's last pair its centre word is written, a cycle later.
+        def later(*signals):
+            out = [Signal.like(x, name=f"{x.name}_q") for x in signals]
+            m.d.sync += [o.eq(x) for o, x in zip(out, signals)]
+            return out
         read_ch, read_first, read_last, read_valid = Signal(range(n)), Signal(), Signal(), Signal()
-        pair, pair_ch, pair_first, pair_last, pair_valid = Signal(ew + 1), Signal(range(n)), Signal(), Signal(), Signal()
-        total, total_ch, total_ready = Signal(24), Signal(range(n)), Signal()
         with m.If(self.sum):
             with m.If(step != n * block):
                 m.d.sync += step.eq(step + 1)
@@ -497,12 +512,15 @@ class EdgeStore(wiring.Component):
                          read_last.eq(step[:bits] == block - 1 if bits else 1)]
         with m.Else():
             m.d.sync += [step.eq(0), read_valid.eq(0)]
-        m.d.sync += [pair.eq(data[:ew] + data[ew:2 * ew]), pair_ch.eq(read_ch), pair_first.eq(read_first),
-                     pair_last.eq(read_last), pair_valid.eq(read_valid & self.sum),
-                     total_ready.eq(pair_valid & pair_last), total_ch.eq(pair_ch)]
+        data_ch, data_first, data_last, data_valid = later(read_ch, read_first, read_last, read_valid)
+        pair, pair_ch, pair_first, pair_last, pair_valid = Signal(ew + 1), *later(data_ch, data_first, data_last,
+                                                                                   data_valid)
+        m.d.sync += pair.eq(data[:ew] + data[ew:2 * ew])
+        total, total_ch, total_ready = Signal(24), Signal(range(n)), Signal()
+        m.d.sync += [total_ready.eq(pair_valid & pair_last & self.sum), total_ch.eq(pair_ch)]
         with m.If(pair_valid):
             m.d.sync += total.eq(Mux(pair_first, 0, total) + pair)
-        m.d.sync += self.summed.eq(self.sum & (step == n * block) & ~read_valid & ~pair_valid & ~total_ready)
+        m.d.sync += self.summed.eq(self.sum & (step == n * block) & ~(read_valid | data_valid | pair_valid | total_ready))
 
         m.d.comb += [wr.en.eq(taken.any() | total_ready),
                      wr.addr.eq(Mux(total_ready, self.centres + total_ch, pair_addr)),

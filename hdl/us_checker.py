@@ -47,8 +47,9 @@ class TrainSignature(wiring.Signature):
 
     edge : Out(1)
         A pair of edges waits to be taken: pulse ``edge_index`` of the train whose
-        ``arrival`` is presented rose ``edge_rise`` and fell ``edge_fall`` cycles after
-        the train's first rising edge.
+        ``arrival`` is presented rose at ``edge_rise`` and fell at ``edge_fall``
+        (timestamps, low ``EDGE_WIDTH`` bits: minus ``arrival``'s, the offsets from the
+        train's first rising edge).
     edge_index : Out(range(edge_pulses))
     edge_rise, edge_fall : Out(EDGE_WIDTH)
     edge_taken : In(1)
@@ -258,7 +259,7 @@ class USChecker(wiring.Component):
     With ``edge_pulses``, the checker also times both edges of the first ``centre_pulses``
     pulses of each train whose arrival it loads (glitches are no pulses; a pulse that
     starts a new train starts its edges again): at each such pulse's fall it offers the
-    pair ``(rise, fall)``, in cycles from the train's first rising edge, on ``train.edge``
+    pair ``(rise, fall)`` (their timestamps' low bits) on ``train.edge``
     until the capture unit takes it (``train.edge_taken``), and counts the pairs taken in
     ``train.centre_count``. A train that starts while ``hold`` (its
     arrival is not loaded) has no edges. A pair offered while the previous one still waits
@@ -473,7 +474,7 @@ class USChecker(wiring.Component):
 
     def _edges(self, m, *, detector, lim, arrival, since_pulse, cand_ts, pulse, pulse_q, active, silent, starting, late,
                load):
-        """The edges of the first pulses of a train, and their sum (see the class docstring)."""
+        """The edges of the first pulses of a train (see the class docstring)."""
         train, ew = self.train, EDGE_WIDTH
         # The high run is a pulse (it reached min_high); it falls in the first low cycle.
         in_pulse = Signal()
@@ -494,22 +495,14 @@ class USChecker(wiring.Component):
         with m.Elif(starting):
             m.d.sync += tracked.eq(0)
 
-        # Offsets from the train's first rising edge. since_pulse counts from the rising
-        # edge of the pulse that falls now (cand_ts): the first pulse's offsets are (0,
-        # since_pulse) even before the arrival is loaded; later ones are taken from the
-        # arrival (all of a train's offsets fit EDGE_WIDTH bits, see ReceiveParams).
+        # The pair is the rise's and the fall's timestamps (low bits): the capture unit
+        # takes it only while the train is tracked, when `arrival` is its first rise, and
+        # makes the offsets from it (all of a train's offsets fit EDGE_WIDTH bits, see
+        # ReceiveParams). cand_ts is the rise of the pulse that falls now.
         index = Signal(range(self.edge_pulses + 1))     # pulses of the train with a pair
         lost = Signal()                                 # the train's edges stopped
         index_now = Signal.like(index)
         m.d.comb += index_now.eq(Mux(starting, 0, index))
-        first = Signal()
-        m.d.comb += first.eq(index_now == 0)
-        since_arrival = Signal(ew)
-        m.d.comb += since_arrival.eq(self.timestamp[:ew] - arrival[:ew])
-        fall_at = Signal(ew)
-        rise_at = Signal(ew)
-        m.d.comb += [fall_at.eq(Mux(first, since_pulse, since_arrival)),
-                     rise_at.eq(Mux(first, 0, cand_ts[:ew] - arrival[:ew]))]
         # Whether the train has its centre_pulses pairs (index >= centre_pulses), from a
         # flip-flop of its own: set at the pair that reaches the count.
         full = Signal()
@@ -526,15 +519,17 @@ class USChecker(wiring.Component):
         free = Signal()
         m.d.comb += free.eq(~waiting | taken)
         with m.If(detector.fall & in_pulse & free):
-            m.d.sync += [train.edge_index.eq(index_now), train.edge_rise.eq(rise_at), train.edge_fall.eq(fall_at)]
+            m.d.sync += [train.edge_index.eq(index_now), train.edge_rise.eq(cand_ts[:ew]),
+                         train.edge_fall.eq(self.timestamp[:ew])]
         with m.If(offer):
             with m.If(~free):
                 m.d.sync += lost.eq(1)
             with m.Else():
                 m.d.sync += [waiting.eq(1), index.eq(index_now + 1), full.eq(index_now + 1 >= lim.centre_pulses)]
         # A pair of a train whose arrival was not loaded is dropped once that is known
-        # (not while a load may still come, in the two cycles after a start).
-        with m.Elif(taken | ~tracked & ~starting & ~late):
+        # (not while a load may still come, in the two cycles after a start), and one of
+        # an earlier train when a train starts (its arrival may change).
+        with m.Elif(taken | starting | ~tracked & ~late):
             m.d.sync += waiting.eq(0)
 
         with m.If(taken):

@@ -38,7 +38,7 @@ class RecordRing(wiring.Component):
     """The RAM ring of measure records: the writer, the commit hold and the overflow count.
 
     When ``measure.done`` is strobed the record waits (``deferred``) while ``hold``, then
-    is written to slot ``wseq % depth`` over ``record.words + 2`` cycles, the sequence word
+    is written to slot ``wseq % depth`` over ``record.words + 3`` cycles, the sequence word
     last, straight from the measure's registers (no copy: the capture unit keeps them
     until ``measure.ready``, which is low from ``done`` until the record is in RAM).
     ``seq`` changes when the whole record is in RAM (``complete`` strobes in the cycle its
@@ -166,19 +166,19 @@ class RecordRing(wiring.Component):
         words = [Signal(32, name=f"word_{name.lower()}") for name in layout.word_names()[:layout.head]]
         m.d.comb += [word.eq(value) for word, value in zip(words, self.words(overflow))]   # (delays sign-extended)
         data = Array(words)[index[:max(1, (layout.head - 1).bit_length())]]
-        # The writer: a first cycle (`prime`) in which the edges' read port gets the address
-        # of the last edge word, then a word a cycle from the last (`emit`: index counts
-        # down; the edges' address a cycle ahead of it), each written to RAM a cycle later
-        # from registers (`w_*`: the word multiplexer is deep). `busy` lasts until the
-        # sequence word is in RAM.
-        prime, emit, last = Signal(), Signal(), Signal()      # last: index == 0, a flip-flop
+        # The writer: two first cycles (`prime`) in which the edges' read port gets the
+        # address of the last edge word (it answers two cycles later), then a word a cycle
+        # from the last (`emit`: index counts down; the edges' address two cycles ahead of
+        # it), each written to RAM a cycle later from registers (`w_*`: the word
+        # multiplexer is deep). `busy` lasts until the sequence word is in RAM.
+        prime, emit, last = Signal(2), Signal(), Signal()      # last: index == 0, a flip-flop
         w_en, w_index, w_data, w_last = Signal(), Signal.like(index), Signal(32), Signal()
         if layout.edge_pulses:
             data = Mux(index >= layout.edges0, self.measure.edge_data, data)
-            with m.If(prime | emit):
+            with m.If(prime.any() | emit):
                 m.d.sync += self.measure.edge_addr.eq(self.measure.edge_addr - 1)
-        m.d.sync += [w_en.eq(emit), w_index.eq(index), w_data.eq(data), w_last.eq(last), prime.eq(0)]
-        with m.If(prime):
+        m.d.sync += [w_en.eq(emit), w_index.eq(index), w_data.eq(data), w_last.eq(last), prime.eq(prime << 1)]
+        with m.If(prime[1]):
             m.d.sync += emit.eq(1)
         with m.If(emit):
             with m.If(last):
