@@ -480,14 +480,16 @@ class Capture(wiring.Component):
         # The store takes pairs from idle until the drain ends (a cycle late, from a
         # flip-flop: it fans out to every checker; the scan gives the last pair taken time
         # to be counted before the sums are made, in CENTRE).
-        run = Signal()
-        m.d.sync += run.eq(fsm.ongoing("IDLE") | fsm.ongoing("OPEN") | fsm.ongoing("DRAIN"))
+        run, run_next = Signal(), Signal()
+        m.d.comb += run_next.eq(fsm.ongoing("IDLE") | fsm.ongoing("OPEN") | fsm.ongoing("DRAIN"))
+        m.d.sync += run.eq(run_next)
+        m.d.comb += front.freeze.eq(~run_next)
         m.d.comb += [store.run.eq(run), store.sum.eq(fsm.ongoing("CENTRE")),
                      store.edge.eq(Cat(ch.edge for ch in self.rx)),
                      store.read_addr.eq(result.edge_addr), result.edge_data.eq(store.read_data)]
         for k in range(n):
             m.d.comb += [store.index[k].eq(self.rx[k].edge_index), store.rise[k].eq(self.rx[k].edge_rise),
                          store.fall[k].eq(self.rx[k].edge_fall), self.rx[k].edge_taken.eq(store.taken[k]),
-                         self.rx[k].hold.eq(front.hold[k] | front.taken[k] | ~run),
+                         self.rx[k].hold.eq(front.keep[k]),
                          store.count[k].eq(Mux(self.book.registered[k], self.rx[k].centre_count, 0)),
                          store.arrival[k].eq(self.rx[k].arrival[:EDGE_WIDTH])]

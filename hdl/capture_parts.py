@@ -148,6 +148,11 @@ class FrontEnd(wiring.Component):
         To the checkers: keep the arrival.
     taken : Out(channels)
         Channels taken in this measure (a train of theirs that starts now cannot be).
+    freeze : In(1)
+    keep : Out(channels)
+        ``taken | freeze`` a cycle late, from flip-flops (``taken`` contains ``hold``): to
+        the checkers when the edges of a taken train must stay too, and every channel's
+        while ``freeze`` (the caller's "the edges are not being taken").
     incoming : Out(channels)
         Channels accepted now within the window and not yet taken.
     in_flight : Out(1)
@@ -179,6 +184,8 @@ class FrontEnd(wiring.Component):
             "opener_ready": Out(1),
             "hold":      Out(channels),
             "taken":     Out(channels),
+            "freeze":    In(1),
+            "keep":      Out(channels),
             "incoming":  Out(channels),
             "in_flight": Out(1),
             "present":   Out(1),
@@ -217,15 +224,21 @@ class FrontEnd(wiring.Component):
         m.d.comb += [self.present.eq(self.run & valid_d),
                      self.hit.eq(self.run & valid_d & in_range), self.miss.eq(self.run & valid_d & ~in_range)]
 
+        # `taken` as it will be next cycle, for `keep` (a flip-flop of its own: it fans out
+        # to every enable of a checker's arrival and edges).
+        taken_next = Signal(n)
+        m.d.comb += taken_next.eq(Mux(self.clear, Mux(self.take, acc_q, 0), taken)
+                                  | Mux(self.run, self.incoming, 0))
+        m.d.sync += [taken.eq(taken_next), self.keep.eq(taken_next | self.freeze.replicate(n))]
         with m.If(self.clear):
-            m.d.sync += [taken.eq(0), pend.eq(0), valid_b.eq(0), valid_c.eq(0), valid_d.eq(0),
+            m.d.sync += [pend.eq(0), valid_b.eq(0), valid_c.eq(0), valid_d.eq(0),
                          opening.eq(self.take & acc_q.any())]
             with m.If(self.take):
-                m.d.sync += [pend.eq(acc_q), taken.eq(acc_q)]
+                m.d.sync += pend.eq(acc_q)
         with m.If(self.run):
             for k in range(n):
                 with m.If(self.incoming[k]):
-                    m.d.sync += [pend.bit_select(k, 1).eq(1), taken.bit_select(k, 1).eq(1)]
+                    m.d.sync += pend.bit_select(k, 1).eq(1)
             m.d.sync += valid_b.eq(0)
             for k in reversed(range(n)):
                 with m.If(pend[k] & ~(pend & ((1 << k) - 1)).any()):
@@ -403,7 +416,8 @@ class EdgeStore(wiring.Component):
     """The pairs of edges the checkers time, in a block RAM, and their sums.
 
     Word ``k * edge_block + i`` holds pulse i of channel k, ``rise | fall << 16`` (as
-    timestamps; read as offsets from the channel's arrival); word
+    the checker gives them, the fall's a cycle late; read as offsets from the channel's
+    arrival); word
     ``channels * edge_block + k`` is channel k's *centre word*, ``sum | count << 24``:
     the sum of the rising and falling edges of its first ``count`` pulses.
 
@@ -484,15 +498,21 @@ class EdgeStore(wiring.Component):
         m.d.comb += [addr.eq(Mux(self.sum, step, self.read_addr)), rd.addr.eq(addr)]
         count_q = Array(Signal(range(self.edge_pulses + 1), name=f"count_q{k}") for k in range(n))
         m.d.sync += [count_q[k].eq(self.count[k]) for k in range(n)]
-        keep, is_pair, read_of = Signal(), Signal(), Signal(range(n))
-        m.d.sync += [keep.eq((addr >= self.centres) | ((addr[:bits] if bits else 0) < count_q[addr[bits:]])),
-                     is_pair.eq(addr < self.centres), read_of.eq(addr[bits:])]
-        base = Array(self.arrival)[read_of]
+        # Whether the word read is kept, for each address source apart (from flip-flops:
+        # the address multiplexer is not before the compare), chosen a cycle later.
+        def kept(address):
+            return (address >= self.centres) | ((address[:bits] if bits else 0) < count_q[address[bits:]])
+        keep_step, keep_read, summing = Signal(), Signal(), Signal()
+        is_pair, base = Signal(), Signal(ew)      # base: the arrival of the word's channel
+        m.d.sync += [keep_step.eq(kept(step)), keep_read.eq(kept(self.read_addr)), summing.eq(self.sum),
+                     is_pair.eq(addr < self.centres), base.eq(Array(self.arrival)[addr[bits:]])]
+        keep = Mux(summing, keep_step, keep_read)
         data = self.read_data
         with m.If(~keep):
             m.d.sync += data.eq(0)
         with m.Elif(is_pair):
-            m.d.sync += data.eq(Cat((rd.data[:ew] - base)[:ew], (rd.data[ew:2 * ew] - base)[:ew]))
+            # (A stored fall is the cycle after the fall's: fall + ~base = fall - base - 1.)
+            m.d.sync += data.eq(Cat((rd.data[:ew] - base)[:ew], (rd.data[ew:2 * ew] + ~base)[:ew]))
         with m.Else():
             m.d.sync += data.eq(rd.data)
 

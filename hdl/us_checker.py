@@ -47,9 +47,9 @@ class TrainSignature(wiring.Signature):
 
     edge : Out(1)
         A pair of edges waits to be taken: pulse ``edge_index`` of the train whose
-        ``arrival`` is presented rose at ``edge_rise`` and fell at ``edge_fall``
-        (timestamps, low ``EDGE_WIDTH`` bits: minus ``arrival``'s, the offsets from the
-        train's first rising edge).
+        ``arrival`` is presented rose at ``edge_rise`` and fell at ``edge_fall - 1``
+        (timestamps, low ``EDGE_WIDTH`` bits; ``edge_fall`` is the cycle after the fall's:
+        minus ``arrival``'s, and one, the offsets from the train's first rising edge).
     edge_index : Out(range(edge_pulses))
     edge_rise, edge_fall : Out(EDGE_WIDTH)
     edge_taken : In(1)
@@ -259,7 +259,7 @@ class USChecker(wiring.Component):
     With ``edge_pulses``, the checker also times both edges of the first ``centre_pulses``
     pulses of each train whose arrival it loads (glitches are no pulses; a pulse that
     starts a new train starts its edges again): at each such pulse's fall it offers the
-    pair ``(rise, fall)`` (their timestamps' low bits) on ``train.edge``
+    pair ``(rise, fall)`` (their timestamps' low bits, a cycle after the fall) on ``train.edge``
     until the capture unit takes it (``train.edge_taken``), and counts the pairs taken in
     ``train.centre_count``. A train that starts while ``hold`` (its
     arrival is not loaded) has no edges. A pair offered while the previous one still waits
@@ -467,13 +467,11 @@ class USChecker(wiring.Component):
             m.d.sync += arrival.eq(cand_ts)
 
         if self.edge_pulses:
-            self._edges(m, detector=detector, lim=lim, arrival=arrival, since_pulse=since_pulse,
-                        cand_ts=cand_ts, pulse=pulse, pulse_q=pulse_q, active=active, silent=silent, starting=starting,
-                        late=late, load=load)
+            self._edges(m, detector=detector, lim=lim, cand_ts=cand_ts, pulse=pulse, pulse_q=pulse_q,
+                        active=active, silent=silent, starting=starting, late=late, load=load)
         return m
 
-    def _edges(self, m, *, detector, lim, arrival, since_pulse, cand_ts, pulse, pulse_q, active, silent, starting, late,
-               load):
+    def _edges(self, m, *, detector, lim, cand_ts, pulse, pulse_q, active, silent, starting, late, load):
         """The edges of the first pulses of a train (see the class docstring)."""
         train, ew = self.train, EDGE_WIDTH
         # The high run is a pulse (it reached min_high); it falls in the first low cycle.
@@ -482,11 +480,14 @@ class USChecker(wiring.Component):
             m.d.sync += in_pulse.eq(0)
         with m.Elif(pulse):
             m.d.sync += in_pulse.eq(1)
-        # A pulse belongs to the current train from the cycle its start or extension is
-        # decided (pulse_q, the cycle after it reached min_high: a fall can come then)
-        # until the train ends.
+        # A pulse of the current train fell (registered: the pair is handled a cycle after
+        # the fall, from flip-flops, for timing). A pulse belongs to the train from the cycle
+        # its start or extension is decided (pulse_q, the cycle after it reached min_high:
+        # it can fall then, in the cycle a train starts) until the train ends. No train
+        # starts in the cycle after a fall (a start comes the cycle after a high cycle), so
+        # a pair handled then is of the train that `index`, `full` and `lost` are about.
         fell = Signal()
-        m.d.comb += fell.eq(detector.fall & in_pulse & (pulse_q | active & ~silent))
+        m.d.sync += fell.eq(detector.fall & in_pulse & (pulse_q | active & ~silent))
         # The train whose arrival was loaded is the one whose edges are offered: a train
         # starts (`starting`) a cycle or two before its arrival is loaded (`load`).
         tracked = Signal()
@@ -495,37 +496,33 @@ class USChecker(wiring.Component):
         with m.Elif(starting):
             m.d.sync += tracked.eq(0)
 
-        # The pair is the rise's and the fall's timestamps (low bits): the capture unit
-        # takes it only while the train is tracked, when `arrival` is its first rise, and
-        # makes the offsets from it (all of a train's offsets fit EDGE_WIDTH bits, see
-        # ReceiveParams). cand_ts is the rise of the pulse that falls now.
+        # The pair is the rise's timestamp and the next cycle's, the fall's plus one (low
+        # bits, see the class docstring): the capture unit takes it only while the train is
+        # tracked, when `arrival` is its first rise, and makes the offsets from it (all of a
+        # train's offsets fit EDGE_WIDTH bits, see ReceiveParams). cand_ts is still the rise
+        # of the pulse that fell (the next rise is registered a cycle later at the soonest).
         index = Signal(range(self.edge_pulses + 1))     # pulses of the train with a pair
+        full = Signal()                                 # index >= centre_pulses
         lost = Signal()                                 # the train's edges stopped
-        index_now = Signal.like(index)
-        m.d.comb += index_now.eq(Mux(starting, 0, index))
-        # Whether the train has its centre_pulses pairs (index >= centre_pulses), from a
-        # flip-flop of its own: set at the pair that reaches the count.
-        full = Signal()
         offer = Signal()
-        m.d.comb += offer.eq(fell & ~((full | lost) & ~starting))
-
+        m.d.comb += offer.eq(fell & ~full & ~lost)
         waiting = Signal()      # a pair waits (of the train being tracked, or of one not loaded)
         taken = train.edge_taken
         m.d.comb += train.edge.eq(waiting & tracked)
         with m.If(starting):
             m.d.sync += [index.eq(0), lost.eq(0), full.eq(0)]
-        # The pair's registers load at every pulse's fall unless a pair waits (a shallow
-        # enable, for timing); whether it is a pair of the train is decided beside them.
+        # The pair's registers load at every fall unless a pair waits (a shallow enable);
+        # whether it is a pair of the train is decided beside them.
         free = Signal()
         m.d.comb += free.eq(~waiting | taken)
-        with m.If(detector.fall & in_pulse & free):
-            m.d.sync += [train.edge_index.eq(index_now), train.edge_rise.eq(cand_ts[:ew]),
+        with m.If(fell & free):
+            m.d.sync += [train.edge_index.eq(index), train.edge_rise.eq(cand_ts[:ew]),
                          train.edge_fall.eq(self.timestamp[:ew])]
         with m.If(offer):
             with m.If(~free):
                 m.d.sync += lost.eq(1)
             with m.Else():
-                m.d.sync += [waiting.eq(1), index.eq(index_now + 1), full.eq(index_now + 1 >= lim.centre_pulses)]
+                m.d.sync += [waiting.eq(1), index.eq(index + 1), full.eq(index + 1 >= lim.centre_pulses)]
         # A pair of a train whose arrival was not loaded is dropped once that is known
         # (not while a load may still come, in the two cycles after a start), and one of
         # an earlier train when a train starts (its arrival may change).

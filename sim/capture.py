@@ -191,7 +191,7 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
     else:
         records, info = _run_verilator(regmap, waveform, writes, ctrl, end_s, library, bus_log, vcd)
         if vcd is not None:
-            _verilator_gtkw(vcd, params.channels)
+            _verilator_gtkw(vcd, params.channels, regmap.addr_width)
     info.update(backend=backend, cycles=end_cycle, seconds=time.perf_counter() - start,
                 build_seconds=build_seconds, start_s=waveform.start_s)
     return records, info
@@ -201,7 +201,7 @@ def _gtkw_path(vcd):
     return str(vcd)[:-4] + ".gtkw" if str(vcd).endswith(".vcd") else str(vcd) + ".gtkw"
 
 
-def _verilator_gtkw(vcd, channels):
+def _verilator_gtkw(vcd, channels, addr_width):
     """A GTKWave save file beside a Verilator trace, with the signals the Amaranth trace
     shows (Verilator names them by the generated Verilog's hierarchy)."""
     from vcd.gtkw import GTKWSave
@@ -222,6 +222,6 @@ def _verilator_gtkw(vcd, channels):
         with save.group("bus"):
             for name in ("bus__cyc", "bus__stb", "bus__we"):
                 save.trace(f"{top}.{name}")
-            save.trace(f"{top}.bus__adr[7:0]")
+            save.trace(f"{top}.bus__adr[{addr_width - 1}:0]")
             for name in ("bus__ack", "bus__err", "irq"):
                 save.trace(f"{top}.{name}")

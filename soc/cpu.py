@@ -5,6 +5,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hdl.params import CARRIER_HZ
+
 from .regmap import ID_WORD, VERSION, RegisterMap
 from .wishbone import BusError, Transport, cycles_until
 
@@ -135,12 +137,17 @@ class Record:
 
     @property
     def centre_arrivals_cyc(self):
-        """Per channel, the walk-free arrival: the mean centre of its timed pulses, cycles,
-        with the reference of ``arrivals_cyc`` (the mean centre of the reference channel's
-        pulses in DTOA mode); None where a channel (or the reference) has no timed pulse."""
+        """Per channel, the walk-free arrival, cycles: the mean centre of its ``n`` timed
+        pulses brought back to the first, ``(n - 1) / 2`` carrier periods earlier (so that
+        channels with different counts, a short train, agree), with the reference of
+        ``arrivals_cyc`` (the reference channel's walk-free arrival in DTOA mode); None
+        where a channel (or the reference) has no timed pulse. The period is the nominal
+        carrier's (:data:`hdl.params.CARRIER_HZ`): a transducer's 100 ppm is far below a
+        cycle over the few periods of a train."""
         if not self.edges_cyc:
             return tuple(None for _ in self.arrivals_cyc)
-        centre = [None if a is None or not n else a + s / (2 * n)
+        period = self.clk_freq / CARRIER_HZ
+        centre = [None if a is None or not n else a + s / (2 * n) - (n - 1) / 2 * period
                   for a, s, n in zip(self.arrivals_cyc, self.centre_sums, self.centre_counts)]
         ref = self._reference()
         if ref is None:

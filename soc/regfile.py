@@ -38,7 +38,7 @@ class RecordRing(wiring.Component):
     """The RAM ring of measure records: the writer, the commit hold and the overflow count.
 
     When ``measure.done`` is strobed the record waits (``deferred``) while ``hold``, then
-    is written to slot ``wseq % depth`` over ``record.words + 3`` cycles, the sequence word
+    is written to slot ``wseq % depth`` over ``record.words + 2`` cycles, the sequence word
     last, straight from the measure's registers (no copy: the capture unit keeps them
     until ``measure.ready``, which is low from ``done`` until the record is in RAM).
     ``seq`` changes when the whole record is in RAM (``complete`` strobes in the cycle its
@@ -169,15 +169,13 @@ class RecordRing(wiring.Component):
         # The writer: two first cycles (`prime`) in which the edges' read port gets the
         # address of the last edge word (it answers two cycles later), then a word a cycle
         # from the last (`emit`: index counts down; the edges' address two cycles ahead of
-        # it), each written to RAM a cycle later from registers (`w_*`: the word
-        # multiplexer is deep). `busy` lasts until the sequence word is in RAM.
+        # it). `busy` lasts until the sequence word is in RAM.
         prime, emit, last = Signal(2), Signal(), Signal()      # last: index == 0, a flip-flop
-        w_en, w_index, w_data, w_last = Signal(), Signal.like(index), Signal(32), Signal()
         if layout.edge_pulses:
             data = Mux(index >= layout.edges0, self.measure.edge_data, data)
             with m.If(prime.any() | emit):
                 m.d.sync += self.measure.edge_addr.eq(self.measure.edge_addr - 1)
-        m.d.sync += [w_en.eq(emit), w_index.eq(index), w_data.eq(data), w_last.eq(last), prime.eq(prime << 1)]
+        m.d.sync += prime.eq(prime << 1)
         with m.If(prime[1]):
             m.d.sync += emit.eq(1)
         with m.If(emit):
@@ -186,12 +184,12 @@ class RecordRing(wiring.Component):
             with m.Else():
                 m.d.sync += [index.eq(index - 1), last.eq(index == 1)]
         m.d.comb += [
-            wr.addr.eq(slot * layout.stride + w_index),
-            wr.data.eq(w_data),
-            wr.en.eq(w_en),
+            wr.addr.eq(slot * layout.stride + index),
+            wr.data.eq(data),
+            wr.en.eq(emit),
         ]
         complete = self.complete    # the sequence word of a record is written this cycle
-        with m.If(w_en & w_last):
+        with m.If(emit & last):
             m.d.comb += complete.eq(1)
             m.d.sync += [busy.eq(0), seq.eq(wseq)]
 
@@ -479,8 +477,14 @@ class RegisterFile(wiring.Component):
         for f in fields:
             if f.access is Access.RW and reg.name != "ACK" and (single or f.width > 1):
                 v = value[f.offset:f.offset + f.width]
-                if single and f.width < 32:     # the bits above the field must be zero
-                    checks.append(value[f.width:] == 0)
+                if single and f.width < 32:     # the bits above the field must be zero:
+                    # a flag per nibble (and the bits below the first whole one), each one
+                    # LUT deep and shared by every register: one wide compare per width
+                    # becomes a chain of LUTs once the synthesizer shares their parts.
+                    start = -(-f.width // 4) * 4
+                    if start > f.width:
+                        checks.append(value[f.width:start] == 0)
+                    checks += [value[j:j + 4] == 0 for j in range(start, 32, 4)]
                 # The compares as the sign of a subtraction: a carry chain.
                 if f.maximum < (1 << f.width) - 1:
                     checks.append(~(Const(f.maximum, f.width) - v)[-1])

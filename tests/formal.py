@@ -9,6 +9,7 @@ from amaranth import Signal
 from amaranth.back import rtlil
 from amaranth.hdl import Assume
 from amaranth.hdl._ast import AnySeq
+from amaranth.lib.wiring import Out
 
 from toolchain import run_sby
 
@@ -17,15 +18,16 @@ def free_register_file_inputs(m, dut, bus):
     """Drive every input of a register file freely: the master's side of ``bus`` (its own
     bus, or the outer side of a bridge to it), the capture status and the measures, these
     as a producer may (:class:`hdl.capture.MeasureSignature`): the fields change only while
-    the ring is ready, and ``done`` comes only then."""
+    the ring is ready, and ``done`` comes only then; the edge store's read data is free
+    in every cycle (it follows the ring's read address)."""
     for port in (bus.adr, bus.dat_w, bus.sel, bus.cyc, bus.stb, bus.we, dut.timestamp, dut.open, dut.guarding):
         m.d.comb += port.eq(AnySeq(len(port)))
     measure = dut.measure
-    for path, _, value in measure.signature.flatten(measure):
-        if path == ("ready",):
+    for path, flow, value in measure.signature.flatten(measure):
+        if flow == Out:         # driven by the register file: ready, edge_addr
             continue
         m.d.comb += value.eq(AnySeq(len(value)))
-        if path != ("done",):
+        if path not in (("done",), ("edge_data",)):
             previous = Signal.like(value, name=f"{value.name}_prev")
             m.d.sync += previous.eq(value)
             m.d.comb += Assume(measure.ready | (value == previous))

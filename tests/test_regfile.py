@@ -55,6 +55,15 @@ async def inject(ctx, dut, ident):
     ctx.set(m.done, 0)
 
 
+async def written(ctx, dut):
+    """Wait until the ring has the presented record in RAM (it is ready for the next: it
+    takes ``record.words + 2`` cycles), and two cycles more (``SEQ`` and the interrupt)."""
+    await ctx.tick()
+    while not ctx.get(dut.measure.ready):
+        await ctx.tick()
+    await ctx.tick().repeat(2)
+
+
 def expected_reads():
     """Reset value of every register as an idle register file reads it."""
     return {reg.name: reg.reset for reg in REGMAP.registers}
@@ -90,15 +99,13 @@ SETTINGS = [reg for reg in REGMAP.registers
 @pytest.mark.parametrize("reg", SETTINGS, ids=lambda reg: reg.name)
 def test_setting_range_width_and_rejection(reg):
     f = reg.fields[0]
-    outputs = {"PULSES_REQUIRED": "pulses_required", "PERIOD_MIN": "period_min", "PERIOD_MAX": "period_max",
-               "MIN_HIGH": "min_high", "WINDOW": "window", "GUARD": "guard"}
 
     async def body(ctx, dut, master):
         status = REGMAP.address("STATUS")
         for good in (f.minimum, f.maximum):
             await master.write(reg.address, good)
             assert await master.read(reg.address) == good
-            assert ctx.get(setting(dut.settings, outputs[reg.name])) == good
+            assert ctx.get(setting(dut.settings, reg.name.lower())) == good
         bad = [f.maximum + 1, 0xFFFF_FFFF] + ([f.minimum - 1] if f.minimum > 0 else [])
         for value in bad:
             with pytest.raises(BusError):
@@ -184,14 +191,14 @@ def test_interrupt_set_enable_and_clear():
         status, ctrl = REGMAP.address("STATUS"), REGMAP.address("CTRL")
         assert not ctx.get(dut.irq)
         await inject(ctx, dut, 1)
-        await ctx.tick().repeat(10)                     # the record is written
+        await written(ctx, dut)
         assert (await master.read(status)) >> 24 & 1 and not ctx.get(dut.irq)
         await master.write(ctrl, 0b101)                 # IRQ_ENABLE
         assert ctx.get(dut.irq)
         await master.write(status, 1 << 24)             # clear IRQ_PENDING
         assert not ctx.get(dut.irq)
         await inject(ctx, dut, 2)
-        await ctx.tick().repeat(10)
+        await written(ctx, dut)
         assert ctx.get(dut.irq)
         await master.write(ctrl, 0b001)                 # disable: the line drops, pending stays
         assert not ctx.get(dut.irq) and (await master.read(status)) >> 24 & 1
@@ -203,7 +210,7 @@ def test_fill_ack_and_overflow_accounting():
     async def body(ctx, dut, master):
         for ident in range(1, 12):          # 11 records into an 8-record ring
             await inject(ctx, dut, ident)
-            await ctx.tick().repeat(10)
+            await written(ctx, dut)
         assert await master.read(REGMAP.address("SEQ")) == 11
         assert (await master.read(REGMAP.address("STATUS"))) & 0xFFFF == 8
         assert await master.read(REGMAP.address("OVERFLOWS")) == 3
@@ -237,7 +244,7 @@ def test_commit_racing_the_overwrite_agrees_with_the_overflow_count(delay):
     async def body(ctx, dut, master):
         for ident in range(1, 9):                   # a full 8-record ring, none acknowledged
             await inject(ctx, dut, ident)
-            await ctx.tick().repeat(10)
+            await written(ctx, dut)
         go.append(True)
         await ctx.tick().repeat(3)
         try:
@@ -245,7 +252,7 @@ def test_commit_racing_the_overwrite_agrees_with_the_overflow_count(delay):
             outcome["ack"] = True
         except BusError:
             outcome["ack"] = False
-        await ctx.tick().repeat(20)
+        await ctx.tick().repeat(REGMAP.record.words + 20)      # record 9 is in RAM
         outcome["overflows"] = await master.read(REGMAP.address("OVERFLOWS"))
         flags = await master.read(REGMAP.record_address(9, REGMAP.record.FLAGS))
         outcome["flag"] = flags >> REGMAP.record.FLAG_FIELDS["OVERFLOW"][0] & 1
@@ -341,7 +348,7 @@ def test_write_error_is_set_by_refused_values_only(case, sets):
         if case == "ACK of an overwritten record":
             for ident in range(1, 11):          # 10 records into an 8-record ring: 1, 2 gone
                 await inject(ctx, dut, ident)
-                await ctx.tick().repeat(10)
+                await written(ctx, dut)
         writes = {"setting out of range": (REGMAP.address("PERIOD_MIN"), 0),
                   "ACK ahead of SEQ": (REGMAP.address("ACK"), 5),
                   "read-only register": (REGMAP.address("ID"), 1),
@@ -380,7 +387,7 @@ def test_an_aborted_access_has_no_effect_and_no_answer(case, held, drop):
 
     async def body(ctx, dut, master):
         await inject(ctx, dut, 1)
-        await ctx.tick().repeat(10)
+        await written(ctx, dut)
         before = {reg: await master.read(reg) for reg in (window, status)}
         bus = dut.bus
         await ctx.tick()
