@@ -181,7 +181,7 @@ def cmd_board(args):
     _output_dir("-o", out)
     if args.seed is not None and not args.build:
         raise ValueError(f"--seed {args.seed} needs --build (it is nextpnr's placement seed)")
-    report = build_tree(args.name, out, build=args.build, seed=args.seed)
+    report = build_tree(args.name, out, build=args.build, seed=args.seed, edge_pulses=args.edge_pulses)
     for kind, entry in report.items():
         line = f"{kind}: build tree in {entry['dir']}"
         if "fmax_mhz" in entry:
@@ -366,6 +366,9 @@ def main(argv=None):
                    help="run the build: YoWASP for icebreaker (bitstream and fmax), ISE for the others")
     p.add_argument("--seed", type=int, metavar="N",
                    help="nextpnr placement seed for the icebreaker build (default: nextpnr's own)")
+    p.add_argument("--edge-pulses", type=int, metavar="K",
+                   help="pulses whose two edges the receiver times for the walk-free arrival, 0 to 15 "
+                        "(0: none; default: 8, 0 on the icebreaker, where they miss timing)")
     p.set_defaults(func=cmd_board)
 
     p = sub.add_parser("synth", help="resource report from Yosys")

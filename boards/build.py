@@ -40,14 +40,15 @@ def _yowasp_env():
     return env
 
 
-def build_tree(name, out, *, build=False, seed=None):
+def build_tree(name, out, *, build=False, seed=None, edge_pulses=None):
     """Write the receiver and beacon build trees of board ``name`` under ``out``.
 
     Returns a dict: per top, the directory and (for ``build``) what happened: the
     bitstream and nextpnr's fmax for iCE40 (and whether the build came from the cache,
     :mod:`boards.cache`: the same files and tools give the same bitstream), or why the
     Xilinx build did not run. ``seed`` is nextpnr's placement seed (iCE40 only; default:
-    nextpnr's own).
+    nextpnr's own). ``edge_pulses``: the receiver's (default: the board's,
+    :class:`boards.catalog.Board`).
     """
     if name not in BOARDS:
         raise ValueError(f"board must be one of {', '.join(BOARDS)}, not {name!r}")
@@ -59,7 +60,8 @@ def build_tree(name, out, *, build=False, seed=None):
     board = BOARDS[name]
     report = {}
     for kind, make_top in (("receiver", ReceiverTop), ("beacon", BeaconTop)):
-        top = make_top(board)       # made when used: a failure before leaves no top unelaborated
+        # (Made when used: a failure before leaves no top unelaborated.)
+        top = make_top(board, **({"edge_pulses": edge_pulses} if kind == "receiver" else {}))
         platform = platform_for(board, kind)
         directory = Path(out) / kind
         entry = {"dir": str(directory)}

@@ -15,6 +15,8 @@ class Board:
     ``comparators`` and ``trigger``, ``uart`` (tx, rx: None when the board has a UART
     resource), ``leds`` (None: the board's own LED resources) and ``transmitters`` (the
     beacon outputs, then the driver enable) are connector pins, ``(connector, number, pin)``.
+    ``edge_pulses`` is the receiver's :attr:`hdl.params.ReceiveParams.edge_pulses` (0: no
+    walk-free edge timing) unless a build asks for another.
     """
     name: str
     module: str
@@ -27,6 +29,7 @@ class Board:
     transmitters: tuple
     iostandard: str = "LVCMOS33"
     pll: bool = False
+    edge_pulses: int = 8
 
     def platform_class(self):
         return getattr(importlib.import_module(f"amaranth_boards.{self.module}"), self.platform)
@@ -52,9 +55,11 @@ BOARDS = {
     "atlys": Board("atlys", "atlys", "AtlysPlatform", 100e6,
                    comparators=_pins(("pmod", 0), 1, 2, 3), trigger=_pins(("pmod", 0), 4)[0],
                    uart=None, leds=None, transmitters=_pins(("pmod", 0), 1, 2, 3)),
-    # 12 MHz in, 52.5 MHz from the PLL (the paper's MicroBlaze ran at 52 MHz).
+    # 12 MHz in, 52.5 MHz from the PLL (the paper's MicroBlaze ran at 52 MHz). Without
+    # the edge timing by default: with it (edge_pulses=8) the UP5K is 78 % full and
+    # nextpnr reaches 46-50 MHz only (docs/walk-free-timing.md); without, 56.9 MHz.
     "icebreaker": Board("icebreaker", "icebreaker", "ICEBreakerPlatform", 52.5e6,
                         comparators=_pins(("pmod", 1), 1, 2, 3), trigger=_pins(("pmod", 1), 4)[0],
                         uart=None, leds=None, transmitters=_pins(("pmod", 1), 1, 2, 3),
-                        iostandard="SB_LVCMOS", pll=True),
+                        iostandard="SB_LVCMOS", pll=True, edge_pulses=0),
 }

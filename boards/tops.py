@@ -81,9 +81,11 @@ def _output(m, platform, name, number, value):
 class ReceiverTop(Elaboratable):
     """Comparator inputs on a header, the peripheral behind the UART bridge, status LEDs."""
 
-    def __init__(self, board, *, baud=115200, channels=3):
+    def __init__(self, board, *, baud=115200, channels=3, edge_pulses=None):
         self.board = board
-        self.core = ReceiverCore(RegisterMap(ReceiveParams(clk_freq=board.clk_freq, channels=channels)), baud=baud)
+        edge_pulses = board.edge_pulses if edge_pulses is None else edge_pulses
+        self.core = ReceiverCore(RegisterMap(ReceiveParams(clk_freq=board.clk_freq, channels=channels,
+                                                           edge_pulses=edge_pulses)), baud=baud)
 
     def elaborate(self, platform):
         m = Module()

@@ -107,8 +107,8 @@ class ReceiveParams:
         if not isinstance(self.timestamp_width, int) or self.timestamp_width > 64:
             raise ValueError(f"timestamp width must be an integer of at most 64 bits, not {self.timestamp_width!r}")
         if not isinstance(self.edge_pulses, int) or isinstance(self.edge_pulses, bool) \
-                or not 1 <= self.edge_pulses <= 15:
-            raise ValueError(f"edge pulses must be an integer from 1 to 15, not {self.edge_pulses!r}")
+                or not 0 <= self.edge_pulses <= 15:
+            raise ValueError(f"edge pulses must be an integer from 0 to 15, not {self.edge_pulses!r}")
         # The last counted fall lies less than edge_pulses periods (each at most
         # 2**period_width cycles) after the first rise.
         if self.edge_pulses << self.period_width > 1 << self.EDGE_WIDTH:

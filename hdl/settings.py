@@ -77,7 +77,7 @@ def _period_top(p):
 
 def _widths(p):
     return dict(pulse_width=p.pulse_width, period_width=p.period_width, window_width=p.window_width,
-                edge_count_width=p.edge_pulses.bit_length())
+                edge_count_width=max(1, p.edge_pulses.bit_length()))
 
 
 #: Every run-time setting, in the order of the layout.
@@ -92,7 +92,7 @@ SETTINGS = (
             "period_width", lambda p: p.default_min_high_cyc, minimum=1),
     Setting("centre_pulses", "checker", "pulses",
             "pulses of an accepted train whose two edges are timed (the walk-free arrival is their mean centre)",
-            "edge_count_width", lambda p: p.edge_pulses, minimum=1, maximum=lambda p: p.edge_pulses),
+            "edge_count_width", lambda p: max(1, p.edge_pulses), minimum=1, maximum=lambda p: max(1, p.edge_pulses)),
     Setting("enable", "capture", "flag", "measure; 0 abandons the measure in progress",
             1, lambda p: 1),
     Setting("mode", "capture", "flag", "0 DTOA (first acceptance opens), 1 TOA (trigger opens)",
@@ -184,6 +184,9 @@ class Settings:
         if self.pulses is not None:
             out["pulses_required"] = self.pulses
         if self.centre_pulses is not None:
+            if not params.edge_pulses:
+                raise ValueError(f"centre pulses: this peripheral times no edges (edge_pulses=0), "
+                                 f"so it cannot take {self.centre_pulses!r}")
             out["centre_pulses"] = self.centre_pulses
         for name, value in out.items():
             low, high = _BY_NAME[name].range(params)

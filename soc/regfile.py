@@ -316,7 +316,8 @@ class RegisterFile(wiring.Component):
 
         live = self._live(ring)
 
-        m.d.comb += [setting(self.settings, s.name).eq(store[rm.setting_location(s.name)]) for s in SETTINGS]
+        m.d.comb += [setting(self.settings, s.name).eq(store[rm.setting_location(s.name)] if rm.has_setting(s.name)
+                                                       else s.default(rm.params)) for s in SETTINGS]
         m.d.comb += self.irq.eq(store["CTRL", "IRQ_ENABLE"] & store["STATUS", "IRQ_PENDING"])
 
         # --- Bus -----------------------------------------------------------------------------

@@ -268,6 +268,10 @@ class RegisterMap:
     #: The fields of CTRL that are settings: name -> field.
     SETTING_FIELDS = {"enable": "ENABLE", "mode": "MODE", "clear": "CLEAR"}
 
+    def has_setting(self, name):
+        """Whether the setting ``name`` is there: ``centre_pulses`` only with edges."""
+        return name != "centre_pulses" or bool(self.params.edge_pulses)
+
     def setting_location(self, name):
         """``(register name, field name)`` of the setting ``name``."""
         if name in self.SETTING_REGISTERS:
@@ -342,5 +346,6 @@ class RegisterMap:
             Register("TIMESTAMP", 0x034, (Field("CYC", 0, 32, R, 0, "free-running counter, cycles (low 32 bits)"),),
                      "Timestamp now"),
             *(Register(register, address, (self._setting_field(name, field, 0),), title)
-              for name, (register, address, field, title) in self.SETTING_REGISTERS.items()),
+              for name, (register, address, field, title) in self.SETTING_REGISTERS.items()
+              if self.has_setting(name)),
         ]

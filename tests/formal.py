@@ -23,8 +23,8 @@ def free_register_file_inputs(m, dut, bus):
     for port in (bus.adr, bus.dat_w, bus.sel, bus.cyc, bus.stb, bus.we, dut.timestamp, dut.open, dut.guarding):
         m.d.comb += port.eq(AnySeq(len(port)))
     measure = dut.measure
-    for path, flow, value in measure.signature.flatten(measure):
-        if flow == Out:         # driven by the register file: ready, edge_addr
+    for path, member, value in measure.signature.flatten(measure):
+        if member.flow == Out:      # driven by the register file: ready, edge_addr
             continue
         m.d.comb += value.eq(AnySeq(len(value)))
         if path not in (("done",), ("edge_data",)):

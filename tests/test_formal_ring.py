@@ -15,13 +15,17 @@ from soc.wishbone_properties import ClassicSlaveProperties
 from tests.formal import failed_asserts, free_register_file_inputs, line_of, proved, run_check
 
 
-#: Two channels, a ring of two records: the smallest map; its logic is the same for any.
-REGMAP = RegisterMap(ReceiveParams(clk_freq=1e6, channels=2, max_window_s=0.01), ring_depth=2)
+#: Two channels, a ring of two records and no edge words: the smallest map; its logic is
+#: the same for any (the writer primes and counts down the same way; edge words only come
+#: from another multiplexer input, the edge store's read port, as free as every measure
+#: field here).
+REGMAP = RegisterMap(ReceiveParams(clk_freq=1e6, channels=2, max_window_s=0.01, edge_pulses=0), ring_depth=2)
 LAYOUT = REGMAP.record
-#: Induction depth: a record is written in 6 cycles after at most 4 of commit hold.
+#: Induction depth: a record is written in 9 cycles (2 priming, 7 words) after at most 4
+#: of commit hold.
 DEPTH = 16
 #: Every mutant's counterexample is shorter.
-MUTANT_DEPTH = 24
+MUTANT_DEPTH = 36
 
 WHOLE = "a committed record is not record v whole: another sequence word, or torn"
 GONE = "the commit of an overwritten record answered ACK"
