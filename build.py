@@ -272,7 +272,10 @@ def cmd_demo(args):
     measures = 45 if args.full else (args.measures or DemoConfig.measures)
     _output_dir("--out", args.out)
     _check_workers(args)
-    table = run_demo(args.out, DemoConfig(measures=measures, seed=args.seed), workers=args.workers,
+    budget = {name: value for name, value in (("mismatch_s", args.mismatch_s), ("tilt_m", args.tilt_m),
+                                              ("gains", args.gains and tuple(args.gains)), ("noise", args.noise))
+              if value is not None}
+    table = run_demo(args.out, DemoConfig(measures=measures, seed=args.seed, **budget), workers=args.workers,
                      scheduler=args.scheduler, fast_forward=not args.no_fast_forward, log=_log_for(args))
     if args.json:
         print(json.dumps(table, indent=1))
@@ -391,6 +394,14 @@ def main(argv=None):
     p.add_argument("--full", action="store_true", help="the paper's 45 measures per transmitter")
     p.add_argument("--measures", type=int, metavar="M", help="measures per transmitter (default 5)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--mismatch-s", type=float, metavar="S",
+                   help="receiver path delays drawn within ±S seconds (default: the paper's 500e-9)")
+    p.add_argument("--tilt-m", type=float, metavar="M",
+                   help="Tx2 this much lower than the robot believes, m (default: the paper's 0.042)")
+    p.add_argument("--gains", type=float, nargs=3, metavar="G",
+                   help="the three receivers' gains (default: 1 0.75 1.2)")
+    p.add_argument("--noise", type=float, metavar="SIGMA",
+                   help="comparator-input noise, threshold units (default: 0.01)")
     p.add_argument("--json", action="store_true",
                    help="print the table as JSON on standard output (progress goes to standard error)")
     _dask_options(p, "configurations")

@@ -4,9 +4,11 @@ For each of the paper's three positions and four headings, M measures per transm
 the whole way: comparator waveforms synthesized from physics with the paper's error
 sources on (amplification mismatch, a tilted ceiling, noise, weak channels that slip
 cycles) → the peripheral's gateware simulated → the soft-CPU model reading the records over
-the bus → the localization library. The paper's closed form with its slip correction and
-median filter is reported beside the project's best estimator (the exact solver with the
-same slip correction, outlier rejection and the median).
+the bus → the localization library. Three estimators per row (:data:`SOLVERS`): the
+paper's closed form with its slip correction and median filter; the exact solver with the
+same slip correction, outlier rejection and the median, on the same first-edge
+differences; and the same exact solver on the walk-free arrivals (each channel's mean
+pulse centre, from both edges of its first pulses: no time walk with the amplitude).
 """
 
 import json
@@ -33,6 +35,10 @@ POSITIONS = [(1.00, 1.00), (1.60, 1.00), (1.60, 2.00)]
 HEADINGS_DEG = [0, 90, 180, 270]
 TRANSMITTERS = np.array([[0.0, 0.0, 2.80], [2.40, 0.0, 2.80]])     # what the robot believes
 PULSES = (8, 12)                                                   # per transmitter
+#: The estimators of the table: the paper's closed form on the first rising edges, the exact
+#: solver on the same, and the exact solver on the walk-free arrivals (issue 14).
+SOLVERS = ("paper", "exact", "walkfree")
+SOLVER_NAMES = {"paper": "closed form", "exact": "exact solver", "walkfree": "walk-free + exact"}
 ROOM = Room(size=(5.0, 7.0, 2.81), origin=(-1.3, -3.5, 0.0), reflection=0.4, max_order=1)
 
 
@@ -55,6 +61,20 @@ class DemoConfig:
     clk_freq: float = 50e6
     slip_threshold_m: float = 0.3
     seed: int = 1
+
+    def __post_init__(self):
+        def number(value):
+            return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if not number(self.mismatch_s) or self.mismatch_s < 0:
+            raise ValueError(f"path mismatch must be a non-negative number of seconds, not {self.mismatch_s!r}")
+        if not number(self.tilt_m):
+            raise ValueError(f"tilt must be a finite number of metres, not {self.tilt_m!r}")
+        if not number(self.noise) or self.noise < 0:
+            raise ValueError(f"noise must be a non-negative number (threshold units), not {self.noise!r}")
+        gains = tuple(self.gains)
+        if len(gains) != 3 or not all(number(g) and g > 0 for g in gains):
+            raise ValueError(f"gains must be three positive numbers, one a receiver, not {self.gains!r}")
+        self.gains = gains
 
     def channels(self):
         rng = np.random.default_rng(self.seed)
@@ -85,13 +105,16 @@ def _configuration(cfg, index, xy, heading_deg, fast_forward=True):
                             fast_forward=fast_forward)
     # Each record belongs to the burst whose arrival it follows (the robot knows the
     # alternation; the burst length, 8 or 12 pulses, tells the same).
-    dt = np.full((cfg.measures, 2, 2), np.nan)
+    # Per measure and transmitter, the two later-minus-rx0 differences: of the first
+    # rising edges (the paper's) and of the walk-free arrivals (the pulses' mean centres).
+    dt = np.full((2, cfg.measures, 2, 2), np.nan)
     rows = []
     for r in records:
         k = int(round((r.t_first_s - 0.0005) / cfg.schedule_s - 0.2))   # flight time < 0.2 slot
         m, t = divmod(k, 2)
         if 0 <= m < cfg.measures and not r.flags:
-            dt[m, t] = r.arrivals_s[1:]
+            dt[0, m, t] = r.arrivals_s[1:]
+            dt[1, m, t] = r.centre_arrivals_s[1:]
         rows.append({"position": list(xy), "heading_deg": heading_deg, "measure": m, "transmitter": t + 1,
                      **r.as_dict()})
     return index, dt, rows, info
@@ -113,7 +136,7 @@ def _estimate(dt, solver, cfg, c, reference):
     heading[idx[good]] = est_h[good]
     slips = np.zeros(len(dt), int)
     slips[idx] = np.abs(periods).sum(axis=(1, 2))
-    if solver == "best":
+    if solver != "paper":
         inl = reject_outliers(xy)
         xy[~inl] = np.nan
         heading[~inl] = np.nan
@@ -155,13 +178,14 @@ def _solved_configuration(cfg, index, xy, heading_deg, fast_forward=True):
     truth_xy, truth_h = np.array(xy), np.radians(heading_deg)
     row = {"position": xy, "heading_deg": heading_deg}
     measures = []
-    for solver in ("paper", "best"):
-        est_xy, est_h, slips = _estimate(dt, solver, cfg, c, reference=truth_xy)
+    for solver in SOLVERS:
+        times = dt[1] if solver == "walkfree" else dt[0]
+        est_xy, est_h, slips = _estimate(times, solver, cfg, c, reference=truth_xy)
         row[solver] = _summary(est_xy, est_h, truth_xy, truth_h)
         row[solver]["slip_periods"] = int(slips.sum())
-        for m in range(len(dt)):
+        for m in range(len(times)):
             measures.append({"position": list(xy), "heading_deg": heading_deg, "measure": m, "solver": solver,
-                             "dt_s": None if not np.all(np.isfinite(dt[m])) else dt[m].tolist(),
+                             "dt_s": None if not np.all(np.isfinite(times[m])) else times[m].tolist(),
                              "x_m": _num(est_xy[m, 0]), "y_m": _num(est_xy[m, 1]),
                              "heading_est_deg": _num(np.degrees(est_h[m]) % 360), "slip_periods": int(slips[m])})
     for r in rows:
@@ -247,17 +271,18 @@ def _num(v):
 
 
 def _print_table(table, log):
-    log("\nLocalization error (seed 002 Table 2), paper's closed form | exact solver:")
-    log("  position     heading |  median   mean    std  heading |  median   mean    std  heading")
+    log("\nLocalization error (seed 002 Table 2): " + " | ".join(SOLVER_NAMES[s] for s in SOLVERS) + "; cm, degrees")
+    log("  position     heading |" + " |".join("  median   mean    std heading" for _ in SOLVERS))
     for row in table:
-        p, b = row["paper"], row["best"]
-        log(f"  {row['position'][0] * 100:3.0f}-{row['position'][1] * 100:3.0f} cm {row['heading_deg']:5d}° |"
-            f" {p['median_cm']:6.2f} {p['mean_cm']:6.2f} {p['std_cm']:6.2f} {p['heading_deg']:6.2f}° |"
-            f" {b['median_cm']:6.2f} {b['mean_cm']:6.2f} {b['std_cm']:6.2f} {b['heading_deg']:6.2f}°")
-    for solver, name in (("paper", "closed form"), ("best", "exact solver")):
+        cells = " |".join(f" {row[s]['median_cm']:6.2f} {row[s]['mean_cm']:6.2f} {row[s]['std_cm']:6.2f} "
+                          f"{row[s]['heading_deg']:6.2f}" for s in SOLVERS)
+        log(f"  {row['position'][0] * 100:3.0f}-{row['position'][1] * 100:3.0f} cm {row['heading_deg']:5d}° |{cells}")
+    for solver in SOLVERS:
         med = np.nanmean([r[solver]["median_cm"] for r in table])
         mean = np.nanmean([r[solver]["mean_cm"] for r in table])
-        log(f"  average over the table, {name}: {med:.2f} cm at the median position, {mean:.2f} cm mean error")
+        heading = np.nanmean([r[solver]["heading_deg"] for r in table])
+        log(f"  average over the table, {SOLVER_NAMES[solver]}: {med:.2f} cm at the median position, "
+            f"{mean:.2f} cm mean error, {heading:.2f}° heading error")
 
 
 def write_trace(out, cfg):
@@ -301,11 +326,13 @@ def _write_outputs(out, cfg, table, measures, records):
         if m["x_m"] is None:
             continue
         color = colors[HEADINGS_DEG.index(m["heading_deg"])]
-        ax.plot(m["x_m"], m["y_m"], "." if m["solver"] == "best" else "+", color=color, alpha=0.6, ms=6)
+        ax.plot(m["x_m"], m["y_m"], {"paper": "+", "exact": ".", "walkfree": "x"}[m["solver"]], color=color,
+                alpha=0.6, ms=6)
     for i, hd in enumerate(HEADINGS_DEG):
         ax.plot([], [], "s", color=colors[i], label=f"heading {hd}°")
     ax.plot([], [], "k+", label="closed form (paper)")
     ax.plot([], [], "k.", label="exact solver")
+    ax.plot([], [], "kx", label="walk-free arrivals, exact solver")
     ax.set_xlim(-0.3, 2.7)
     ax.set_ylim(-0.3, 2.7)
     ax.set_aspect("equal")
@@ -318,11 +345,11 @@ def _write_outputs(out, cfg, table, measures, records):
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    for solver, style in (("paper", "tab:red"), ("best", "tab:blue")):
+    for solver, style in (("paper", "tab:red"), ("exact", "tab:blue"), ("walkfree", "tab:green")):
         err = [math.hypot(m["x_m"] - m["position"][0], m["y_m"] - m["position"][1]) * 100
                for m in measures if m["solver"] == solver and m["x_m"] is not None]
-        ax.hist(err, bins=30, alpha=0.6, color=style, label=f"{'closed form' if solver == 'paper' else 'exact solver'} "
-                f"(median {np.median(err):.1f} cm)")
+        if err:
+            ax.hist(err, bins=30, alpha=0.6, color=style, label=f"{SOLVER_NAMES[solver]} (median {np.median(err):.1f} cm)")
     ax.set_xlabel("position error of each measure, cm")
     ax.set_ylabel("measures")
     ax.legend()

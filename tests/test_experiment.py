@@ -21,14 +21,15 @@ def test_small_demo_reproduces_the_experiment(tmp_path):
     table = run_demo(tmp_path, DemoConfig(measures=2, clk_freq=20e6), trace=False, log=lambda *a: None)
     assert len(table) == 12
     for row in table:
-        for solver in ("paper", "best"):
+        for solver in ("paper", "exact", "walkfree"):
             assert row[solver]["used"] >= 1
         # The paper reports 3–31 cm at the median position with this error budget; the
         # exact solver removes the plane-wave part, which at 3 cm is about 2.6 cm on average.
-        assert row["best"]["median_cm"] < 35 and row["paper"]["median_cm"] < 60
-    paper = np.mean([r["paper"]["mean_cm"] for r in table])
-    best = np.mean([r["best"]["mean_cm"] for r in table])
-    assert best < paper
+        assert row["exact"]["median_cm"] < 35 and row["paper"]["median_cm"] < 60
+    paper, exact, walkfree = (np.mean([r[s]["mean_cm"] for r in table]) for s in ("paper", "exact", "walkfree"))
+    # The walk-free arrivals remove the first edge's time walk (README: 3.3 against 7.8 cm
+    # mean with 5 measures at 50 MHz): with 2 measures the averages are noisier, the order not.
+    assert walkfree < exact < paper
     for name in ("map.png", "errors.png", "measures.csv", "measures.json", "records.json", "table.json",
                  "verilog/peripheral.v", "board/receiver/receiver.v"):
         assert (tmp_path / name).stat().st_size > 0
@@ -43,7 +44,8 @@ def test_demo_without_error_sources_is_exact(tmp_path):
     cfg = DemoConfig(measures=1, mismatch_s=0.0, tilt_m=0.0, noise=0.0, gains=(1.0, 1.0, 1.0), clk_freq=10e6)
     table = run_demo(tmp_path, cfg, trace=False, log=lambda *a: None)
     for row in table:
-        assert row["best"]["median_cm"] < 1.0 and row["best"]["heading_deg"] < 1.0
+        for solver in ("exact", "walkfree"):
+            assert row[solver]["median_cm"] < 1.0 and row[solver]["heading_deg"] < 1.0
 
 
 def test_the_table_is_the_same_on_one_dask_worker_and_on_two(tmp_path):
@@ -115,7 +117,7 @@ def test_analyze_and_demo_json_on_standard_output(tmp_path, monkeypatch, capsys)
     assert len(res["curves_m"]["closed-form"]["total"]) == 3 and "Mean error over the area" in err
     # demo: the table run_demo returns (the run itself is the other tests' business).
     import experiment.demo
-    table = [{"position": [0.5, 0.5], "heading_deg": 0, "best": {"median_cm": 1.0}}]
+    table = [{"position": [0.5, 0.5], "heading_deg": 0, "exact": {"median_cm": 1.0}}]
 
     def fake_run_demo(out, cfg, *, log=print, **kw):
         log("ALO experiment: …")
@@ -124,3 +126,20 @@ def test_analyze_and_demo_json_on_standard_output(tmp_path, monkeypatch, capsys)
     build.main(["demo", "--json", "--measures", "1", "--out", str(tmp_path / "demo")])
     out, err = capsys.readouterr()
     assert json.loads(out) == table and "ALO experiment" in err
+    # The error budget's options reach the experiment's configuration; the defaults stay.
+    seen = []
+    monkeypatch.setattr(experiment.demo, "run_demo", lambda out, cfg, **kw: seen.append(cfg) or table)
+    build.main(["demo", "--measures", "1", "--out", str(tmp_path / "demo"), "--mismatch-s", "0", "--tilt-m", "0",
+                "--gains", "1", "2", "0.5", "--noise", "0.02"])
+    build.main(["demo", "--measures", "1", "--out", str(tmp_path / "demo")])
+    assert (seen[0].mismatch_s, seen[0].tilt_m, seen[0].gains, seen[0].noise) == (0, 0, (1, 2, 0.5), 0.02)
+    assert (seen[1].mismatch_s, seen[1].tilt_m, seen[1].gains, seen[1].noise) == (500e-9, 0.042, (1.0, 0.75, 1.2), 0.01)
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("mismatch_s", -1e-9, "path mismatch"), ("tilt_m", float("nan"), "tilt"), ("noise", -0.1, "noise"),
+    ("gains", (1.0, 0.0, 1.0), "gains"), ("gains", (1.0, 1.0), "gains")])
+def test_a_bad_error_budget_is_refused_with_its_value(field, value, words):
+    with pytest.raises(ValueError, match=words) as info:
+        DemoConfig(**{field: value})
+    assert repr(value) in str(info.value)
