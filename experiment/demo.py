@@ -7,8 +7,9 @@ cycles) → the peripheral's gateware simulated → the soft-CPU model reading t
 the bus → the localization library. Three estimators per row (:data:`SOLVERS`): the
 paper's closed form with its slip correction and median filter; the exact solver with the
 same slip correction, outlier rejection and the median, on the same first-edge
-differences; and the same exact solver on the walk-free arrivals (each channel's mean
-pulse centre, from both edges of its first pulses: no time walk with the amplitude).
+differences; and the same exact solver on the walk-free arrivals (each channel's pulse
+centres, from both edges of its first pulses, weighted by their high times: no time walk
+with the amplitude), its whole periods chosen from the four differences' redundancy first.
 """
 
 import json
@@ -22,11 +23,12 @@ import numpy as np
 
 from hdl.params import ReceiveParams
 from sim.capture import CaptureSettings, capture
-from sim.physics import Channel, Emission, Room, synthesize
+from sim.physics import Channel, Emission, Room, Transducer, synthesize
 from sw.alo import closed_form, receiver_positions, wrap_angle
-from sw.alo_exact import exact
+from sw.alo_exact import exact, residual_m
 from sw.sound import speed_of_sound
-from sw.tracking import correct_cycle_slips, median_position, reject_outliers
+from sw.walkfree import walkfree_arrival
+from sw.tracking import correct_cycle_slips, median_position, reject_outliers, resolve_periods
 
 
 __all__ = ["DemoConfig", "run_demo", "POSITIONS", "HEADINGS_DEG", "TRANSMITTERS"]
@@ -57,9 +59,11 @@ class DemoConfig:
     tilt_m: float = 0.042           # Tx2 this much lower than the robot believes
     noise: float = 0.01             # comparator-input noise, threshold units
     gains: tuple = (1.0, 0.75, 1.2) # per receiver; the weak one slips cycles now and then
+    q_spread: float = 0.15          # each receiver's quality factor drawn within ±this of nominal
     schedule_s: float = 0.05
     clk_freq: float = 50e6
     slip_threshold_m: float = 0.3
+    period_tolerance_m: float = 50e-6   # walk-free: a period choice must fit within this path RMS
     seed: int = 1
 
     def __post_init__(self):
@@ -69,6 +73,8 @@ class DemoConfig:
             raise ValueError(f"path mismatch must be a non-negative number of seconds, not {self.mismatch_s!r}")
         if not number(self.tilt_m):
             raise ValueError(f"tilt must be a finite number of metres, not {self.tilt_m!r}")
+        if not number(self.q_spread) or not 0 <= self.q_spread < 1:
+            raise ValueError(f"Q spread must be a fraction from 0 to below 1, not {self.q_spread!r}")
         if not number(self.noise) or self.noise < 0:
             raise ValueError(f"noise must be a non-negative number (threshold units), not {self.noise!r}")
         gains = tuple(self.gains)
@@ -79,8 +85,11 @@ class DemoConfig:
     def channels(self):
         rng = np.random.default_rng(self.seed)
         delays = rng.uniform(-self.mismatch_s, self.mismatch_s, 3)
-        return [Channel(gain=g, threshold=0.1, delay_s=float(d), noise=self.noise)
-                for g, d in zip(self.gains, delays)]
+        # Real 400SR parts differ: each receiver's resonator its own Q (after the delays, so
+        # that these stay the draws they were before).
+        qs = Transducer().q * (1 + rng.uniform(-self.q_spread, self.q_spread, 3))
+        return [Channel(gain=g, threshold=0.1, delay_s=float(d), noise=self.noise, q=float(q))
+                for g, d, q in zip(self.gains, delays, qs)]
 
     def true_transmitters(self):
         tx = TRANSMITTERS.copy()
@@ -106,7 +115,8 @@ def _configuration(cfg, index, xy, heading_deg, fast_forward=True):
     # Each record belongs to the burst whose arrival it follows (the robot knows the
     # alternation; the burst length, 8 or 12 pulses, tells the same).
     # Per measure and transmitter, the two later-minus-rx0 differences: of the first
-    # rising edges (the paper's) and of the walk-free arrivals (the pulses' mean centres).
+    # rising edges (the paper's) and of the walk-free arrivals (each receiver's pulse
+    # centres, weighted by their high times: sw.walkfree).
     dt = np.full((2, cfg.measures, 2, 2), np.nan)
     rows = []
     for r in records:
@@ -114,7 +124,8 @@ def _configuration(cfg, index, xy, heading_deg, fast_forward=True):
         m, t = divmod(k, 2)
         if 0 <= m < cfg.measures and not r.flags:
             dt[0, m, t] = r.arrivals_s[1:]
-            dt[1, m, t] = r.centre_arrivals_s[1:]
+            walkfree = [walkfree_arrival(edges) for edges in r.pulse_edges_s]
+            dt[1, m, t] = [walkfree[1] - walkfree[0], walkfree[2] - walkfree[0]]
         rows.append({"position": list(xy), "heading_deg": heading_deg, "measure": m, "transmitter": t + 1,
                      **r.as_dict()})
     return index, dt, rows, info
@@ -128,7 +139,18 @@ def _estimate(dt, solver, cfg, c, reference):
         return xy, heading, np.zeros(len(dt), int)
     solve = (lambda d: closed_form(d, TRANSMITTERS, cfg.spacing, c)) if solver == "paper" else \
             (lambda d: exact(d, TRANSMITTERS, cfg.spacing, c))
-    fixed, periods, status = correct_cycle_slips(dt[ok], solve, reference, threshold=cfg.slip_threshold_m)
+    if solver == "walkfree":
+        # Whole periods from the four differences' redundancy first; what that leaves
+        # unresolved (a misfit beyond the tolerance: the systematic budget, or noise) by the
+        # previous position, as the others.
+        fit = lambda d, p, h: residual_m(d, p, h, TRANSMITTERS, cfg.spacing, c)     # noqa: E731
+        fixed, periods, status = resolve_periods(dt[ok], solve, fit, tolerance=cfg.period_tolerance_m)
+        left = status == "unresolved"
+        if left.any():
+            fixed[left], periods[left], status[left] = correct_cycle_slips(
+                dt[ok][left], solve, reference, threshold=cfg.slip_threshold_m)
+    else:
+        fixed, periods, status = correct_cycle_slips(dt[ok], solve, reference, threshold=cfg.slip_threshold_m)
     est_xy, est_h, st = solve(fixed)
     good = (st == "ok") & (status != "unresolved")
     idx = np.nonzero(ok)[0]

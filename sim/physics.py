@@ -1,5 +1,6 @@
 """Comparator waveforms from physics: propagation, spreading, 40 kHz air absorption,
-transducer ring-up and ring-down, shoebox echoes, per-channel mismatch, noise, threshold.
+transducer ring-up and ring-down (a quality factor per receiver), shoebox echoes, per-channel
+mismatch, noise, threshold.
 
 The received pressure of one path is ``A env(t - t_a) sin(2 pi f0 (t - t_a))`` with
 ``t_a`` the path's arrival time and ``env`` the response of the transducer pair, a resonator
@@ -72,11 +73,16 @@ class Channel:
         Extra delay of this path (amplifier, filters, wiring): seed 002 §5's mismatch.
     noise : float
         Standard deviation of white noise at the comparator input (per sample at 4 MHz).
+    q : float or None
+        This receiver's quality factor (its ring-up time constant, see :class:`Transducer`),
+        None for the transducer's: real 400SR parts differ, so an estimator must not rely
+        on knowing the simulator's one value.
     """
     gain: float = 1.0
     threshold: float = 0.1
     delay_s: float = 0.0
     noise: float = 0.0
+    q: float = None
 
 
 @dataclass(frozen=True)
@@ -186,7 +192,6 @@ def synthesize(emissions, receivers, channels=None, *, room=Room(), temperature_
     rng = rng if rng is not None else np.random.default_rng(0)
     c = speed_of_sound(temperature_c)
     alpha = absorption_db_per_m(CARRIER_HZ, temperature_c, humidity)
-    tau = transducer.tau_s
     edges = {f"rx{k}": [] for k in range(n)}
     trig = []
     truth = {"speed_m_s": c, "emissions": []}
@@ -199,6 +204,7 @@ def synthesize(emissions, receivers, channels=None, *, room=Room(), temperature_
             trig += [em.time_s, em.time_s + 10e-6]
         for k in range(n):
             ch = channels[k]
+            tau = transducer.tau_s if ch.q is None else ch.q / (np.pi * CARRIER_HZ)
             paths = _paths(em.position, receivers[k], room, c, alpha, transducer, ch.gain)
             direct = paths[0] if room is None else min(paths, key=lambda p: p.arrival_s)
             record["arrival_s"].append(em.time_s + direct.arrival_s)

@@ -7,7 +7,7 @@ from .alo import OK, closed_form, receiver_positions, wrap_angle
 from .multilateration import levenberg_marquardt
 
 
-__all__ = ["exact", "alo_jacobian"]
+__all__ = ["exact", "alo_jacobian", "residual_m"]
 
 
 def alo_jacobian(xy, heading, transmitters, spacing, c):
@@ -87,3 +87,14 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
     xy = np.where(alive[:, None], theta[:, :2], np.nan)
     heading = np.where(alive, wrap_angle(theta[:, 2]), np.nan)
     return xy, heading, status.astype(str)
+
+
+def residual_m(dt, xy, heading, transmitters, spacing, c):
+    """RMS misfit of the arrival differences ``dt`` (shape (n, T, 2), seconds) to the
+    position and heading given, metres of path (c times seconds); NaN where either is."""
+    dt = np.asarray(dt, dtype=float)
+    n = dt.shape[0]
+    model, _ = alo_jacobian(np.nan_to_num(xy), np.nan_to_num(heading), transmitters, spacing, c)
+    misfit = c * (model - dt.reshape(n, -1))
+    rms = np.sqrt(np.mean(misfit ** 2, axis=1))
+    return np.where(np.all(np.isfinite(xy), axis=1) & np.isfinite(heading), rms, np.nan)

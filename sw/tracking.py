@@ -6,7 +6,7 @@ import itertools
 import numpy as np
 
 
-__all__ = ["CARRIER_PERIOD", "correct_cycle_slips", "median_filter", "median_position",
+__all__ = ["CARRIER_PERIOD", "correct_cycle_slips", "resolve_periods", "median_filter", "median_position",
            "reject_outliers", "KalmanTracker"]
 
 #: One 40 kHz carrier period: a cycle slip shifts an arrival by a multiple of it.
@@ -85,6 +85,61 @@ def correct_cycle_slips(dt, solve, reference, *, threshold=1.0, period=CARRIER_P
             previous = cand_xy[best]
         else:
             status[i] = "unresolved"
+    return corrected, periods, status.astype(str)
+
+
+def resolve_periods(dt, solve, residual, *, tolerance=50e-6, ambiguity=2.0, period=CARRIER_PERIOD,
+                    max_periods=1):
+    """Whole carrier periods of each measure's arrival differences, from their redundancy
+    alone (no previous position): two transmitters give four differences for three
+    unknowns, so a difference a period off (8.6 mm of path) leaves a misfit that the right
+    periods do not (in the demo's room: at most 15 µm RMS for the right ones, 60 µm and
+    more for every other). Of the corrections (each receiver up to ``max_periods`` late or
+    early against the others), the best fitting is kept if it fits within ``tolerance``
+    metres of path RMS and ``ambiguity`` times better than every other; else the measure is
+    unresolved. A wrong choice remains possible (a transmitter's pair shifted together fits
+    nearly as well in some poses: 1 of 60 random poses at 30 ns of noise,
+    ``tests/test_tracking.py``), so an outlier rejection should follow.
+
+    Meant for differences precise to far below a period's path, like the walk-free
+    arrivals (tens of nanoseconds: micrometres); first-edge differences walk by
+    microseconds, which a misfit cannot tell from a wrong period.
+
+    Parameters
+    ----------
+    dt : ndarray, shape (n, T, 2), seconds (T >= 2: a single transmitter has no redundancy)
+    solve : callable
+        ``solve(dt) -> (xy, heading, status)`` on a batch of shape (m, T, 2).
+    residual : callable
+        ``residual(dt, xy, heading) -> ndarray (m,)``, metres of path RMS.
+    tolerance : float, metres
+    ambiguity : float
+
+    Returns
+    -------
+    corrected, periods, status
+        As :func:`correct_cycle_slips`: ``status`` is ``"ok"`` (no correction),
+        ``"corrected"`` or ``"unresolved"`` (no correction fits: left as it was).
+    """
+    dt = np.asarray(dt, dtype=float)
+    n, t, _ = dt.shape
+    if t < 2:
+        raise ValueError(f"resolving periods needs at least two transmitters' differences, not {t}")
+    offsets, slips = _slip_patterns(t, max_periods)
+    corrected = dt.copy()
+    periods = np.zeros((n, t, 2), dtype=int)
+    status = np.full(n, "unresolved", dtype=object)
+    for i in range(n):
+        cand = dt[i] + period * offsets
+        xy, heading, st = solve(cand)
+        fit = residual(cand, xy, heading)
+        fit = np.where(st == "ok", fit, np.inf)
+        first, second = np.argsort(fit)[:2]
+        if not (fit[first] <= tolerance and fit[second] >= ambiguity * fit[first]):
+            continue
+        best = int(first)
+        corrected[i], periods[i] = cand[best], offsets[best]
+        status[i] = "ok" if not offsets[best].any() else "corrected"
     return corrected, periods, status.astype(str)
 
 

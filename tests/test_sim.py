@@ -49,6 +49,28 @@ def test_weaker_channels_cross_later_cycle_slips_from_the_physics():
     assert slips == sorted(slips) and slips[-1] >= slips[0] + 2
 
 
+def test_first_edge_walk_grows_with_gain_mismatch_while_the_pulse_centres_do_not():
+    """Two receivers at one point, the second's gain 1.5 to 3 times the first's, each with
+    its own Q: the stronger crosses the threshold earlier in the carrier's period, so the
+    first rising edges differ by microseconds, growing with the gain; the mean centre of the
+    first 8 high runs (brought back to the first pulse) moves by tens of nanoseconds."""
+    def first_and_centre(w, k):
+        e = w.signals[f"rx{k}"]
+        rises, falls = e[0:16:2], e[1:16:2]
+        return rises[0], np.mean((rises + falls) / 2) - 3.5 * 25e-6
+    walk, centre = [], []
+    for gain in (1.5, 2.0, 3.0):
+        w = synthesize([Emission(0.0005, TX, 8)], np.array([TRIANGLE[0]] * 2),
+                       [Channel(gain=1.0, q=11.0), Channel(gain=gain, q=13.0)], room=None)
+        (f0, c0), (f1, c1) = first_and_centre(w, 0), first_and_centre(w, 1)
+        walk.append(f0 - f1)
+        centre.append(abs(c0 - c1))
+    assert walk == sorted(walk) and walk[0] > 1e-6 and walk[-1] > 2.5e-6      # measured: 1.2 to 2.8 µs
+    # The centres stay within 0.3 µs (the ring-up leaves each high run a little asymmetric,
+    # and the Q's differ): against the 1.2-2.8 µs of walk, and far from a period.
+    assert max(centre) < 0.3e-6, centre
+
+
 def test_slip_rate_rises_as_gain_falls():
     rng = np.random.default_rng(0)
     rates = []

@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 
 from sw.alo import arrival_differences, closed_form
+from sw.alo_exact import exact, residual_m
 from sw.tracking import (CARRIER_PERIOD, KalmanTracker, correct_cycle_slips, median_filter,
-                         median_position, reject_outliers)
+                         median_position, reject_outliers, resolve_periods)
+from sw.walkfree import pulse_centres, walkfree_arrival
 from sw.sound import SPEED_20C as C
 
 
@@ -33,6 +35,59 @@ def test_cycle_slips_are_corrected_against_the_previous_position():
     np.testing.assert_allclose(corrected, dt, atol=1e-15)
     assert periods[3].tolist() == [[0, -1], [0, 0]] and periods[7].tolist() == [[0, 0], [1, 1]]
     assert status[3] == status[7] == "corrected" and (status[[0, 1, 2, 4]] == "ok").all()
+
+
+def test_periods_are_resolved_from_the_four_differences_alone():
+    """No previous position: a difference a period off leaves a misfit of the exact
+    solution that the right periods do not. With the walk-free arrivals' few tens of ns of
+    noise the choice is nearly always right or the measure left unresolved; with a first edge's
+    microsecond of walk the misfit cannot tell, which is why the demo resolves only the
+    walk-free arrivals this way."""
+    rng = np.random.default_rng(1)
+    n = 60
+    p = np.column_stack([rng.uniform(0.8, 1.8, n), rng.uniform(0.8, 2.2, n)])
+    dt = arrival_differences(p, rng.uniform(0, 2 * np.pi, n), TX, A, C)
+    solve_exact = lambda d: exact(d, TX, A, C)                          # noqa: E731
+    fit = lambda d, xy, h: residual_m(d, xy, h, TX, A, C)               # noqa: E731
+    # Every measure with a random pattern of late receivers (up to a period), and noise.
+    lates = rng.integers(0, 2, size=(n, 2, 3))
+    slipped = dt + 30e-9 * rng.standard_normal(dt.shape) \
+        + CARRIER_PERIOD * (lates[:, :, 1:] - lates[:, :, :1])
+    fixed, periods, status = resolve_periods(slipped, solve_exact, fit)
+    resolved = status != "unresolved"
+    assert resolved.sum() >= 0.85 * n, status
+    right = resolved & np.all(np.abs(fixed - dt) < 2e-7, axis=(1, 2))
+    # Rarely a wrong one fits better (measured: 1 of the 60, a whole transmitter's pair a
+    # period off); the demo's outlier rejection follows.
+    assert (resolved & ~right).sum() <= 2
+    slipped_right = (lates[right] != lates[right][..., :1]).any(axis=(1, 2))
+    assert (status[right] == np.where(slipped_right, "corrected", "ok")).all()
+    walked = dt + 1e-6 * rng.standard_normal(dt.shape)
+    _, periods, status = resolve_periods(walked, solve_exact, fit)
+    assert ((periods != 0).any(axis=(1, 2)) & (status != "unresolved")).any()     # measured: 14 wrong
+    with pytest.raises(ValueError, match="two transmitters"):
+        resolve_periods(dt[:, :1], solve_exact, fit)
+
+
+def test_walkfree_arrival_weights_the_pulse_centres_by_their_high_times():
+    """Centres of runs on the crests of a carrier, however unequal their high times, give
+    the first crest; a noisy narrow pulse (a weak crossing) weighs less than a wide one,
+    by tan^2(pi h / T), the inverse variance of a crossing's centre."""
+    T = CARRIER_PERIOD
+    crest, highs = 1e-3, [2e-6, 5e-6, 8e-6, 10e-6]
+    edges = [(crest + i * T - h / 2, crest + i * T + h / 2) for i, h in enumerate(highs)]
+    assert np.allclose(pulse_centres(edges), crest)
+    assert walkfree_arrival(edges) == pytest.approx(crest, abs=1e-15)
+    # The first (2 µs) pulse's centre 1 µs off: weighted by tan^2(pi 0.08) = 0.068 against
+    # tan^2(pi 0.4) = 9.5 of the last, it moves the arrival by 1 µs * 0.068 / 13.1.
+    shifted = [(edges[0][0] + 1e-6, edges[0][1] + 1e-6)] + edges[1:]
+    w = np.tan(np.pi * np.array(highs) / T) ** 2
+    assert walkfree_arrival(shifted) - crest == pytest.approx(1e-6 * w[0] / w.sum(), rel=1e-9)
+    assert np.isnan(walkfree_arrival([]))
+    with pytest.raises(ValueError, match="after its rise"):
+        walkfree_arrival([(2e-3, 1e-3)])
+    with pytest.raises(ValueError, match="finite"):
+        walkfree_arrival([(1e-3, np.nan)])
 
 
 def test_median_filter_and_median_position():
