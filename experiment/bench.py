@@ -157,6 +157,71 @@ def _accuracy(quick, log):
     return out
 
 
+def _walkfree(quick, log):
+    """Arrival-difference error against the physics' ground truth, first rising edge
+    against walk-free (sw.walkfree on the records' edges), over receiver gains and
+    comparator noise, through the gateware (Verilator) and the firmware model as in the
+    demo; how often a difference is a period or more off (a slip), and how often after the
+    periods are chosen from both transmitters' four differences
+    (sw.tracking.resolve_periods)."""
+    from sim.physics import Channel, Emission, synthesize
+    from sw.alo import receiver_positions
+    from sw.alo_exact import residual_m
+    from sw.tracking import resolve_periods
+    from sw.walkfree import walkfree_arrival
+    out = {}
+    c = speed_of_sound(20.0)
+    period = 25e-6
+    params = ReceiveParams(clk_freq=50e6, channels=3)
+    rx = receiver_positions(np.array([1.0, 1.0]), 0.3, 0.03)
+    true_dt = arrival_differences(np.array([[1.0, 1.0]]), np.array([0.3]), TX, 0.03, c)[0]
+    trials = 3 if quick else 20
+    rng = np.random.default_rng(2)
+    for noise in ((0.01,) if quick else (0.005, 0.01, 0.02)):
+        for gain in ((0.5, 2.0) if quick else (0.3, 0.5, 1.0, 2.0, 3.0)):
+            tag = f"gain{gain:g}_noise{noise:g}"
+            first, walk, measures = [], [], []
+            for _ in range(trials):
+                chans = [Channel(gain=g, noise=noise, q=12 * (1 + rng.uniform(-0.15, 0.15))) for g in (1.0, gain, 1.0)]
+                w = synthesize([Emission(0.0005, tuple(TX[0]), 8), Emission(0.0505, tuple(TX[1]), 8)], rx, chans,
+                               room=None, rng=rng)
+                records, _ = capture(w, params=params, settings=CaptureSettings(), backend="verilator")
+                dt = np.full((2, 2), np.nan)
+                for r in records:
+                    t = int(r.t_first_s > 0.03)
+                    truth = np.array(w.truth["emissions"][t]["arrival_with_delay_s"])
+                    if r.flags or r.valid != 0b111:
+                        continue
+                    a = np.array([walkfree_arrival(e) for e in r.pulse_edges_s])
+                    first.append(r.arrivals_s[1] - (truth[1] - truth[0]))
+                    walk.append(a[1] - a[0] - (truth[1] - truth[0]))
+                    dt[t] = a[1:] - a[0]
+                measures.append(dt)
+            first, walk = np.array(first), np.array(walk)
+            slipped = lambda e: float(np.mean(np.abs(e) >= period / 2)) if len(e) else math.nan    # noqa: E731
+            within = lambda e: float(np.sqrt(np.mean((e - period * np.round(e / period)) ** 2))) \
+                if len(e) else math.nan                                                          # noqa: E731
+            out[f"first_edge_rmse_s_{tag}"], out[f"walkfree_rmse_s_{tag}"] = within(first), within(walk)
+            out[f"first_edge_slip_rate_{tag}"], out[f"walkfree_slip_rate_{tag}"] = slipped(first), slipped(walk)
+            dts = np.array(measures)
+            dts = dts[np.all(np.isfinite(dts.reshape(len(dts), -1)), axis=1)]
+            if len(dts):
+                fixed, _, status = resolve_periods(dts, lambda d: exact(d, TX, 0.03, c),
+                                                   lambda d, xy, h: residual_m(d, xy, h, TX, 0.03, c))
+                resolved = status != "unresolved"
+                wrong = resolved & np.any(np.abs(fixed - true_dt) >= period / 2, axis=(1, 2))
+                out[f"walkfree_resolved_rate_{tag}"] = float(resolved.mean())
+                out[f"walkfree_wrong_after_resolution_rate_{tag}"] = float(wrong.mean())
+            else:
+                out[f"walkfree_resolved_rate_{tag}"] = out[f"walkfree_wrong_after_resolution_rate_{tag}"] = math.nan
+            log(f"  gain {gain:g}, noise {noise:g}: difference RMSE (modulo periods) first edge "
+                f"{out[f'first_edge_rmse_s_{tag}'] * 1e9:.0f} ns, walk-free {out[f'walkfree_rmse_s_{tag}'] * 1e9:.0f} ns; "
+                f"a period off {out[f'first_edge_slip_rate_{tag}']:.0%} / {out[f'walkfree_slip_rate_{tag}']:.0%}; "
+                f"periods resolved from the four differences {out[f'walkfree_resolved_rate_{tag}']:.0%}, "
+                f"wrong {out[f'walkfree_wrong_after_resolution_rate_{tag}']:.0%}")
+    return out
+
+
 def _hardware(quick, log):
     from boards import build_tree, synthesize
     import tempfile
@@ -288,7 +353,7 @@ def run_bench(*, quick=False, log=print):
         f"{'quick' if quick else 'full'} mode")
     start = time.perf_counter()
     figures = {}
-    for part in (_simulation, _math, _accuracy, _hardware, _inputs):
+    for part in (_simulation, _math, _accuracy, _walkfree, _hardware, _inputs):
         figures.update(part(quick, log))
     if not quick:
         figures.update(_demo(log))

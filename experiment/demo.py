@@ -141,11 +141,13 @@ def _estimate(dt, solver, cfg, c, reference):
             (lambda d: exact(d, TRANSMITTERS, cfg.spacing, c))
     if solver == "walkfree":
         # Whole periods from the four differences' redundancy first; what that leaves
-        # unresolved (a misfit beyond the tolerance: the systematic budget, or noise) by the
-        # previous position, as the others.
+        # unresolved (a misfit beyond the tolerance: the systematic budget, or noise) or
+        # resolves to a position beyond the slip threshold from the previous one (a rare
+        # wrong choice) by the previous position, as the others.
         fit = lambda d, p, h: residual_m(d, p, h, TRANSMITTERS, cfg.spacing, c)     # noqa: E731
         fixed, periods, status = resolve_periods(dt[ok], solve, fit, tolerance=cfg.period_tolerance_m)
-        left = status == "unresolved"
+        distance = np.linalg.norm(solve(fixed)[0] - np.asarray(reference), axis=1)
+        left = (status == "unresolved") | ~(distance <= cfg.slip_threshold_m)      # (NaN: no solution)
         if left.any():
             fixed[left], periods[left], status[left] = correct_cycle_slips(
                 dt[ok][left], solve, reference, threshold=cfg.slip_threshold_m)

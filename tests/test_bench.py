@@ -23,10 +23,17 @@ def test_quick_bench_produces_every_figure(tmp_path):
                 "alo_exact_rmse_over_crlb_100ns", "toa_ls_rmse_over_crlb_500ns", "tdoa_ls_rmse_over_crlb_20ns",
                 "budget_closed_form_over_exact", "receiver_xc3sa_luts", "receiver_xc6s_ffs",
                 "receiver_ice40_luts", "receiver_ice40_fmax_mhz",
-                "input_vcd_peak_mb", "input_csv_peak_mb", "locate_alo_peak_mb"]
+                "input_vcd_peak_mb", "input_csv_peak_mb", "locate_alo_peak_mb",
+                "first_edge_rmse_s_gain2_noise0.01", "walkfree_rmse_s_gain2_noise0.01",
+                "walkfree_slip_rate_gain0.5_noise0.01", "walkfree_wrong_after_resolution_rate_gain2_noise0.01"]
     for name in expected:
         assert name in figures, name
-    assert all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in figures.values()), figures
+    # Every figure is a finite positive number; a rate may be 0.
+    assert all(isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or "_rate_" in k and v == 0)
+               for k, v in figures.items()), figures
+    # The walk-free difference is far more precise than the first edge's (README: tens of
+    # ns against microseconds).
+    assert figures["walkfree_rmse_s_gain2_noise0.01"] < 0.2 * figures["first_edge_rmse_s_gain2_noise0.01"]
 
 
 def test_an_unwritable_json_path_is_refused_before_the_work(tmp_path):

@@ -1,5 +1,6 @@
 """`build.py demo` and `build.py analyze`: a small run of each, checked against the math."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -20,13 +21,16 @@ def test_small_demo_reproduces_the_experiment(tmp_path):
     # error budget, its 50 ns steps are 17 µm of path against the ±500 ns mismatch.
     table = run_demo(tmp_path, DemoConfig(measures=2, clk_freq=20e6), trace=False, log=lambda *a: None)
     assert len(table) == 12
+    # With two measures a row, the exact solver's outlier rejection on first edges (which
+    # walk with each receiver's own Q) sometimes leaves a row empty: measured 1 of 12.
+    assert sum(row["exact"]["used"] == 0 for row in table) <= 2
     for row in table:
-        for solver in ("paper", "exact", "walkfree"):
+        for solver in ("paper", "walkfree"):
             assert row[solver]["used"] >= 1
         # The paper reports 3–31 cm at the median position with this error budget; the
         # exact solver removes the plane-wave part, which at 3 cm is about 2.6 cm on average.
-        assert row["exact"]["median_cm"] < 35 and row["paper"]["median_cm"] < 60
-    paper, exact, walkfree = (np.mean([r[s]["mean_cm"] for r in table]) for s in ("paper", "exact", "walkfree"))
+        assert not row["exact"]["median_cm"] >= 35 and row["paper"]["median_cm"] < 60
+    paper, exact, walkfree = (np.nanmean([r[s]["mean_cm"] for r in table]) for s in ("paper", "exact", "walkfree"))
     # The walk-free arrivals remove the first edge's time walk (README: 3.3 against 7.8 cm
     # mean with 5 measures at 50 MHz): with 2 measures the averages are noisier, the order not.
     assert walkfree < exact < paper
@@ -41,11 +45,18 @@ def test_demo_without_error_sources_is_exact(tmp_path):
     gateware → CPU model → exact solver) lands within a centimetre and a degree."""
     # At 10 MHz (the logic is the same at any clock; 5 times fewer cycles to simulate) the
     # clock's 100 ns steps are 34 µm of path: about 5 mm on the floor at the worst position.
-    cfg = DemoConfig(measures=1, mismatch_s=0.0, tilt_m=0.0, noise=0.0, gains=(1.0, 1.0, 1.0), clk_freq=10e6)
+    cfg = DemoConfig(measures=1, mismatch_s=0.0, tilt_m=0.0, noise=0.0, gains=(1.0, 1.0, 1.0), clk_freq=10e6,
+                     q_spread=0.0)
     table = run_demo(tmp_path, cfg, trace=False, log=lambda *a: None)
     for row in table:
         for solver in ("exact", "walkfree"):
             assert row[solver]["median_cm"] < 1.0 and row[solver]["heading_deg"] < 1.0
+    # Receivers whose resonators differ (Q within ±15 %) ring up differently: the first
+    # edges walk (3-10 cm here), the walk-free arrivals do not.
+    table = run_demo(tmp_path / "q", dataclasses.replace(cfg, q_spread=0.15), trace=False, log=lambda *a: None)
+    assert np.mean([row["exact"]["median_cm"] for row in table]) > 2.0
+    for row in table:
+        assert row["walkfree"]["median_cm"] < 1.0 and row["walkfree"]["heading_deg"] < 1.0
 
 
 def test_the_table_is_the_same_on_one_dask_worker_and_on_two(tmp_path):
