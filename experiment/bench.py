@@ -215,7 +215,8 @@ def _walkfree(quick, log):
             else:
                 out[f"walkfree_resolved_rate_{tag}"] = out[f"walkfree_wrong_after_resolution_rate_{tag}"] = math.nan
             log(f"  gain {gain:g}, noise {noise:g}: difference RMSE (modulo periods) first edge "
-                f"{out[f'first_edge_rmse_s_{tag}'] * 1e9:.0f} ns, walk-free {out[f'walkfree_rmse_s_{tag}'] * 1e9:.0f} ns; "
+                f"{out[f'first_edge_rmse_s_{tag}'] * 1e9:.0f} ns, "
+                f"walk-free {out[f'walkfree_rmse_s_{tag}'] * 1e9:.0f} ns; "
                 f"a period off {out[f'first_edge_slip_rate_{tag}']:.0%} / {out[f'walkfree_slip_rate_{tag}']:.0%}; "
                 f"periods resolved from the four differences {out[f'walkfree_resolved_rate_{tag}']:.0%}, "
                 f"wrong {out[f'walkfree_wrong_after_resolution_rate_{tag}']:.0%}")

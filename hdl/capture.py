@@ -1,6 +1,6 @@
 """The capture unit: turns the acceptances of N US checkers into measures (seed 002 §4, seed 000 §4–5.2)."""
 
-from amaranth import Array, Cat, Module, Mux, Signal, signed
+from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -63,14 +63,12 @@ class MeasureSignature(wiring.Signature):
         Read port of the edge store (:class:`~hdl.capture_parts.EdgeStore`, two cycles
         of latency). Word ``k * edge_block + i`` holds pulse i of channel k as ``rise | fall
         << 16``, cycles from the channel's first rising edge (0 for ``i >= count``). Word
-        ``channels * edge_block + k`` is channel k's centre word, ``sum | count << 24``: ``count`` pulses
-        of its train were timed (``centre_pulses``, or fewer for a shorter train; 0 for a
-        channel that is not valid) and ``sum`` is the sum of their rising and falling
-        edges, cycles from the channel's first rising edge, so that its walk-free arrival
-        (the mean centre of those pulses) is ``delay[k] + sum / (2 * count)``, minus the
-        same term of the reference channel in DTOA mode. Word ``centre_words + k *
-        edge_block + i`` holds pulse i of channel k as ``rise | fall << 16``, cycles from
-        the channel's first rising edge (0 for ``i >= count``).
+        ``channels * edge_block + k`` is channel k's centre word, ``sum | count << 24``:
+        ``count`` pulses of its train were timed (``centre_pulses``, or fewer for a shorter
+        train; 0 for a channel that is not valid) and ``sum`` is the sum of their rising
+        and falling edges, cycles from the channel's first rising edge, so that the mean
+        centre of those pulses is ``delay[k] + sum / (2 * count)`` (minus the same term of
+        the reference channel in DTOA mode).
     """
 
     @classmethod

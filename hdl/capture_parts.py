@@ -1,6 +1,7 @@
 """The capture unit's parts that take the channels in (see :class:`hdl.capture.Capture`): the
 front end, the per-channel bookkeeping, the first-channel scan, the window and guard
-timers, and the store of the pulses' edges. The record's arithmetic and the unit itself are in :mod:`hdl.capture`."""
+timers, and the store of the pulses' edges. The record's arithmetic and the unit itself
+are in :mod:`hdl.capture`."""
 
 from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
@@ -150,9 +151,10 @@ class FrontEnd(wiring.Component):
         Channels taken in this measure (a train of theirs that starts now cannot be).
     freeze : In(1)
     keep : Out(channels)
-        ``taken | freeze`` a cycle late, from flip-flops (``taken`` contains ``hold``): to
-        the checkers when the edges of a taken train must stay too, and every channel's
-        while ``freeze`` (the caller's "the edges are not being taken").
+        ``taken``, and every channel while ``freeze`` was high, a cycle later, from
+        flip-flops of their own (``taken`` contains ``hold``'s channels): what the checkers
+        hold when a taken train's edges must stay too (``freeze``: the caller's "no edge
+        is being taken").
     incoming : Out(channels)
         Channels accepted now within the window and not yet taken.
     in_flight : Out(1)
@@ -540,7 +542,8 @@ class EdgeStore(wiring.Component):
         m.d.sync += [total_ready.eq(pair_valid & pair_last & self.sum), total_ch.eq(pair_ch)]
         with m.If(pair_valid):
             m.d.sync += total.eq(Mux(pair_first, 0, total) + pair)
-        m.d.sync += self.summed.eq(self.sum & (step == n * block) & ~(read_valid | data_valid | pair_valid | total_ready))
+        m.d.sync += self.summed.eq(self.sum & (step == n * block)
+                                   & ~(read_valid | data_valid | pair_valid | total_ready))
 
         m.d.comb += [wr.en.eq(taken.any() | total_ready),
                      wr.addr.eq(Mux(total_ready, self.centres + total_ch, pair_addr)),

@@ -48,8 +48,9 @@ class TrainSignature(wiring.Signature):
     edge : Out(1)
         A pair of edges waits to be taken: pulse ``edge_index`` of the train whose
         ``arrival`` is presented rose at ``edge_rise`` and fell at ``edge_fall - 1``
-        (timestamps, low ``EDGE_WIDTH`` bits; ``edge_fall`` is the cycle after the fall's:
-        minus ``arrival``'s, and one, the offsets from the train's first rising edge).
+        (timestamps' low ``EDGE_WIDTH`` bits; ``edge_fall`` is taken a cycle after the
+        fall). Less ``arrival``'s low bits (and one for the fall), they are the offsets
+        from the train's first rising edge.
     edge_index : Out(range(edge_pulses))
     edge_rise, edge_fall : Out(EDGE_WIDTH)
     edge_taken : In(1)
@@ -176,7 +177,8 @@ class CheckerLimits(wiring.Component):
                      q.required_is1.eq(q.required == 1), q.required_m1_n.eq(~(q.required - 1)[:cw])]
         if self.edge_pulses:
             wanted = s.centre_pulses
-            m.d.sync += q.centre_pulses.eq(Mux(wanted == 0, 1, Mux(wanted > self.edge_pulses, self.edge_pulses, wanted)))
+            m.d.sync += q.centre_pulses.eq(Mux(wanted == 0, 1,
+                                               Mux(wanted > self.edge_pulses, self.edge_pulses, wanted)))
         return m
 
 
@@ -185,8 +187,8 @@ class PulseDetector(wiring.Component):
 
     ``pulse`` is high in the cycle in which a high run reaches ``min_high`` cycles (once a
     run), ``pending`` while a high run is shorter (it may still become a pulse), ``rise`` on
-    the first cycle of a high run, ``fall`` on the first low cycle after one. ``min_high`` and the values derived from it come from
-    :class:`CheckerLimits`.
+    the first cycle of a high run, ``fall`` on the first low cycle after one. ``min_high``
+    and the values derived from it come from :class:`CheckerLimits`.
 
     Members
     -------
