@@ -38,6 +38,24 @@ def test_a_bad_nextpnr_seed_is_refused_by_name(tmp_path, name, seed, words):
         build_tree(name, tmp_path, build=True, seed=seed)
 
 
+@pytest.mark.parametrize("value", [16, -1])
+def test_a_bad_edge_count_is_refused_by_value(tmp_path, value):
+    with pytest.raises(ValueError, match=f"edge pulses must be an integer from 0 to 15, not {value}"):
+        build_tree("mercury", tmp_path, edge_pulses=value)
+
+
+def test_the_edge_count_reaches_the_receiver_and_its_default_is_the_boards(tmp_path):
+    """The iCEBreaker's receiver leaves the edges out by default (they miss its clock), the
+    Mercury's has them; `edge_pulses` overrides either (the generated Verilog says so by
+    the edge store, `edges`: Verilog for ISE, RTLIL for Yosys)."""
+    for name, edge_pulses, has_edges in (("icebreaker", None, False), ("mercury", None, True),
+                                         ("mercury", 0, False)):
+        report = build_tree(name, tmp_path / f"{name}-{edge_pulses}", edge_pulses=edge_pulses)
+        tree = Path(report["receiver"]["dir"])
+        design = (tree / "receiver.v" if (tree / "receiver.v").exists() else tree / "receiver.il").read_text()
+        assert ("edges" in design) == has_edges, (name, edge_pulses)
+
+
 def test_xilinx_build_says_when_ise_is_missing(tmp_path):
     report = build_tree("mercury", tmp_path, build=True)
     assert "ISE" in report["receiver"]["build"]
