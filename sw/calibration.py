@@ -1,0 +1,179 @@
+"""Calibration of an ALO installation from measures at known poses (issue 15).
+
+What no solver can remove is systematic: each receiver's path delay (amplifier, filter,
+wiring: seed 002 §5's ±500 ns), transmitters that are not where the robot believes (the
+4.2 cm tilt), the speed of sound and the receiver triangle's size. Measured at known poses
+``(x, y, heading)``, the four arrival differences a pose gives are, on the exact
+spherical-wave model (:func:`sw.alo_exact.alo_jacobian`),
+
+    dt[t, k] = (|R_k - T_t| - |R_1 - T_t|) / c + d_k,        k = 2, 3
+
+with ``d_k`` receiver k's delay less receiver 1's. :func:`calibrate` fits ``d_2, d_3``, every
+transmitter's position and optionally ``c`` and the spacing by least squares with a robust
+loss (a measure a period off must not pull the fit), and reports their standard
+uncertainties from the Jacobian and the residual. A pose set that cannot tell a parameter
+apart (a single pose; headings that do not vary, so delays and geometry mix) is refused by
+a rank check that names the parameter.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .alo_exact import alo_jacobian
+
+
+__all__ = ["Calibration", "CalibrationError", "calibrate", "apply_delays"]
+
+
+class CalibrationError(ValueError):
+    """The poses or measures cannot give the calibration asked for."""
+
+
+@dataclass
+class Calibration:
+    """The fitted installation. Times in seconds, lengths in metres.
+
+    ``receiver_delays_s`` has one entry per receiver, the first 0 (only differences are
+    observable); ``uncertainty`` maps each fitted parameter's name to its standard
+    uncertainty (``"delay_2"``, ``"tx1_z"``, ``"speed"``, ...)."""
+    receiver_delays_s: np.ndarray
+    transmitters_m: np.ndarray
+    speed_m_s: float
+    spacing_m: float
+    residual_rms_s: float
+    poses: int
+    uncertainty: dict = field(default_factory=dict)
+    outliers: int = 0
+
+    def as_dict(self):
+        return {"receiver_delays_s": [float(v) for v in self.receiver_delays_s],
+                "transmitters_m": [[float(v) for v in t] for t in self.transmitters_m],
+                "speed_m_s": float(self.speed_m_s), "spacing_m": float(self.spacing_m),
+                "residual_rms_s": float(self.residual_rms_s), "poses": int(self.poses),
+                "outliers": int(self.outliers),
+                "uncertainty": {k: float(v) for k, v in self.uncertainty.items()}}
+
+
+def apply_delays(dt, calibration):
+    """Arrival differences (n, T, 2) with the calibrated receiver delays taken out."""
+    d = np.asarray(calibration.receiver_delays_s, dtype=float)
+    return np.asarray(dt, dtype=float) - (d[1:] - d[0])
+
+
+def calibrate(dt, poses, transmitters, *, spacing=0.03, speed=343.2, fit_speed=False, fit_spacing=False,
+              noise_s=50e-9, rank_tolerance=1e-6):
+    """Fit the installation to arrival differences measured at known poses.
+
+    Parameters
+    ----------
+    dt : array_like, shape (n, T, 2), seconds
+        ``[dt2, dt3]`` per transmitter for each pose (later minus receiver 1), as measured.
+    poses : array_like, shape (n, 3)
+        ``x, y`` in metres and the heading in radians of each measure.
+    transmitters : array_like, shape (T, 3), metres
+        Where the transmitters are believed to be: the fit's start.
+    spacing, speed : float
+        The receiver triangle's side (m) and the speed of sound (m/s): fitted if
+        ``fit_spacing`` / ``fit_speed``, else taken as given.
+    noise_s : float
+        The differences' noise, seconds: the scale of the robust loss (residuals beyond
+        about three times it count linearly, not squared).
+    rank_tolerance : float
+        A parameter is unobservable when the scaled Jacobian's smallest singular value
+        is below this fraction of its largest.
+
+    Returns
+    -------
+    Calibration
+
+    Raises
+    ------
+    CalibrationError
+        Too few good measures, or a pose set that leaves a parameter unobservable (named).
+    """
+    dt = np.asarray(dt, dtype=float)
+    poses = np.asarray(poses, dtype=float)
+    tx0 = np.asarray(transmitters, dtype=float)
+    if dt.ndim != 3 or dt.shape[2] != 2 or dt.shape[1] != len(tx0) or poses.shape != (len(dt), 3):
+        raise CalibrationError(f"need differences of shape (n, {len(tx0)}, 2) and poses of shape (n, 3), "
+                               f"not {dt.shape} and {poses.shape}")
+    good = np.all(np.isfinite(dt.reshape(len(dt), -1)), axis=1) & np.all(np.isfinite(poses), axis=1)
+    dt, poses = dt[good], poses[good]
+    t = len(tx0)
+    names = ["delay_2", "delay_3"] + [f"tx{i + 1}_{a}" for i in range(t) for a in "xyz"]
+    # Parameters in units that make the Jacobian's columns comparable: delays in µs,
+    # positions in metres, the speed as a fraction of its start, the spacing in metres.
+    scale = [1e-6, 1e-6] + [1.0] * (3 * t)
+    start = [0.0, 0.0] + list(tx0.ravel())
+    if fit_speed:
+        names.append("speed")
+        scale.append(speed)
+        start.append(speed)
+    if fit_spacing:
+        names.append("spacing")
+        scale.append(1.0)
+        start.append(spacing)
+    scale = np.array(scale)
+    needed = -(-len(names) // (2 * t)) + 1          # measures give 2T equations each; and redundancy
+    if len(dt) < needed:
+        raise CalibrationError(f"{len(dt)} good measures cannot fit {len(names)} parameters: at least {needed} "
+                               f"poses are needed (spinning in place at two known points gives them)")
+
+    def unpack(p):
+        p = p * scale
+        delays, tx = p[:2], p[2:2 + 3 * t].reshape(t, 3)
+        rest = list(p[2 + 3 * t:])
+        c = rest.pop(0) if fit_speed else speed
+        a = rest.pop(0) if fit_spacing else spacing
+        return delays, tx, c, a
+
+    def residual(p):
+        delays, tx, c, a = unpack(p)
+        model, _ = alo_jacobian(poses[:, :2], poses[:, 2], tx, a, c)
+        return ((model.reshape(-1, t, 2) + delays) - dt).ravel() / noise_s
+
+    p0 = np.array(start) / scale
+    # Observability, where the fit starts and where it ends: the scaled Jacobian's
+    # singular values; the parameter leaning most on the weakest direction is named.
+    _check_rank(_numeric_jacobian(residual, p0), names, rank_tolerance, len(dt))
+    fit = least_squares(residual, p0, loss="soft_l1", f_scale=3.0, x_scale="jac", xtol=1e-12, ftol=1e-12,
+                        gtol=1e-12, max_nfev=200)
+    _check_rank(fit.jac, names, rank_tolerance, len(dt))
+    res = fit.fun * noise_s
+    outliers = np.abs(fit.fun) > 5              # beyond 5 noise_s: not used for the uncertainties
+    inl = ~outliers
+    dof = max(1, inl.sum() - len(names))
+    s2 = np.sum(res[inl] ** 2) / dof
+    jac = fit.jac[inl] * noise_s                       # d residual (s) / d scaled parameter
+    cov = s2 * np.linalg.pinv(jac.T @ jac)
+    sigma = np.sqrt(np.diag(cov)) * scale
+    delays, tx, c, a = unpack(fit.x)
+    return Calibration(receiver_delays_s=np.concatenate([[0.0], delays]), transmitters_m=tx, speed_m_s=float(c),
+                       spacing_m=float(a), residual_rms_s=float(np.sqrt(np.mean(res[inl] ** 2))), poses=len(dt),
+                       uncertainty=dict(zip(names, sigma)), outliers=int(np.any(outliers.reshape(len(dt), -1),
+                                                                                    axis=1).sum()))
+
+
+def _numeric_jacobian(fun, p, step=1e-7):
+    f0 = fun(p)
+    jac = np.empty((len(f0), len(p)))
+    for i in range(len(p)):
+        q = p.copy()
+        q[i] += step
+        jac[:, i] = (fun(q) - f0) / step
+    return jac
+
+
+def _check_rank(jac, names, tolerance, poses):
+    norms = np.linalg.norm(jac, axis=0)
+    if np.any(norms == 0):
+        raise CalibrationError(f"{names[int(np.argmin(norms))]} does not affect the measures of these "
+                               f"{poses} poses: it cannot be fitted")
+    _, s, vt = np.linalg.svd(jac / norms, full_matrices=False)
+    if s[-1] < tolerance * s[0]:
+        weakest = names[int(np.argmax(np.abs(vt[-1])))]
+        raise CalibrationError(f"these {poses} poses cannot tell {weakest} apart from the other parameters "
+                               f"(singular values {s[-1]:.2g} of {s[0]:.2g}): add poses at other headings and "
+                               f"positions")

@@ -1,0 +1,74 @@
+"""Calibration from measures at known poses: round trip, observability, robustness."""
+
+import numpy as np
+import pytest
+
+from sw.alo import arrival_differences
+from sw.alo_exact import exact
+from sw.calibration import CalibrationError, apply_delays, calibrate
+from sw.tracking import CARRIER_PERIOD
+
+
+TX = np.array([[0.0, 0.0, 2.80], [2.40, 0.0, 2.80]])        # what the robot believes
+TRUE_TX = TX + np.array([[0.02, -0.01, -0.01], [-0.015, 0.02, -0.042]])   # the paper's tilt and more
+DELAYS = np.array([0.0, 320e-9, -410e-9])
+HEADINGS = np.radians(np.arange(0, 360, 45))
+#: Spinning in place at three known points, 8 headings each.
+POSES = np.array([[x, y, h] for (x, y) in ((0.5, 1.5), (2.0, 1.0), (1.2, 2.5)) for h in HEADINGS])
+
+
+def measured(poses, c=343.9, spacing=0.03):
+    return arrival_differences(poses[:, :2], poses[:, 2], TRUE_TX, spacing, c) + DELAYS[1:]
+
+
+def test_a_round_trip_on_exact_data_recovers_every_parameter():
+    cal = calibrate(measured(POSES, spacing=0.0302), POSES, TX, speed=343.2, fit_speed=True, fit_spacing=True)
+    np.testing.assert_allclose(cal.receiver_delays_s, DELAYS, atol=1e-15)
+    np.testing.assert_allclose(cal.transmitters_m, TRUE_TX, atol=1e-10)
+    assert cal.speed_m_s == pytest.approx(343.9, abs=1e-8) and cal.spacing_m == pytest.approx(0.0302, abs=1e-12)
+    assert cal.residual_rms_s < 1e-15 and cal.poses == len(POSES) and cal.outliers == 0
+    # Applied, the exact solver places the robot at other poses within a millimetre.
+    test = np.array([[1.0, 1.0, 0.3], [1.6, 2.0, 2.0], [1.6, 1.0, 4.0]])
+    dt = apply_delays(measured(test, spacing=0.0302), cal)
+    xy, heading, status = exact(dt, cal.transmitters_m, cal.spacing_m, cal.speed_m_s)
+    assert (status == "ok").all() and np.abs(xy - test[:, :2]).max() < 1e-3
+
+
+def test_noise_gives_uncertainties_that_cover_the_error():
+    rng = np.random.default_rng(4)
+    noise = 30e-9                    # the walk-free arrivals' (README's bench)
+    dt = measured(POSES) + noise * rng.standard_normal((len(POSES), 2, 2))
+    cal = calibrate(dt, POSES, TX, speed=343.9, noise_s=noise)
+    errors = {"delay_2": cal.receiver_delays_s[1] - DELAYS[1], "delay_3": cal.receiver_delays_s[2] - DELAYS[2],
+              "tx2_z": cal.transmitters_m[1, 2] - TRUE_TX[1, 2]}
+    for name, error in errors.items():
+        assert abs(error) < 4 * cal.uncertainty[name], (name, error, cal.uncertainty[name])
+    assert abs(errors["delay_2"]) < 20e-9 and abs(errors["tx2_z"]) < 5e-3      # issue 15's bars
+
+
+def test_a_measure_a_period_off_does_not_pull_the_fit():
+    rng = np.random.default_rng(5)
+    dt = measured(POSES) + 30e-9 * rng.standard_normal((len(POSES), 2, 2))
+    clean = calibrate(dt, POSES, TX, speed=343.9, noise_s=30e-9)
+    slipped = dt.copy()
+    slipped[5, 1] += CARRIER_PERIOD                  # receiver 1 late on Tx2: both differences
+    cal = calibrate(slipped, POSES, TX, speed=343.9, noise_s=30e-9)
+    assert cal.outliers == 1
+    for k, name in ((1, "delay_2"), (2, "delay_3")):
+        assert abs(cal.receiver_delays_s[k] - clean.receiver_delays_s[k]) < clean.uncertainty[name]
+    assert np.abs(cal.transmitters_m - clean.transmitters_m).max() < 3 * max(
+        clean.uncertainty[f"tx{t}_{a}"] for t in (1, 2) for a in "xyz")
+
+
+def test_a_pose_set_that_cannot_tell_the_parameters_apart_is_refused():
+    one = np.repeat(POSES[:1], 10, axis=0)           # ten measures at one pose
+    with pytest.raises(CalibrationError, match="cannot tell"):
+        calibrate(measured(one), one, TX)
+    with pytest.raises(CalibrationError, match="at least 3 poses"):
+        calibrate(measured(POSES[:2]), POSES[:2], TX)
+    with pytest.raises(CalibrationError, match=r"shape \(n, 2, 2\)"):
+        calibrate(measured(POSES)[:, :1], POSES, TX)
+    # A bad measure (NaN) is left out, not fatal.
+    dt = measured(POSES)
+    dt[3, 0, 0] = np.nan
+    assert calibrate(dt, POSES, TX, speed=343.9).poses == len(POSES) - 1
