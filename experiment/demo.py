@@ -12,6 +12,7 @@ centres, from both edges of its first pulses, weighted by their high times: no t
 with the amplitude), its whole periods chosen from the four differences' redundancy first.
 """
 
+import dataclasses
 import json
 import math
 import sys
@@ -24,11 +25,12 @@ import numpy as np
 from hdl.params import ReceiveParams
 from sim.capture import CaptureSettings, capture
 from sim.physics import Channel, Emission, Room, Transducer, synthesize
-from sw.alo import closed_form, receiver_positions, wrap_angle
+from sw.alo import arrival_differences, closed_form, receiver_positions, wrap_angle
 from sw.alo_exact import exact, residual_m
 from sw.sound import speed_of_sound
+from sw.calibration import apply_delays, calibrate
 from sw.walkfree import walkfree_arrival
-from sw.tracking import correct_cycle_slips, median_position, reject_outliers, resolve_periods
+from sw.tracking import CARRIER_PERIOD, correct_cycle_slips, median_position, reject_outliers, resolve_periods
 
 
 __all__ = ["DemoConfig", "run_demo", "POSITIONS", "HEADINGS_DEG", "TRANSMITTERS"]
@@ -39,8 +41,13 @@ TRANSMITTERS = np.array([[0.0, 0.0, 2.80], [2.40, 0.0, 2.80]])     # what the ro
 PULSES = (8, 12)                                                   # per transmitter
 #: The estimators of the table: the paper's closed form on the first rising edges, the exact
 #: solver on the same, and the exact solver on the walk-free arrivals (issue 14).
-SOLVERS = ("paper", "exact", "walkfree")
-SOLVER_NAMES = {"paper": "closed form", "exact": "exact solver", "walkfree": "walk-free + exact"}
+SOLVERS = ("paper", "exact", "walkfree", "calibrated")
+SOLVER_NAMES = {"paper": "closed form", "exact": "exact solver", "walkfree": "walk-free + exact",
+                "calibrated": "calibrated walk-free"}
+#: The calibration run (issue 15): the robot spun in place at known points distinct from the
+#: test positions, one measure per transmitter at each heading.
+CALIBRATION_POSITIONS = [(0.6, 1.6), (2.0, 1.4), (1.2, 2.4)]
+CALIBRATION_HEADINGS_DEG = list(range(0, 360, 45))
 ROOM = Room(size=(5.0, 7.0, 2.81), origin=(-1.3, -3.5, 0.0), reflection=0.4, max_order=1)
 
 
@@ -131,20 +138,23 @@ def _configuration(cfg, index, xy, heading_deg, fast_forward=True):
     return index, dt, rows, info
 
 
-def _estimate(dt, solver, cfg, c, reference):
+def _estimate(dt, solver, cfg, geometry, reference):
+    """Positions and headings of a configuration's measures by ``solver``, with the
+    installation ``geometry`` = (transmitters, spacing, speed of sound) it believes."""
+    tx, spacing, c = geometry
     ok = np.all(np.isfinite(dt.reshape(len(dt), -1)), axis=1)
     xy = np.full((len(dt), 2), np.nan)
     heading = np.full(len(dt), np.nan)
     if not ok.any():
         return xy, heading, np.zeros(len(dt), int)
-    solve = (lambda d: closed_form(d, TRANSMITTERS, cfg.spacing, c)) if solver == "paper" else \
-            (lambda d: exact(d, TRANSMITTERS, cfg.spacing, c))
-    if solver == "walkfree":
+    solve = (lambda d: closed_form(d, tx, spacing, c)) if solver == "paper" else \
+            (lambda d: exact(d, tx, spacing, c))
+    if solver in ("walkfree", "calibrated"):
         # Whole periods from the four differences' redundancy first; what that leaves
         # unresolved (a misfit beyond the tolerance: the systematic budget, or noise) or
         # resolves to a position beyond the slip threshold from the previous one (a rare
         # wrong choice) by the previous position, as the others.
-        fit = lambda d, p, h: residual_m(d, p, h, TRANSMITTERS, cfg.spacing, c)     # noqa: E731
+        fit = lambda d, p, h: residual_m(d, p, h, tx, spacing, c)     # noqa: E731
         fixed, periods, status = resolve_periods(dt[ok], solve, fit, tolerance=cfg.period_tolerance_m)
         distance = np.linalg.norm(solve(fixed)[0] - np.asarray(reference), axis=1)
         left = (status == "unresolved") | ~(distance <= cfg.slip_threshold_m)      # (NaN: no solution)
@@ -194,17 +204,22 @@ def _progress(done, total, start):
     sys.stderr.flush()
 
 
-def _solved_configuration(cfg, index, xy, heading_deg, fast_forward=True):
-    """One configuration simulated and solved: its table row, its measures (both solvers)
-    and its records."""
+def _solved_configuration(cfg, index, xy, heading_deg, fast_forward=True, calibration=None):
+    """One configuration simulated and solved: its table row, its measures (every solver)
+    and its records. ``calibration`` (a :class:`sw.calibration.Calibration`) is what the
+    ``calibrated`` estimator applies."""
     index, dt, rows, info = _configuration(cfg, index, xy, heading_deg, fast_forward)
     c = speed_of_sound(cfg.temperature_c)
     truth_xy, truth_h = np.array(xy), np.radians(heading_deg)
     row = {"position": xy, "heading_deg": heading_deg}
     measures = []
     for solver in SOLVERS:
-        times = dt[1] if solver == "walkfree" else dt[0]
-        est_xy, est_h, slips = _estimate(times, solver, cfg, c, reference=truth_xy)
+        geometry = (TRANSMITTERS, cfg.spacing, c)
+        times = dt[1] if solver in ("walkfree", "calibrated") else dt[0]
+        if solver == "calibrated":
+            times = apply_delays(times, calibration)
+            geometry = (calibration.transmitters_m, calibration.spacing_m, calibration.speed_m_s)
+        est_xy, est_h, slips = _estimate(times, solver, cfg, geometry, reference=truth_xy)
         row[solver] = _summary(est_xy, est_h, truth_xy, truth_h)
         row[solver]["slip_periods"] = int(slips.sum())
         for m in range(len(times)):
@@ -258,7 +273,10 @@ def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forwar
     cycles = skipped = 0
     with dask_client(scheduler, workers) as client:
         workers = len(client.scheduler_info()["workers"])
-        futures = [client.submit(_solved_configuration, *job, fast_forward, pure=False) for job in jobs]
+        calibration, cal_cycles = _calibration_run(client, cfg, fast_forward, log)
+        cycles += cal_cycles[0]
+        skipped += cal_cycles[1]
+        futures = [client.submit(_solved_configuration, *job, fast_forward, calibration, pure=False) for job in jobs]
         # The files that do not depend on the results are made beside them (on a remote
         # cluster they would land on the workers' disks: then they are made here, after).
         side = []
@@ -286,7 +304,51 @@ def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forwar
     log(f"simulated {cycles / 1e6:.0f} M cycles of gateware ({skipped / max(1, cycles):.1%} of them jumped over "
         f"by the fast-forward) in {sim_seconds:.1f} s on {workers} Dask workers")
     _write_outputs(out, cfg, table, measures, records)
+    (out / "calibration.json").write_text(json.dumps({**calibration.as_dict(), "injected": _injected(cfg)}, indent=1))
     return table
+
+
+def _injected(cfg):
+    """What the simulation put in (to compare with the fit, never used by it)."""
+    delays = np.array([ch.delay_s for ch in cfg.channels()])
+    return {"receiver_delays_s": (delays - delays[0]).tolist(), "transmitters_m": cfg.true_transmitters().tolist(),
+            "speed_m_s": speed_of_sound(cfg.temperature_c), "spacing_m": cfg.spacing}
+
+
+def _calibration_run(client, cfg, fast_forward, log):
+    """Simulate the calibration run (known poses, the same gateware path and error budget
+    as the test), fit the installation from its walk-free differences only; return it and
+    the cycles simulated (all, jumped over)."""
+    one = dataclasses.replace(cfg, measures=1)
+    poses = [(p, h) for p in CALIBRATION_POSITIONS for h in CALIBRATION_HEADINGS_DEG]
+    futures = [client.submit(_configuration, one, 1000 + i, xy, h, fast_forward, pure=False)
+               for i, (xy, h) in enumerate(poses)]
+    c = speed_of_sound(cfg.temperature_c)
+    dts, known, cycles, skipped = [], [], 0, 0
+    for (xy, h), future in zip(poses, futures):
+        _, dt, _, info = future.result()
+        cycles += info["cycles"]
+        skipped += info["skipped_cycles"]
+        pose = np.array([[xy[0], xy[1], np.radians(h)]])
+        # The pose is known: whole periods are whatever brings a difference nearest to the
+        # believed geometry's (the systematic budget is a few µs, a period 25).
+        model = arrival_differences(pose[:, :2], pose[:, 2], TRANSMITTERS, cfg.spacing, c)
+        measured = dt[1, :1]
+        dts.append(measured - CARRIER_PERIOD * np.round((measured - model) / CARRIER_PERIOD))
+        known.append(pose[0])
+    calibration = calibrate(np.concatenate(dts), np.array(known), TRANSMITTERS, spacing=cfg.spacing, speed=c,
+                            noise_s=50e-9)
+    truth = _injected(cfg)
+    log("calibration from " + f"{calibration.poses} measures at {len(CALIBRATION_POSITIONS)} known points "
+        f"({calibration.outliers} outliers, residual {calibration.residual_rms_s * 1e9:.0f} ns RMS):")
+    log("  receiver delays (ns, less receiver 1's): fitted " + ", ".join(
+        f"{d * 1e9:+.1f} ± {calibration.uncertainty[f'delay_{k + 2}'] * 1e9:.1f}"
+        for k, d in enumerate(calibration.receiver_delays_s[1:])) + "; injected " + ", ".join(
+        f"{d * 1e9:+.1f}" for d in truth["receiver_delays_s"][1:]))
+    for t, (fit, true) in enumerate(zip(calibration.transmitters_m, truth["transmitters_m"])):
+        log(f"  Tx{t + 1} (m): fitted " + ", ".join(f"{v:.4f}" for v in fit) + "; injected "
+            + ", ".join(f"{v:.4f}" for v in true))
+    return calibration, (cycles, skipped)
 
 
 def _num(v):
@@ -350,13 +412,14 @@ def _write_outputs(out, cfg, table, measures, records):
         if m["x_m"] is None:
             continue
         color = colors[HEADINGS_DEG.index(m["heading_deg"])]
-        ax.plot(m["x_m"], m["y_m"], {"paper": "+", "exact": ".", "walkfree": "x"}[m["solver"]], color=color,
-                alpha=0.6, ms=6)
+        ax.plot(m["x_m"], m["y_m"], {"paper": "+", "exact": ".", "walkfree": "x", "calibrated": "1"}[m["solver"]],
+                color=color, alpha=0.6, ms=6)
     for i, hd in enumerate(HEADINGS_DEG):
         ax.plot([], [], "s", color=colors[i], label=f"heading {hd}°")
     ax.plot([], [], "k+", label="closed form (paper)")
     ax.plot([], [], "k.", label="exact solver")
     ax.plot([], [], "kx", label="walk-free arrivals, exact solver")
+    ax.plot([], [], "k1", label="calibrated walk-free")
     ax.set_xlim(-0.3, 2.7)
     ax.set_ylim(-0.3, 2.7)
     ax.set_aspect("equal")
@@ -369,7 +432,8 @@ def _write_outputs(out, cfg, table, measures, records):
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    for solver, style in (("paper", "tab:red"), ("exact", "tab:blue"), ("walkfree", "tab:green")):
+    for solver, style in (("paper", "tab:red"), ("exact", "tab:blue"), ("walkfree", "tab:green"),
+                          ("calibrated", "tab:purple")):
         err = [math.hypot(m["x_m"] - m["position"][0], m["y_m"] - m["position"][1]) * 100
                for m in measures if m["solver"] == solver and m["x_m"] is not None]
         if err:

@@ -25,16 +25,26 @@ def test_small_demo_reproduces_the_experiment(tmp_path):
     # walk with each receiver's own Q) sometimes leaves a row empty: measured 1 of 12.
     assert sum(row["exact"]["used"] == 0 for row in table) <= 2
     for row in table:
-        for solver in ("paper", "walkfree"):
+        for solver in ("paper", "walkfree", "calibrated"):
             assert row[solver]["used"] >= 1
         # The paper reports 3–31 cm at the median position with this error budget; the
         # exact solver removes the plane-wave part, which at 3 cm is about 2.6 cm on average.
         assert not row["exact"]["median_cm"] >= 35 and row["paper"]["median_cm"] < 60
-    paper, exact, walkfree = (np.nanmean([r[s]["mean_cm"] for r in table]) for s in ("paper", "exact", "walkfree"))
-    # The walk-free arrivals remove the first edge's time walk (README: 3.3 against 7.8 cm
-    # mean with 5 measures at 50 MHz): with 2 measures the averages are noisier, the order not.
-    assert walkfree < exact < paper
+    paper, exact, walkfree, calibrated = (np.nanmean([r[s]["mean_cm"] for r in table])
+                                          for s in ("paper", "exact", "walkfree", "calibrated"))
+    # The walk-free arrivals remove the first edge's time walk, the calibration the
+    # systematic budget (README: 14.2, 12.4, 3.4 and 0.3 cm mean with 5 measures at 50 MHz):
+    # with 2 measures the averages are noisier, the order not.
+    assert calibrated < walkfree < exact < paper
+    fitted = json.loads((tmp_path / "calibration.json").read_text())
+    injected = fitted["injected"]
+    # Fitted from the calibration run's measures only; against what was injected: the
+    # delays within 50 ns (their stated uncertainty is ~10 ns; at 20 MHz the edges are
+    # 50 ns steps), the transmitters within 1 cm.
+    assert np.abs(np.subtract(fitted["receiver_delays_s"], injected["receiver_delays_s"])).max() < 50e-9
+    assert np.abs(np.subtract(fitted["transmitters_m"], injected["transmitters_m"])).max() < 0.01
     for name in ("map.png", "errors.png", "measures.csv", "measures.json", "records.json", "table.json",
+                 "calibration.json",
                  "verilog/peripheral.v", "board/receiver/receiver.v"):
         assert (tmp_path / name).stat().st_size > 0
     assert len(json.loads((tmp_path / "records.json").read_text())) >= 12 * 2 * 2 - 4
@@ -49,7 +59,7 @@ def test_demo_without_error_sources_is_exact(tmp_path):
                      q_spread=0.0)
     table = run_demo(tmp_path, cfg, trace=False, log=lambda *a: None)
     for row in table:
-        for solver in ("exact", "walkfree"):
+        for solver in ("exact", "walkfree", "calibrated"):
             assert row[solver]["median_cm"] < 1.0 and row[solver]["heading_deg"] < 1.0
     # Receivers whose resonators differ (Q within ±15 %) ring up differently: the first
     # edges walk (3-10 cm here), the walk-free arrivals do not.
