@@ -88,6 +88,21 @@ def cmd_locate(args):
     c = args.speed if args.speed is not None else speed_of_sound(
         20.0 if args.temperature is None else args.temperature)
     path = Path(args.file)
+    calibration = None
+    if args.calibration:
+        if args.method != "alo":
+            raise ValueError(f"--calibration applies to --method alo (it is fitted from ALO differences), "
+                             f"not to {args.method}")
+        calibration = _calibration_file(args.calibration)
+        # Its geometry, unless given explicitly.
+        if args.transmitters is None:
+            args.transmitters = calibration.transmitters_m
+        if args.spacing is None:
+            args.spacing = calibration.spacing_m
+        if args.speed is None and args.temperature is None:
+            c = calibration.speed_m_s
+    if args.spacing is None:
+        args.spacing = 0.03
     if args.method == "alo":
         columns = loc.alo_columns()
     else:
@@ -99,6 +114,9 @@ def cmd_locate(args):
     try:
         with open(path, encoding="utf-8", newline="") as f:
             for values, problems, lines in loc.read_row_batches(f, columns):
+                if calibration is not None:
+                    from sw.calibration import apply_delays
+                    values = apply_delays(values.reshape(-1, 2, 2), calibration).reshape(-1, 4)
                 fixes, unsolved = loc.locate(args.method, values, receivers=args.receivers,
                                              transmitters=args.transmitters, spacing=args.spacing, c=c,
                                              solver=args.solver, line_numbers=lines)
@@ -117,6 +135,57 @@ def cmd_locate(args):
         raise ValueError(f"{path} is not a text CSV file (it is not UTF-8 text)") from None
     if args.json:
         sys.stdout.write("\n]\n" if written else "[]\n")
+
+
+def cmd_calibrate(args):
+    import numpy as np
+    from sw import locate as loc
+    from sw.calibration import calibrate
+    from sw.sound import speed_of_sound
+
+    if args.speed is not None and args.temperature is not None:
+        raise ValueError("give --speed or --temperature, not both")
+    c = args.speed if args.speed is not None else speed_of_sound(20.0 if args.temperature is None else args.temperature)
+    path = Path(args.file)
+    columns = loc.alo_columns() + ["x_m", "y_m", "heading_deg"]
+    try:
+        values, problems, _ = loc.read_rows(path.read_text(encoding="utf-8"), columns)
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a text CSV file (it is not UTF-8 text)") from None
+    for _, message in problems:
+        print(f"build.py calibrate: {path.name}: {message} (row left out)", file=sys.stderr)
+    dt = values[:, :4].reshape(-1, 2, 2)
+    poses = np.column_stack([values[:, 4], values[:, 5], np.radians(values[:, 6])])
+    transmitters = np.array(args.transmitters if args.transmitters else loc.DEFAULT_TRANSMITTERS, dtype=float)
+    cal = calibrate(dt, poses, transmitters, spacing=args.spacing, speed=c, fit_speed=args.fit_speed,
+                    fit_spacing=args.fit_spacing, noise_s=args.noise_s)
+    text = json.dumps(cal.as_dict(), indent=1) + "\n"
+    if args.output:
+        Path(args.output).write_text(text)
+    if args.json or not args.output:
+        sys.stdout.write(text)
+    print(f"build.py calibrate: {cal.poses} measures, {cal.outliers} outliers, residual "
+          f"{cal.residual_rms_s * 1e9:.1f} ns RMS; receiver delays "
+          + ", ".join(f"{d * 1e9:+.1f} ns" for d in cal.receiver_delays_s), file=sys.stderr)
+
+
+def _calibration_file(path):
+    """A calibration JSON (``build.py calibrate -o``) as a :class:`sw.calibration.Calibration`."""
+    import math
+    import numpy as np
+    from sw.calibration import Calibration
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        cal = Calibration(receiver_delays_s=np.array(data["receiver_delays_s"], dtype=float),
+                          transmitters_m=np.array(data["transmitters_m"], dtype=float),
+                          speed_m_s=float(data["speed_m_s"]), spacing_m=float(data["spacing_m"]),
+                          residual_rms_s=float(data.get("residual_rms_s", math.nan)), poses=int(data.get("poses", 0)))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"{path} is not a calibration file from build.py calibrate ({error})") from None
+    if cal.receiver_delays_s.shape != (3,) or cal.transmitters_m.shape != (2, 3):
+        raise ValueError(f"{path}: a calibration needs 3 receiver delays and 2 transmitters, not "
+                         f"{cal.receiver_delays_s.shape[0]} and {cal.transmitters_m.shape[0]}")
+    return cal
 
 
 def _mapping(text):
@@ -332,7 +401,10 @@ def main(argv=None):
                    help="receiver positions, metres (default: the seed 000 bench of the method)")
     p.add_argument("--transmitters", type=_point((3,)), nargs=2, metavar="X,Y,Z",
                    help="ALO transmitters, metres (default: 0,0,2.8 2.4,0,2.8)")
-    p.add_argument("--spacing", type=float, default=0.03, metavar="A",
+    p.add_argument("--calibration", metavar="JSON",
+                   help="ALO: a build.py calibrate file: its receiver delays are taken out, its transmitters, "
+                        "spacing and speed used (explicit options override)")
+    p.add_argument("--spacing", type=float, metavar="A",
                    help="ALO receiver spacing, metres (default: 0.03)")
     p.add_argument("--speed", type=float, metavar="M_PER_S", help="speed of sound, m/s")
     p.add_argument("--temperature", type=float, metavar="CELSIUS",
@@ -341,6 +413,24 @@ def main(argv=None):
                    help="default: the most accurate that applies (exact for alo, least-squares otherwise)")
     p.add_argument("--json", action="store_true", help="print a JSON array instead of CSV")
     p.set_defaults(func=cmd_locate)
+
+    p = sub.add_parser("calibrate", help="receiver delays and transmitter positions from measures at known poses")
+    p.add_argument("file", metavar="FILE", help="CSV: the locate --method alo columns (tx1_dt2_s, tx1_dt3_s, "
+                                                "tx2_dt2_s, tx2_dt3_s) and the known pose x_m, y_m, heading_deg")
+    p.add_argument("--method", choices=["alo"], required=True, help="alo: the two-transmitter ALO differences")
+    p.add_argument("--transmitters", type=_point((3,)), nargs=2, metavar="X,Y,Z",
+                   help="where the transmitters are believed to be, the fit's start (default: 0,0,2.8 2.4,0,2.8)")
+    p.add_argument("--spacing", type=float, default=0.03, metavar="A", help="receiver spacing, metres (default: 0.03)")
+    p.add_argument("--speed", type=float, metavar="M_PER_S", help="speed of sound, m/s")
+    p.add_argument("--temperature", type=float, metavar="CELSIUS",
+                   help="air temperature for the speed of sound (default: 20)")
+    p.add_argument("--fit-speed", action="store_true", help="fit the speed of sound too")
+    p.add_argument("--fit-spacing", action="store_true", help="fit the receiver spacing too")
+    p.add_argument("--noise-s", type=float, default=50e-9, metavar="S",
+                   help="the differences' noise, the robust loss's scale (default: 50e-9)")
+    p.add_argument("-o", "--output", metavar="FILE", help="write the calibration JSON to FILE")
+    p.add_argument("--json", action="store_true", help="print the JSON on standard output (the default without -o)")
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("capture", help="play a waveform (or a scenario) through the simulated peripheral")
     p.add_argument("file", nargs="?", metavar="FILE", help="VCD, edge CSV or sampled CSV recording")

@@ -72,3 +72,56 @@ def test_a_pose_set_that_cannot_tell_the_parameters_apart_is_refused():
     dt = measured(POSES)
     dt[3, 0, 0] = np.nan
     assert calibrate(dt, POSES, TX, speed=343.9).poses == len(POSES) - 1
+
+
+def _csv(path, dt, poses=None):
+    head = "tx1_dt2_s,tx1_dt3_s,tx2_dt2_s,tx2_dt3_s" + (",x_m,y_m,heading_deg" if poses is not None else "")
+    lines = [head]
+    for k, d in enumerate(dt):
+        cells = [repr(float(v)) for v in d.ravel()]
+        if poses is not None:
+            cells += [repr(float(poses[k, 0])), repr(float(poses[k, 1])), repr(float(np.degrees(poses[k, 2])))]
+        lines.append(",".join(cells))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_calibrate_and_locate_with_the_calibration_on_the_command_line(tmp_path, capsys):
+    import json
+    import build
+    calib = _csv(tmp_path / "calibration.csv", measured(POSES), POSES)
+    build.main(["calibrate", str(calib), "--method", "alo", "--speed", "343.9", "-o", str(tmp_path / "cal.json")])
+    out = json.loads((tmp_path / "cal.json").read_text())
+    assert set(out) >= {"receiver_delays_s", "transmitters_m", "speed_m_s", "spacing_m", "residual_rms_s", "poses",
+                        "uncertainty"}
+    np.testing.assert_allclose(out["receiver_delays_s"], DELAYS, atol=1e-14)
+    np.testing.assert_allclose(out["transmitters_m"], TRUE_TX, atol=1e-9)
+    test = np.array([[1.0, 1.0, 0.3], [1.6, 2.0, 2.0], [1.6, 1.0, 4.0]])
+    shots = _csv(tmp_path / "shots.csv", measured(test))
+    capsys.readouterr()
+    build.main(["locate", str(shots), "--method", "alo", "--calibration", str(tmp_path / "cal.json"), "--json"])
+    fixes = json.loads(capsys.readouterr().out)
+    assert [f["status"] for f in fixes] == ["ok"] * 3
+    assert max(abs(f["x_m"] - t[0]) + abs(f["y_m"] - t[1]) for f, t in zip(fixes, test)) < 1e-3
+    # Without it, the same shots are centimetres off (the delays and the tilt).
+    build.main(["locate", str(shots), "--method", "alo", "--speed", "343.9", "--json"])
+    fixes = json.loads(capsys.readouterr().out)
+    assert max(abs(f["x_m"] - t[0]) + abs(f["y_m"] - t[1]) for f, t in zip(fixes, test)) > 1e-2
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["calibrate", "{few}", "--method", "alo"], "at least 3 poses"),
+    (["calibrate", "{nopose}", "--method", "alo"], "missing columns x_m, y_m, heading_deg"),
+    (["locate", "{shots}", "--method", "toa", "--calibration", "{bad}"], "applies to --method alo"),
+    (["locate", "{shots}", "--method", "alo", "--calibration", "{bad}"], "not a calibration file"),
+])
+def test_the_command_line_refuses_what_cannot_calibrate_with_status_2(tmp_path, capsys, argv, words):
+    import build
+    files = {"few": _csv(tmp_path / "few.csv", measured(POSES[:2]), POSES[:2]),
+             "nopose": _csv(tmp_path / "nopose.csv", measured(POSES)),
+             "shots": _csv(tmp_path / "shots.csv", measured(POSES[:3])),
+             "bad": tmp_path / "bad.json"}
+    files["bad"].write_text('{"receiver_delays_s": [0, 1e-7]}')
+    with pytest.raises(SystemExit) as exit_:
+        build.main([a.format(**files) for a in argv])
+    assert exit_.value.code == 2 and words in capsys.readouterr().err
