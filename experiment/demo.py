@@ -171,7 +171,9 @@ def _estimate(dt, solver, cfg, geometry, reference):
     slips = np.zeros(len(dt), int)
     slips[idx] = np.abs(periods).sum(axis=(1, 2))
     if solver != "paper":
-        inl = reject_outliers(xy)
+        # Outliers are slipped periods, decimetres off: a robust deviation below 1 cm is the
+        # scatter of a few (5) walk-free fixes, not a scale to reject at.
+        inl = reject_outliers(xy, floor=0.01)
         xy[~inl] = np.nan
         heading[~inl] = np.nan
     return xy, heading, slips

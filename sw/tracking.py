@@ -163,14 +163,19 @@ def median_position(xy):
     return np.nanmedian(np.asarray(xy, dtype=float), axis=0)
 
 
-def reject_outliers(xy, k=3.5):
+def reject_outliers(xy, k=3.5, floor=0.0):
     """Mask of inliers: points whose distance from the median position is within ``k``
-    robust standard deviations (1.4826 × the median absolute deviation of the distances).
+    robust standard deviations (1.4826 × the median absolute deviation of the distances,
+    at least ``floor``).
 
     Parameters
     ----------
     xy : ndarray, shape (n, D)
     k : float
+    floor : float, the unit of ``xy``
+        The smallest robust deviation: with a few tightly clustered points their median
+        absolute deviation can be far below the estimate's real spread, and a good point
+        a few millimetres off would be rejected as an outlier.
 
     Returns
     -------
@@ -182,7 +187,7 @@ def reject_outliers(xy, k=3.5):
         return finite
     dist = np.linalg.norm(xy - median_position(xy[finite]), axis=1)
     scale = 1.4826 * np.median(np.abs(dist[finite] - np.median(dist[finite])))
-    scale = max(scale, 1e-9)
+    scale = max(scale, floor, 1e-9)
     return finite & (np.abs(dist - np.median(dist[finite])) <= k * scale)
 
 

@@ -105,6 +105,13 @@ def test_outliers_are_rejected():
     xy[[5, 50]] = [[3.0, 1.0], [1.0, -2.0]]
     mask = reject_outliers(xy)
     assert not mask[5] and not mask[50] and mask.sum() >= 95
+    # Five fixes, four a millimetre around the true point: their distances' median absolute
+    # deviation is nil, which would reject the fifth, 7 mm off; a 1 cm floor keeps it, and
+    # still rejects a fix a period off (decimetres).
+    few = np.array([[1.601, 2.0], [1.599, 2.0], [1.6, 2.001], [1.6, 1.999], [1.607, 2.0]])
+    assert not reject_outliers(few).all()
+    assert reject_outliers(few, floor=0.01).all()
+    assert reject_outliers(np.vstack([few, [[1.9, 2.3]]]), floor=0.01).tolist() == [True] * 5 + [False]
 
 
 def test_kalman_tracker_follows_a_walk_and_gates_a_jump():
