@@ -279,8 +279,7 @@ class SoftCPU:
         flag_word = words[lay.FLAGS]
 
         def flag(name):
-            offset, width, _ = lay.FLAG_FIELDS[name]
-            return (flag_word >> offset) & ((1 << width) - 1)
+            return lay.field(flag_word, lay.FLAG_FIELDS, name)
 
         valid = flag("VALID")
         n = self.map.params.channels
@@ -288,9 +287,11 @@ class SoftCPU:
         pulses = tuple((words[lay.pulses0 + k // 4] >> (8 * (k % 4))) & 0xFF for k in range(n))
         centre_sums, edges = (), ()
         if lay.edge_pulses:
-            centre_sums = tuple(words[lay.centre0 + k] & 0xFF_FFFF for k in range(n))
-            counts = [words[lay.centre0 + k] >> 24 for k in range(n)]
-            edges = tuple(tuple((words[lay.edge_word(k, i)] & 0xFFFF, words[lay.edge_word(k, i)] >> 16)
+            centre = [words[lay.centre0 + k] for k in range(n)]
+            centre_sums = tuple(lay.field(w, lay.CENTRE_FIELDS, "SUM") for w in centre)
+            counts = [lay.field(w, lay.CENTRE_FIELDS, "COUNT") for w in centre]
+            edges = tuple(tuple((lay.field(words[lay.edge_word(k, i)], lay.EDGE_FIELDS, "RISE"),
+                                 lay.field(words[lay.edge_word(k, i)], lay.EDGE_FIELDS, "FALL"))
                                 for i in range(min(counts[k], lay.edge_pulses))) for k in range(n))
         return Record(
             seq=words[lay.SEQ], valid=valid, first=flag("FIRST"),

@@ -132,6 +132,22 @@ class RecordLayout:
         "MODE":       (24, 1, "0 DTOA (differences to channel 0), 1 TOA (to the trigger)"),
         "OVERFLOW":   (25, 1, "writing this record overwrote an unread one"),
     }
+    #: Bits of an edge word and of a centre word (with ``edge_pulses``): name -> (offset,
+    #: width, meaning), as the capture unit's edge store writes them.
+    EDGE_FIELDS = {
+        "RISE": (0, 16, "the pulse's rising edge, cycles after the channel's first"),
+        "FALL": (16, 16, "its falling edge, cycles after the channel's first rising edge"),
+    }
+    CENTRE_FIELDS = {
+        "SUM":   (0, 24, "sum of the rising and falling edges of the timed pulses, cycles"),
+        "COUNT": (24, 4, "pulses timed"),
+    }
+
+    @staticmethod
+    def field(word, fields, name):
+        """Field ``name`` of ``word`` by one of the tables above."""
+        offset, width, _ = fields[name]
+        return (word >> offset) & ((1 << width) - 1)
 
     @property
     def pulses0(self):
