@@ -17,6 +17,36 @@ def _ring_registers(rm):
     return [(name, 4 * w) for w, name in enumerate(rm.record.word_names())]
 
 
+def _word_doc(name):
+    """What a record word holds, by its name."""
+    docs = {"SEQ": "sequence number of the record", "FLAGS": "flags, below",
+            "T_FIRST": "timestamp of the first arrival, cycles"}
+    if name in docs:
+        return docs[name]
+    if name.startswith("DELAY"):
+        return "arrival of channel " + name[5:] + ", cycles, signed, later minus reference"
+    if name.startswith("PULSES"):
+        return "pulse counts, 8 bits per channel"
+    if name.startswith("PAD"):
+        return "0"
+    if name.startswith("EDGES"):
+        channel, pulse = name[5:].split("_")
+        return (f"pulse {pulse} of channel {channel}: its rising and falling edges, below (0 from the "
+                f"channel's count on)")
+    if name.startswith("CENTRE"):
+        return f"channel {name[6:]}'s centre word, below"
+    raise ValueError(f"no description of record word {name!r}")
+
+
+def _field_tables(rm):
+    """The record's field tables: (title, fields) for FLAGS and, with edges, the edge and
+    centre words."""
+    tables = [("FLAGS", rm.record.FLAG_FIELDS)]
+    if rm.record.edge_pulses:
+        tables += [("EDGES", rm.record.EDGE_FIELDS), ("CENTRE", rm.record.CENTRE_FIELDS)]
+    return tables
+
+
 def to_markdown(rm):
     p = rm.params
     lines = [
@@ -41,16 +71,13 @@ def to_markdown(rm):
                          f"| {f.reset:#x} | {f.doc}{rng} |")
     lines += ["", f"## Record (slot s % {rm.ring_depth} at RING_BASE + slot × {rm.record.stride * 4})", "",
               "| offset | word | description |", "|---|---|---|"]
-    docs = {"SEQ": "sequence number of the record", "FLAGS": "flags, below",
-            "T_FIRST": "timestamp of the first arrival, cycles"}
     for name, offset in _ring_registers(rm):
-        doc = docs.get(name) or ("arrival of channel " + name[5:] + ", cycles, signed, later minus reference"
-                                 if name.startswith("DELAY") else "pulse counts, 8 bits per channel")
-        lines.append(f"| {offset:#04x} | {name} | {doc} |")
-    lines += ["", "| FLAGS bits | name | meaning |", "|---|---|---|"]
-    for name, (offset, width, doc) in rm.record.FLAG_FIELDS.items():
-        bits = f"[{offset + width - 1}:{offset}]" if width > 1 else f"[{offset}]"
-        lines.append(f"| {bits} | {name} | {doc} |")
+        lines.append(f"| {offset:#04x} | {name} | {_word_doc(name)} |")
+    for title, fields in _field_tables(rm):
+        lines += ["", f"| {title} bits | name | meaning |", "|---|---|---|"]
+        for name, (offset, width, doc) in fields.items():
+            bits = f"[{offset + width - 1}:{offset}]" if width > 1 else f"[{offset}]"
+            lines.append(f"| {bits} | {name} | {doc} |")
     return "\n".join(lines) + "\n"
 
 
@@ -70,7 +97,10 @@ def to_json(rm):
         "ring": {"base": rm.RING_BASE, "depth": rm.ring_depth, "stride": rm.record.stride * 4,
                  "words": {name: offset for name, offset in _ring_registers(rm)},
                  "flags": {name: {"offset": o, "width": w, "description": d}
-                           for name, (o, w, d) in rm.record.FLAG_FIELDS.items()}},
+                           for name, (o, w, d) in rm.record.FLAG_FIELDS.items()},
+                 **{title.lower() + "_fields": {name: {"offset": o, "width": w, "description": d}
+                                               for name, (o, w, d) in fields.items()}
+                    for title, fields in _field_tables(rm)[1:]}},
     }
     return json.dumps(doc, indent=2) + "\n"
 
@@ -97,10 +127,12 @@ def to_c_header(rm):
         out.append("")
     for name, offset in _ring_registers(rm):
         out.append(f"#define {PREFIX}_REC_{name} 0x{offset:02X}u")
-    for name, (offset, width, _) in rm.record.FLAG_FIELDS.items():
-        mask = ((1 << width) - 1) << offset
-        out.append(f"#define {PREFIX}_FLAG_{name}_SHIFT {offset}u")
-        out.append(f"#define {PREFIX}_FLAG_{name}_MASK 0x{mask:08X}u")
+    for title, fields in _field_tables(rm):
+        stem = "FLAG" if title == "FLAGS" else title
+        for name, (offset, width, _) in fields.items():
+            mask = ((1 << width) - 1) << offset
+            out.append(f"#define {PREFIX}_{stem}_{name}_SHIFT {offset}u")
+            out.append(f"#define {PREFIX}_{stem}_{name}_MASK 0x{mask:08X}u")
     out += ["",
             "/* Byte address of word `word` of the record with sequence number `seq`. */",
             f"static inline uint32_t {PREFIX.lower()}_record_address(uint32_t seq, uint32_t word)",
