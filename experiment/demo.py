@@ -4,12 +4,14 @@ For each of the paper's three positions and four headings, M measures per transm
 the whole way: comparator waveforms synthesized from physics with the paper's error
 sources on (amplification mismatch, a tilted ceiling, noise, weak channels that slip
 cycles) → the peripheral's gateware simulated → the soft-CPU model reading the records over
-the bus → the localization library. Three estimators per row (:data:`SOLVERS`): the
+the bus → the localization library. Four estimators per row (:data:`SOLVERS`): the
 paper's closed form with its slip correction and median filter; the exact solver with the
 same slip correction, outlier rejection and the median, on the same first-edge
-differences; and the same exact solver on the walk-free arrivals (each channel's pulse
+differences; the same exact solver on the walk-free arrivals (each channel's pulse
 centres, from both edges of its first pulses, weighted by their high times: no time walk
-with the amplitude), its whole periods chosen from the four differences' redundancy first.
+with the amplitude), its whole periods chosen from the four differences' redundancy first;
+and that with the installation calibrated from a simulated run at known poses
+(:func:`_calibration_run`, :mod:`sw.calibration`).
 """
 
 import dataclasses
