@@ -78,15 +78,11 @@ def _point(dims):
 
 def cmd_locate(args):
     from sw import locate as loc
-    from sw.sound import speed_of_sound
 
-    if args.speed is not None and args.temperature is not None:
-        raise ValueError("give --speed or --temperature, not both")
+    c = _speed(args)
     if args.receivers and len({len(r) for r in args.receivers}) > 1:
         shown = " ".join(",".join(f"{v:g}" for v in r) for r in args.receivers)
         raise ValueError(f"receivers must all be X,Y or all X,Y,Z, not a mix: {shown}")
-    c = args.speed if args.speed is not None else speed_of_sound(
-        20.0 if args.temperature is None else args.temperature)
     path = Path(args.file)
     calibration = None
     if args.calibration:
@@ -141,11 +137,8 @@ def cmd_calibrate(args):
     import numpy as np
     from sw import locate as loc
     from sw.calibration import calibrate
-    from sw.sound import speed_of_sound
 
-    if args.speed is not None and args.temperature is not None:
-        raise ValueError("give --speed or --temperature, not both")
-    c = args.speed if args.speed is not None else speed_of_sound(20.0 if args.temperature is None else args.temperature)
+    c = _speed(args)
     path = Path(args.file)
     columns = loc.alo_columns() + ["x_m", "y_m", "heading_deg"]
     try:
@@ -171,21 +164,19 @@ def cmd_calibrate(args):
 
 def _calibration_file(path):
     """A calibration JSON (``build.py calibrate -o``) as a :class:`sw.calibration.Calibration`."""
-    import math
-    import numpy as np
-    from sw.calibration import Calibration
+    from sw.calibration import Calibration, CalibrationError
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-        cal = Calibration(receiver_delays_s=np.array(data["receiver_delays_s"], dtype=float),
-                          transmitters_m=np.array(data["transmitters_m"], dtype=float),
-                          speed_m_s=float(data["speed_m_s"]), spacing_m=float(data["spacing_m"]),
-                          residual_rms_s=float(data.get("residual_rms_s", math.nan)), poses=int(data.get("poses", 0)))
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+        return Calibration.from_dict(json.loads(Path(path).read_text(encoding="utf-8")))
+    except (json.JSONDecodeError, CalibrationError) as error:
         raise ValueError(f"{path} is not a calibration file from build.py calibrate ({error})") from None
-    if cal.receiver_delays_s.shape != (3,) or cal.transmitters_m.shape != (2, 3):
-        raise ValueError(f"{path}: a calibration needs 3 receiver delays and 2 transmitters, not "
-                         f"{cal.receiver_delays_s.shape[0]} and {cal.transmitters_m.shape[0]}")
-    return cal
+
+
+def _speed(args):
+    """The speed of sound of ``--speed`` or ``--temperature`` (default 20 °C), m/s."""
+    from sw.sound import speed_of_sound
+    if args.speed is not None and args.temperature is not None:
+        raise ValueError("give --speed or --temperature, not both")
+    return args.speed if args.speed is not None else speed_of_sound(20.0 if args.temperature is None else args.temperature)
 
 
 def _mapping(text):

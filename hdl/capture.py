@@ -5,7 +5,8 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .arith import add, extend
-from .capture_parts import ChannelBook, EdgeStore, FirstChannel, FrontEnd, MeasureTimer, edge_block
+from .capture_parts import ChannelBook, FirstChannel, FrontEnd, MeasureTimer
+from .edge_store import EdgeStore, edge_block
 from .fsm import OneHotFSM
 from .settings import Mode, group_layout
 from .us_checker import EDGE_WIDTH, TrainSignature
@@ -60,7 +61,7 @@ class MeasureSignature(wiring.Signature):
 
     edge_addr : In(range((edge_block + 1) * channels))
     edge_data : Out(32)
-        Read port of the edge store (:class:`~hdl.capture_parts.EdgeStore`, two cycles
+        Read port of the edge store (:class:`~hdl.edge_store.EdgeStore`, two cycles
         of latency). Word ``k * edge_block + i`` holds pulse i of channel k as ``rise | fall
         << 16``, cycles from the channel's first rising edge (0 for ``i >= count``). Word
         ``channels * edge_block + k`` is channel k's centre word, ``sum | count << 24``:

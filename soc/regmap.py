@@ -4,6 +4,7 @@ addresses and every export (Markdown, JSON, C, SVD) are made. No address is writ
 import enum
 from dataclasses import dataclass, field as dc_field
 
+from hdl.edge_store import edge_block
 from hdl.params import ReceiveParams
 from hdl.settings import SETTINGS
 
@@ -165,8 +166,8 @@ class RecordLayout:
 
     @property
     def edge_block(self):
-        """Words of edges a channel: ``edge_pulses`` rounded up to a power of two."""
-        return 1 << (self.edge_pulses - 1).bit_length() if self.edge_pulses else 0
+        """Words of edges a channel, as the edge store keeps them (:func:`hdl.edge_store.edge_block`)."""
+        return edge_block(self.edge_pulses) if self.edge_pulses else 0
 
     @property
     def edges0(self):

@@ -55,6 +55,28 @@ class Calibration:
                 "outliers": int(self.outliers),
                 "uncertainty": {k: float(v) for k, v in self.uncertainty.items()}}
 
+    @classmethod
+    def from_dict(cls, data):
+        """The inverse of :meth:`as_dict` (the JSON of ``build.py calibrate``).
+
+        Raises
+        ------
+        CalibrationError
+            Data that is not a calibration of three receivers and two transmitters.
+        """
+        try:
+            cal = cls(receiver_delays_s=np.array(data["receiver_delays_s"], dtype=float),
+                      transmitters_m=np.array(data["transmitters_m"], dtype=float),
+                      speed_m_s=float(data["speed_m_s"]), spacing_m=float(data["spacing_m"]),
+                      residual_rms_s=float(data.get("residual_rms_s", np.nan)), poses=int(data.get("poses", 0)),
+                      uncertainty=dict(data.get("uncertainty", {})), outliers=int(data.get("outliers", 0)))
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
+            raise CalibrationError(f"not a calibration ({type(error).__name__}: {error})") from None
+        if cal.receiver_delays_s.shape != (3,) or cal.transmitters_m.shape != (2, 3):
+            raise CalibrationError(f"a calibration needs 3 receiver delays and 2 transmitters, not "
+                                   f"{cal.receiver_delays_s.shape[0]} and {cal.transmitters_m.shape[0]}")
+        return cal
+
 
 def apply_delays(dt, calibration):
     """Arrival differences (n, T, 2) with the calibrated receiver delays taken out."""
