@@ -76,6 +76,30 @@ def _point(dims):
     return parse
 
 
+def cmd_firmware(args):
+    import json
+
+    from experiment.demo import TRANSMITTERS, DemoConfig
+    from soc.firmware import FirmwareConfig, build_firmware
+    from sw.fixed_point import FixedConfig
+    from sw.sound import speed_of_sound
+
+    regmap = _regmap(args)
+    _output_dir("-o", args.output)
+    demo = DemoConfig()
+    tx = args.transmitters or TRANSMITTERS
+    alo = FixedConfig(regmap.params.clk_freq, speed_of_sound(args.temperature), args.spacing,
+                      tuple(map(tuple, tx)))
+    cfg = FirmwareConfig(alo, first_burst_s=args.first_burst, burst_period_s=args.schedule or demo.schedule_s,
+                         regmap=regmap, ram_bytes=args.ram)
+    image = build_firmware(args.output, cfg, args.cpu)
+    (Path(args.output) / "firmware.json").write_text(json.dumps(image.as_dict(), indent=1) + "\n")
+    print(f"wrote {image.elf}, {image.bin.name} and {image.hex.name} for {args.cpu}: "
+          f"{image.text} B code and constants, {image.data} B data, {image.bss} B zeroed, "
+          f"{image.ram_bytes - image.text - image.data - image.bss} B of the {image.ram_bytes}-byte RAM "
+          f"left for the stack")
+
+
 def cmd_locate(args):
     from sw import locate as loc
 
@@ -417,6 +441,25 @@ def main(argv=None):
     p.add_argument("-o", "--output", metavar="FILE", help="write to FILE instead of standard output")
     _add_hardware_options(p)
     p.set_defaults(func=cmd_regmap)
+
+    p = sub.add_parser("firmware", help="build the C firmware for a RISC-V core beside the peripheral")
+    p.add_argument("--cpu", choices=["serv", "picorv32"], default="serv",
+                   help="serv: bit-serial RV32I (default); picorv32: RV32IM, faster and larger")
+    p.add_argument("-o", "--output", default=str(BUILD / "firmware"), metavar="DIR",
+                   help="output directory (default: build/firmware)")
+    p.add_argument("--transmitters", type=_point((3,)), nargs=2, metavar="X,Y,Z",
+                   help="ALO transmitters, metres: Tx1 at 0,0,h1 and Tx2 at b,0,h2 (default: 0,0,2.8 2.4,0,2.8)")
+    p.add_argument("--spacing", type=float, default=0.03, metavar="A", help="receiver spacing, metres (default: 0.03)")
+    p.add_argument("--temperature", type=float, default=20.0, metavar="CELSIUS",
+                   help="air temperature for the speed of sound (default: 20)")
+    p.add_argument("--schedule", type=float, metavar="S",
+                   help="seconds from one beacon burst to the next, Tx1, Tx2, Tx1, ... (default: the demo's 0.05)")
+    p.add_argument("--first-burst", type=float, default=0.0005, metavar="S",
+                   help="Tx1's first burst, seconds after the peripheral's reset (default: 0.0005, the demo's)")
+    p.add_argument("--ram", type=_positive_int, default=16384, metavar="BYTES",
+                   help="the CPU's RAM for code, data and stack (default: 16384)")
+    _add_hardware_options(p)
+    p.set_defaults(func=cmd_firmware)
 
     p = sub.add_parser("locate", help="positions (and ALO headings) from a CSV of measured times")
     p.add_argument("file", metavar="FILE", help="CSV with a header row, one row per shot, times in seconds")

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-__all__ = ["isqrt", "atan2_cdeg", "FixedConfig", "alo_integer"]
+__all__ = ["isqrt", "atan2_cdeg", "FixedConfig", "alo_integer", "burst_slots", "pair_measures"]
 
 L_PER_M = 8_000_000
 _LIMIT = 1 << 63
@@ -79,6 +79,10 @@ class FixedConfig:
     transmitters: tuple
 
     def __post_init__(self):
+        for name in ("clk_freq", "c", "spacing"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, not {value!r}")
         tx = np.asarray(self.transmitters, dtype=float)
         if tx.shape != (2, 3) or tx[0, 0] != 0 or tx[0, 1] != 0 or tx[1, 1] != 0 or tx[1, 0] <= 0:
             raise ValueError("the integer path takes Tx1 at (0, 0, h1) and Tx2 at (b, 0, h2) with b > 0, "
@@ -177,3 +181,43 @@ def alo_integer(counts, cfg, check_range=True):
     if check_range and seen and max(abs(v) for v in seen) >= _LIMIT:
         raise OverflowError("an intermediate value of the integer ALO path exceeds 64 bits")
     return out_xy, out_h, ok
+
+
+def burst_slots(t_first_cyc, first_cyc, period_cyc):
+    """The beacon's burst slot of each record, as the firmware counts it (``firmware/main.c``):
+    bursts every ``period_cyc`` (Tx1, Tx2, Tx1, ...: slot ``k`` is measure ``k // 2`` and
+    transmitter ``k % 2``), the first at ``first_cyc``. A record's first arrival comes
+    less than 0.2 of a period after its burst (the flight), so the first record's slot is
+    ``(t - first + 0.3 period) // period`` (the nearest slot to ``(t - first) / period -
+    0.2``) and each later one that of the record before it plus the nearest whole number of
+    periods between them, which lets the 32-bit timestamp wrap. Integers, modulo 2**32, as
+    in the C code."""
+    mask = (1 << 32) - 1
+    lead = 3 * period_cyc // 10
+    slots, k, prev = [], 0, None
+    for t in t_first_cyc:
+        t = int(t)
+        if prev is None:
+            k = ((t - first_cyc + lead) & mask) // period_cyc
+        else:
+            k = (k + (((t - prev) & mask) + period_cyc // 2 & mask) // period_cyc) & mask
+        prev = t
+        slots.append(k)
+    return slots
+
+
+def pair_measures(slots, delays):
+    """The measures the firmware solves: ``[(measure, counts)]`` with ``counts`` the
+    ``(2, 2)`` cycle differences ``[[dt2, dt3] of Tx1, [dt2, dt3] of Tx2]``, from records in
+    order with their ``slots`` (:func:`burst_slots`) and ``delays`` (per record, the two
+    later-minus-reference differences). A Tx2 record pairs with the last Tx1 record if it
+    is of the same measure; a Tx1 record replaces an unpaired one."""
+    out, pending = [], None
+    for k, d in zip(slots, delays):
+        measure, tx = divmod(k, 2)
+        if tx == 0:
+            pending = (measure, [int(d[0]), int(d[1])])
+        elif pending is not None and pending[0] == measure:
+            out.append((measure, [pending[1], [int(d[0]), int(d[1])]]))
+            pending = None
+    return out
