@@ -1,0 +1,135 @@
+"""The SoC (:class:`soc.soc.Soc`: a RISC-V core running the C firmware beside the
+peripheral) compiled by Verilator with ``soc_harness.cpp``, driven by ctypes: comparator
+events in, the firmware's UART lines out."""
+
+import ctypes
+import hashlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, run_tool, verilator_env
+
+from . import CACHE
+
+
+__all__ = ["build_soc_library", "VerilatedSoc"]
+
+HARNESS = Path(__file__).resolve().parent / "soc_harness.cpp"
+
+
+def build_soc_library(regmap, image, *, cpu="serv", baud=115200, ram_bytes=16384, cache=CACHE):
+    """Compile the SoC with the RAM image ``image`` (32-bit words) for ``cpu``; cached by
+    the configuration, the image, the sources and the tool versions. Returns the path of
+    the shared library."""
+    from importlib.metadata import version
+    from boards.cache import source_digest
+    from soc.soc import Soc, cpu_sources
+
+    sources = cpu_sources(cpu)
+    key = hashlib.sha256(repr((regmap, list(image), cpu, baud, ram_bytes, version("amaranth"), version("verilator"),
+                               source_digest("hdl", "soc", files=[HARNESS, *sources]))).encode()).hexdigest()[:16]
+    out = Path(cache) / f"soc-{key}"
+    lib = out / "libsoc.so"
+    if lib.exists():
+        return lib
+    from amaranth.back import verilog
+
+    text = verilog.convert(Soc(regmap, image, cpu=cpu, ram_bytes=ram_bytes, baud=baud), name="soc", emit_src=False)
+    exe, env = verilator_env()
+    out.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="build-", dir=out))   # private: two builders do not collide
+    (work / "soc.v").write_text(text)
+    obj = work / "obj"
+
+    def run(cmd):
+        result = run_tool(cmd, env=env)
+        if result.returncode:
+            raise RuntimeError(f"{' '.join(map(str, cmd[:2]))} failed:\n{result.stdout[-2000:]}{result.stderr[-2000:]}")
+
+    # The cores' own Verilog draws lint warnings of its style (unused bits, widths): not fatal.
+    run([exe, "--cc", str(work / "soc.v"), *map(str, sources), "--top-module", "soc", "-O3", "--Mdir", str(obj),
+         "-Wno-fatal", "-Wno-lint", "-Wno-style", *VERILATOR_GENERATED_STYLE, "-CFLAGS", "-fPIC -O2"])
+    # The wheel's make rules leave out the flag that includes the precompiled header.
+    run(["make", "-s", "-C", str(obj), "-f", "Vsoc.mk", "-j2", "CFG_CXXFLAGS_PCH_I=-include"])
+    cxx = shutil.which("g++") or shutil.which("c++")
+    if cxx is None:
+        raise ToolNotFound("a C++ compiler (g++) is needed for the Verilator backend")
+    root = Path(env["VERILATOR_ROOT"])
+    run([cxx, "-shared", "-fPIC", "-O2", "-std=c++20", "-I", str(obj), "-I", str(root / "include"),
+         "-I", str(root / "include" / "vltstd"), str(HARNESS), str(obj / "Vsoc__ALL.a"),
+         str(obj / "libverilated.a"), "-pthread", "-o", str(work / lib.name)])
+    os.replace(work / lib.name, lib)
+    shutil.rmtree(work, ignore_errors=True)
+    return lib
+
+
+class VerilatedSoc:
+    """One instance of the compiled SoC, out of reset.
+
+    Parameters
+    ----------
+    library : path
+        From :func:`build_soc_library`.
+    channels : int
+    divisor : int
+        The UART's cycles per bit (the SoC's ``divisor``).
+    """
+
+    def __init__(self, library, channels, divisor):
+        self.lib = L = ctypes.CDLL(str(library))
+        L.sim_new.restype = ctypes.c_void_p
+        L.sim_new.argtypes = [ctypes.c_uint, ctypes.c_uint32]
+        L.sim_free.argtypes = [ctypes.c_void_p]
+        L.sim_load.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint64),
+                               ctypes.POINTER(ctypes.c_uint32), ctypes.c_uint64]
+        for name in ("sim_cycle", "sim_framing_errors"):
+            getattr(L, name).restype = ctypes.c_uint64
+            getattr(L, name).argtypes = [ctypes.c_void_p]
+        L.sim_leds.argtypes = [ctypes.c_void_p]
+        L.sim_run.restype = ctypes.c_uint64
+        L.sim_run.argtypes = [ctypes.c_void_p, ctypes.c_uint64, ctypes.c_int]
+        L.sim_uart.restype = ctypes.c_uint64
+        L.sim_uart.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_uint64]
+        self.handle = L.sim_new(channels, divisor)
+        self.text = ""
+
+    def load(self, cycles, levels):
+        """The comparator events: from cycle ``cycles[i]`` the inputs are ``levels[i]``
+        (receiver bits, the trigger above them)."""
+        self._cycles = np.ascontiguousarray(cycles, dtype=np.uint64)
+        self._levels = np.ascontiguousarray(levels, dtype=np.uint32)
+        self.lib.sim_load(self.handle, self._cycles.ctypes.data_as(ctypes.POINTER(ctypes.c_uint64)),
+                          self._levels.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32)), len(self._cycles))
+
+    @property
+    def cycle(self):
+        return self.lib.sim_cycle(self.handle)
+
+    @property
+    def leds(self):
+        return self.lib.sim_leds(self.handle)
+
+    @property
+    def framing_errors(self):
+        return self.lib.sim_framing_errors(self.handle)
+
+    def run(self, limit, *, until_line=False):
+        """Simulate up to cycle ``limit`` (or to the end of the next UART line); return the
+        UART text received so far (also kept in :attr:`text`)."""
+        self.lib.sim_run(self.handle, int(limit), int(until_line))
+        buf = ctypes.create_string_buffer(4096)
+        while n := self.lib.sim_uart(self.handle, buf, len(buf)):
+            self.text += buf.raw[:n].decode("latin-1")
+        return self.text
+
+    def close(self):
+        if self.handle:
+            self.lib.sim_free(self.handle)
+            self.handle = None
+
+    def __del__(self):
+        self.close()
