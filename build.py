@@ -395,7 +395,8 @@ def cmd_demo(args):
                                               ("transmitter_sigma_m", args.transmitter_sigma))
               if value is not None}
     table = run_demo(args.out, DemoConfig(measures=measures, seed=args.seed, **budget), workers=args.workers,
-                     scheduler=args.scheduler, fast_forward=not args.no_fast_forward, log=_log_for(args))
+                     scheduler=args.scheduler, fast_forward=not args.no_fast_forward, soc=args.soc,
+                     log=_log_for(args))
     if args.json:
         print(json.dumps(table, indent=1))
 
@@ -562,6 +563,9 @@ def main(argv=None):
     p = sub.add_parser("demo", help="the ALO experiment of seed 002 end to end (the main job)")
     p.add_argument("--out", default=str(BUILD / "demo"), metavar="DIR", help="default: build/demo")
     p.add_argument("--full", action="store_true", help="the paper's 45 measures per transmitter")
+    p.add_argument("--soc", nargs="?", const="serv", choices=["serv", "picorv32"], metavar="CPU",
+                   help="also run the C firmware on the simulated SoC (CPU serv, the default, or picorv32): "
+                        "estimators fixed-point and firmware, and firmware.json")
     p.add_argument("--measures", type=int, metavar="M", help="measures per transmitter (default 5)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--mismatch-s", type=float, metavar="S",

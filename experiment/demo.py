@@ -46,7 +46,11 @@ PULSES = (8, 12)                                                   # per transmi
 #: solver on the same, and the exact solver on the walk-free arrivals (issue 14).
 SOLVERS = ("paper", "exact", "walkfree", "calibrated")
 SOLVER_NAMES = {"paper": "closed form", "exact": "exact solver", "walkfree": "walk-free + exact",
-                "calibrated": "calibrated walk-free"}
+                "calibrated": "calibrated walk-free", "fixed-point": "fixed point (Python)",
+                "firmware": "C firmware on the SoC"}
+#: With ``--soc`` (:mod:`experiment.soc_demo`): the integer ALO path on the first-edge
+#: differences, in Python on the soft-CPU model's records and in C on the simulated SoC.
+SOC_SOLVERS = ("fixed-point", "firmware")
 #: The calibration run (issue 15): the robot spun in place at known points distinct from the
 #: test positions, one measure per transmitter at each heading.
 CALIBRATION_POSITIONS = [(0.6, 1.6), (2.0, 1.4), (1.2, 2.4)]
@@ -131,8 +135,10 @@ def _emissions(cfg):
             for k in range(cfg.measures) for t in range(2)]
 
 
-def _configuration(cfg, index, xy, heading_deg, fast_forward=True):
-    """Simulate one position and heading; return the per-measure arrival differences."""
+def _configuration(cfg, index, xy, heading_deg, fast_forward=True, soc=None):
+    """Simulate one position and heading; return the per-measure arrival differences (and
+    with ``soc``, a :class:`experiment.soc_demo.SocRun`, the integer fixes of the SoC's
+    firmware and of sw.fixed_point, by estimator)."""
     rx = receiver_positions(np.array(xy), np.radians(heading_deg), cfg.spacing)
     rng = np.random.default_rng([cfg.seed, index])
     emissions = _emissions(cfg)
@@ -162,6 +168,11 @@ def _configuration(cfg, index, xy, heading_deg, fast_forward=True):
             dt[1, m, t] = [walkfree[1] - walkfree[0], walkfree[2] - walkfree[0]]
         rows.append({"position": list(xy), "heading_deg": heading_deg, "measure": m, "transmitter": t + 1,
                      **r.as_dict()})
+    if soc is not None:
+        from . import soc_demo
+        python = soc_demo.fixed_point_fixes(soc, records)
+        info["integer_fixes"] = {"fixed-point": python, "firmware": soc_demo.firmware_fixes(
+            soc, waveform, info["cycles"] / cfg.clk_freq, expected=len(python))}
     return index, dt, rows, info
 
 
@@ -233,11 +244,11 @@ def _progress(done, total, start):
     sys.stderr.flush()
 
 
-def _solved_configuration(cfg, index, xy, heading_deg, fast_forward=True, calibration=None):
+def _solved_configuration(cfg, index, xy, heading_deg, fast_forward=True, calibration=None, soc=None):
     """One configuration simulated and solved: its table row, its measures (every solver)
     and its records. ``calibration`` (a :class:`sw.calibration.Calibration`) is what the
     ``calibrated`` estimator applies."""
-    index, dt, rows, info = _configuration(cfg, index, xy, heading_deg, fast_forward)
+    index, dt, rows, info = _configuration(cfg, index, xy, heading_deg, fast_forward, soc)
     c = speed_of_sound(cfg.temperature_c)
     truth_xy, truth_h = np.array(xy), np.radians(heading_deg)
     row = {"position": xy, "heading_deg": heading_deg}
@@ -256,6 +267,16 @@ def _solved_configuration(cfg, index, xy, heading_deg, fast_forward=True, calibr
                              "dt_s": None if not np.all(np.isfinite(times[m])) else times[m].tolist(),
                              "x_m": _num(est_xy[m, 0]), "y_m": _num(est_xy[m, 1]),
                              "heading_est_deg": _num(np.degrees(est_h[m]) % 360), "slip_periods": int(slips[m])})
+    for solver, fixes in info.get("integer_fixes", {}).items():
+        from .soc_demo import as_estimates
+        est_xy, est_h = as_estimates(fixes, cfg.measures)
+        row[solver] = {**_summary(est_xy, est_h, truth_xy, truth_h), "slip_periods": 0}
+        for m in range(cfg.measures):
+            fix = fixes.get(m)
+            measures.append({"position": list(xy), "heading_deg": heading_deg, "measure": m, "solver": solver,
+                             "dt_s": None, "x_m": _num(est_xy[m, 0]), "y_m": _num(est_xy[m, 1]),
+                             "heading_est_deg": _num(np.degrees(est_h[m]) % 360), "slip_periods": 0,
+                             "integer": None if fix is None else list(fix)})
     for r in rows:
         r["position"] = list(xy)
     return index, row, measures, rows, info
@@ -276,14 +297,17 @@ def _write_hardware(out, params):
     cached_tree("demo-hardware", key, make, out)
 
 
-def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forward=True, trace=True, log=print):
+def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forward=True, trace=True, soc=None,
+             log=print):
     """Run the experiment; write the figures, the data and one trace into ``out``; return
     the table rows.
 
     The configurations (and the trace and the hardware files) are independent jobs on Dask
     (:func:`experiment.cluster.dask_client`: ``workers`` local processes, or the cluster of
     ``scheduler``); the table depends on the seed only. ``fast_forward`` False simulates
-    every cycle of the gateware (the same table, slower)."""
+    every cycle of the gateware (the same table, slower). ``soc`` (``"serv"`` or
+    ``"picorv32"``) also plays every configuration into the SoC with the C firmware
+    (:mod:`experiment.soc_demo`) and writes ``firmware.json``."""
     from distributed import as_completed
     from sim.verilator import build_library
     from soc.regmap import RegisterMap
@@ -294,6 +318,11 @@ def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forwar
     params = ReceiveParams(clk_freq=cfg.clk_freq, channels=3)
     # Compile once, before the local workers share the cache (a remote worker compiles its own).
     build_library(RegisterMap(params), fast_forward=fast_forward)
+    soc_run = None
+    if soc is not None:
+        from .soc_demo import prepare
+        soc_run = prepare(cfg, TRANSMITTERS, soc, out)
+        log(f"firmware for {soc}: {soc_run.image['text']} bytes of code and constants; SoC model {soc_run.library}")
     jobs = [(cfg, i, xy, h) for i, (xy, h) in enumerate((p, h) for p in POSITIONS for h in HEADINGS_DEG)]
     log(f"ALO experiment: {len(jobs)} positions × headings, {cfg.measures} measures per transmitter, "
         f"{cfg.spacing * 100:g} cm spacing, seed {cfg.seed}")
@@ -305,7 +334,8 @@ def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forwar
         calibration, cal_cycles = _calibration_run(client, cfg, fast_forward, log)
         cycles += cal_cycles[0]
         skipped += cal_cycles[1]
-        futures = [client.submit(_solved_configuration, *job, fast_forward, calibration, pure=False) for job in jobs]
+        futures = [client.submit(_solved_configuration, *job, fast_forward, calibration, soc_run, pure=False)
+                   for job in jobs]
         # The files that do not depend on the results are made beside them (on a remote
         # cluster they would land on the workers' disks: then they are made here, after).
         side = []
@@ -334,7 +364,25 @@ def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forwar
         f"by the fast-forward) in {sim_seconds:.1f} s on {workers} Dask workers")
     _write_outputs(out, cfg, table, measures, records)
     (out / "calibration.json").write_text(json.dumps({**calibration.as_dict(), "injected": _injected(cfg)}, indent=1))
+    if soc_run is not None:
+        _write_firmware_report(out, soc_run, measures, log)
     return table
+
+
+def _write_firmware_report(out, soc_run, measures, log):
+    """``firmware.json``: the CPU's cycles, and whether every firmware fix equals the
+    fixed-point one."""
+    from .soc_demo import cycle_report
+    key = lambda m: (tuple(m["position"]), m["heading_deg"], m["measure"])        # noqa: E731
+    python = {key(m): m["integer"] for m in measures if m["solver"] == "fixed-point"}
+    firmware = {key(m): m["integer"] for m in measures if m["solver"] == "firmware"}
+    differ = [k for k in python if (python[k] and python[k][:3]) != (firmware.get(k) and firmware[k][:3])]
+    report = {**cycle_report(soc_run, list(firmware.values())), "measures": len(python),
+              "fixes_equal": len(python) - len(differ), "fixes_differ": [list(k) for k in differ]}
+    (out / "firmware.json").write_text(json.dumps(report, indent=1))
+    log(f"C firmware on {soc_run.cpu}: {report['fixes_equal']} of {report['measures']} fixes equal to the "
+        f"fixed-point ones; {report.get('cycles_per_measure', {}).get('max', 0):.0f} cycles a measure at most "
+        f"({report.get('share_of_burst_period', 0):.2%} of a 100 ms burst period)")
 
 
 def _injected(cfg):
@@ -411,13 +459,14 @@ def _num(v):
 
 
 def _print_table(table, log):
-    log("\nLocalization error (seed 002 Table 2): " + " | ".join(SOLVER_NAMES[s] for s in SOLVERS) + "; cm, degrees")
-    log("  position     heading |" + " |".join("  median   mean    std heading" for _ in SOLVERS))
+    solvers = [s for s in (*SOLVERS, *SOC_SOLVERS) if s in table[0]]
+    log("\nLocalization error (seed 002 Table 2): " + " | ".join(SOLVER_NAMES[s] for s in solvers) + "; cm, degrees")
+    log("  position     heading |" + " |".join("  median   mean    std heading" for _ in solvers))
     for row in table:
         cells = " |".join(f" {row[s]['median_cm']:6.2f} {row[s]['mean_cm']:6.2f} {row[s]['std_cm']:6.2f} "
-                          f"{row[s]['heading_deg']:6.2f}" for s in SOLVERS)
+                          f"{row[s]['heading_deg']:6.2f}" for s in solvers)
         log(f"  {row['position'][0] * 100:3.0f}-{row['position'][1] * 100:3.0f} cm {row['heading_deg']:5d}° |{cells}")
-    for solver in SOLVERS:
+    for solver in solvers:
         med = np.nanmean([r[solver]["median_cm"] for r in table])
         mean = np.nanmean([r[solver]["mean_cm"] for r in table])
         heading = np.nanmean([r[solver]["heading_deg"] for r in table])
@@ -466,7 +515,8 @@ def _write_outputs(out, cfg, table, measures, records):
         if m["x_m"] is None:
             continue
         color = colors[HEADINGS_DEG.index(m["heading_deg"])]
-        ax.plot(m["x_m"], m["y_m"], {"paper": "+", "exact": ".", "walkfree": "x", "calibrated": "1"}[m["solver"]],
+        ax.plot(m["x_m"], m["y_m"], {"paper": "+", "exact": ".", "walkfree": "x", "calibrated": "1", "fixed-point": "3",
+                                         "firmware": "4"}[m["solver"]],
                 color=color, alpha=0.6, ms=6)
     for i, hd in enumerate(HEADINGS_DEG):
         ax.plot([], [], "s", color=colors[i], label=f"heading {hd}°")

@@ -23,17 +23,23 @@ static int bit_length(uint64_t n)
 
 uint64_t alo_isqrt(uint64_t n)
 {
-    if (n == 0)
-        return 0;
-    uint64_t x = (uint64_t)1 << ((bit_length(n) + 1) / 2);
-    for (;;) {
-        uint64_t y = (x + n / x) / 2;
-        if (y >= x)
-            break;
-        x = y;
+    /* floor(sqrt(n)) digit by digit, two bits of n a step: shifts, adds and compares only
+     * (RV32I has no divider; Python's Newton iteration divides, 64 bits at a time, and gives
+     * the same floor, which is unique). */
+    uint64_t x = 0, rest = n, bit = (uint64_t)1 << 62;
+    while (bit > rest)
+        bit >>= 2;
+    while (bit) {
+        if (rest >= x + bit) {
+            rest -= x + bit;
+            x = (x >> 1) + bit;
+        } else {
+            x >>= 1;
+        }
+        bit >>= 2;
     }
-    /* x = floor(sqrt(n)); round to nearest: (x + 1/2)^2 > n  <=>  x^2 + x >= n */
-    return x * x + x < n ? x + 1 : x;
+    /* x = floor(sqrt(n)) and rest = n - x^2; round to nearest: (x + 1/2)^2 > n  <=>  x < rest + 1 */
+    return x < rest ? x + 1 : x;
 }
 
 /* atan(2^-i) in centidegrees x 2^8: sw.fixed_point._ATAN_TABLE (the tests compare). */

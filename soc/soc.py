@@ -30,7 +30,7 @@ from .peripheral import Peripheral
 from .regmap import RegisterMap
 
 
-__all__ = ["Soc", "cpu_sources", "DTOA_BASE", "SOC_BASE"]
+__all__ = ["Soc", "cpu_sources", "uart_divisor", "DTOA_BASE", "SOC_BASE"]
 
 DTOA_BASE = 0x4000_0000
 SOC_BASE = 0x8000_0000
@@ -46,6 +46,11 @@ def cpu_sources(cpu):
         import pythondata_cpu_picorv32 as package
         return [Path(package.data_location) / "picorv32.v"]
     raise ValueError(f"CPU must be serv or picorv32, not {cpu!r}")
+
+
+def uart_divisor(clk_freq, baud):
+    """The UART's clock cycles per bit."""
+    return round(clk_freq / baud)
 
 
 class Soc(wiring.Component):
@@ -78,7 +83,7 @@ class Soc(wiring.Component):
         if len(image) > ram_bytes // 4:
             raise ValueError(f"the firmware image is {4 * len(image)} bytes, more than the {ram_bytes}-byte RAM")
         self.regmap, self.image, self.cpu, self.ram_bytes = regmap, list(image), cpu, ram_bytes
-        self.divisor = round(regmap.params.clk_freq / baud)
+        self.divisor = uart_divisor(regmap.params.clk_freq, baud)
         self.peripheral = Peripheral(regmap)
         super().__init__({
             "rx": In(regmap.params.channels),

@@ -5,6 +5,7 @@ events in, the firmware's UART lines out."""
 import ctypes
 import hashlib
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -16,7 +17,7 @@ from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, run_tool, verilat
 from . import CACHE
 
 
-__all__ = ["build_soc_library", "VerilatedSoc"]
+__all__ = ["build_soc_library", "VerilatedSoc", "run_soc", "parse_fixes"]
 
 HARNESS = Path(__file__).resolve().parent / "soc_harness.cpp"
 
@@ -133,3 +134,38 @@ class VerilatedSoc:
 
     def __del__(self):
         self.close()
+
+
+def run_soc(library, waveform, channels, clk_freq, divisor, end_s, *, fixes=0, grace_s=1.0):
+    """Play ``waveform`` into the SoC until ``end_s`` (seconds of its clock from cycle 0),
+    then on, line by line, until the firmware has printed ``fixes`` FIX or NOFIX lines
+    (what the records allow) or ``grace_s`` more have passed; return the UART text."""
+    from sim.capture import quantize_edges
+
+    model = VerilatedSoc(library, channels, divisor)
+    try:
+        model.load(*quantize_edges(waveform, channels, clk_freq))
+        end = round(end_s * clk_freq)
+        text = model.run(end)
+        limit = end + round(grace_s * clk_freq)
+        while len(re.findall(r"^(?:NO)?FIX .*\n", text, re.M)) < fixes and model.cycle < limit:
+            text = model.run(limit, until_line=True)
+        return text
+    finally:
+        model.close()
+
+
+def parse_fixes(text):
+    """The firmware's lines (``firmware/main.c``): ``{measure: (x_um, y_um, heading_cdeg,
+    read_cyc, fix_cyc)}`` for ``FIX`` lines, None for ``NOFIX``; ``ValueError`` for a
+    ``HALT`` or a line it does not know."""
+    fixes = {}
+    for line in text.splitlines():
+        word, *values = line.split()
+        if word == "FIX" and len(values) == 6:
+            fixes[int(values[0])] = tuple(int(v) for v in values[1:])
+        elif word == "NOFIX" and len(values) == 1:
+            fixes[int(values[0])] = None
+        elif word == "HALT" or word not in ("BOOT", "READY"):
+            raise ValueError(f"the firmware printed {line!r}")
+    return fixes

@@ -72,6 +72,7 @@ void *sim_new(unsigned channels, uint32_t divisor) {
     s->top->eval();
     tick(s);
     s->top->rst = 0;
+    s->cycle = 0;                         // cycle 0 is the first out of reset, as in harness.cpp
     return s;
 }
 
