@@ -312,12 +312,13 @@ def cmd_board(args):
 def cmd_synth(args):
     import json
     from boards import synthesize
-    result = synthesize(args.family, args.top, blocks=args.blocks)
+    result = synthesize(args.family, args.top, blocks=args.blocks, cpu=args.cpu)
     if args.json:
         print(json.dumps(result, indent=1))
         return
     share = result["share_percent"]
-    print(f"{result['top']} on {result['device']} ({result['clk_freq'] / 1e6:g} MHz design), Yosys:")
+    what = f"soc ({result['cpu']})" if result["top"] == "soc" else result["top"]
+    print(f"{what} on {result['device']} ({result['clk_freq'] / 1e6:g} MHz design), Yosys:")
     print(f"  LUTs        {result['luts']:6d}  ({share['luts']}% of {result['capacity']['luts']})")
     print(f"  flip-flops  {result['ffs']:6d}  ({share['ffs']}% of {result['capacity']['ffs']})")
     print(f"  carry cells {result['carry']:6d}")
@@ -548,8 +549,10 @@ def main(argv=None):
     p = sub.add_parser("synth", help="resource report from Yosys")
     p.add_argument("--family", choices=["xc3sa", "xc6s", "ice40"], default="xc3sa",
                    help="device family (default: xc3sa, the paper's xc3s200a)")
-    p.add_argument("--top", choices=["receiver", "beacon", "peripheral"], default="receiver",
-                   help="receiver: the peripheral with the UART bridge (default); peripheral: alone")
+    p.add_argument("--top", choices=["receiver", "beacon", "peripheral", "soc"], default="receiver",
+                   help="receiver: the peripheral with the UART bridge (default); peripheral: alone; "
+                        "soc: the peripheral with a RISC-V core, its RAM and the firmware (see --cpu)")
+    p.add_argument("--cpu", choices=["serv", "picorv32"], default="serv", help="the SoC's core (default: serv)")
     p.add_argument("--blocks", action="store_true",
                    help="also a per-block breakdown (a second synthesis with the hierarchy kept)")
     p.add_argument("--json", action="store_true", help="print the whole report as JSON")

@@ -171,8 +171,9 @@ def _configuration(cfg, index, xy, heading_deg, fast_forward=True, soc=None):
     if soc is not None:
         from . import soc_demo
         python = soc_demo.fixed_point_fixes(soc, records)
-        info["integer_fixes"] = {"fixed-point": python, "firmware": soc_demo.firmware_fixes(
-            soc, waveform, info["cycles"] / cfg.clk_freq, expected=len(python))}
+        output = soc_demo.firmware_fixes(soc, waveform, info["cycles"] / cfg.clk_freq, expected=len(python))
+        info["integer_fixes"] = {"fixed-point": python, "firmware": output["fixes"]}
+        info["firmware_records"] = output["records"]
     return index, dt, rows, info
 
 

@@ -14,7 +14,7 @@ from sw.fixed_point import FixedConfig, alo_integer, burst_slots, pair_measures
 from sw.sound import speed_of_sound
 
 
-__all__ = ["SocRun", "prepare", "firmware_fixes", "fixed_point_fixes", "as_estimates", "cycle_report"]
+__all__ = ["SocRun", "prepare", "firmware_fixes", "fixed_point_fixes", "complete", "as_estimates", "cycle_report"]
 
 
 @dataclass(frozen=True)
@@ -50,19 +50,19 @@ def prepare(cfg, transmitters, cpu, out):
 
 
 def firmware_fixes(run, waveform, end_s, expected=0):
-    """The SoC's fixes for ``waveform``: ``{measure: (x_um, y_um, heading_cdeg, read_cyc,
-    fix_cyc) or None}`` (:func:`sim.verilator.soc.parse_fixes`). The simulation goes on
-    after ``end_s`` until ``expected`` fixes are printed (or a second has passed)."""
-    from sim.verilator.soc import parse_fixes, run_soc
-    return parse_fixes(run_soc(run.library, waveform, run.channels, run.clk_freq, run.divisor, end_s,
-                               fixes=expected))
+    """The SoC's output for ``waveform`` (:func:`sim.verilator.soc.parse_output`: its
+    ``fixes``, ``{measure: (x_um, y_um, heading_cdeg, read_cyc, fix_cyc) or None}``, the
+    records it read, its loss counts). The simulation goes on after ``end_s`` until
+    ``expected`` fixes are printed (or a second has passed)."""
+    from sim.verilator.soc import parse_output, run_soc
+    return parse_output(run_soc(run.library, waveform, run.channels, run.clk_freq, run.divisor, end_s,
+                                fixes=expected))
 
 
 def fixed_point_fixes(run, records):
     """:mod:`sw.fixed_point` on the soft-CPU model's ``records``, paired as the firmware
     pairs them: ``{measure: (x_um, y_um, heading_cdeg) or None}``."""
-    everyone = (1 << run.channels) - 1
-    good = [r for r in records if not r.flags and r.valid == everyone]
+    good = [r for r in records if complete(r, run.channels)]
     first, period, _ = run.firmware.schedule_cyc()
     pairs = pair_measures(burst_slots([r.t_first_cyc for r in good], first, period),
                           [r.arrivals_cyc[1:] for r in good])
@@ -71,6 +71,12 @@ def fixed_point_fixes(run, records):
     xy, heading, ok = alo_integer(np.array([c for _, c in pairs]), run.firmware.alo)
     return {m: (int(xy[i, 0]), int(xy[i, 1]), int(heading[i])) if ok[i] else None
             for i, (m, _) in enumerate(pairs)}
+
+
+def complete(record, channels):
+    """The firmware's ``dtoa_record_complete``: every channel, and no flag but ``overflow``
+    (which says that writing the record overwrote an unread one, not that it is bad)."""
+    return record.valid == (1 << channels) - 1 and not set(record.flags) - {"overflow"}
 
 
 def as_estimates(fixes, measures):

@@ -18,7 +18,7 @@ void dtoa_write(uint32_t offset, uint32_t value)
 enum dtoa_status dtoa_boot(struct dtoa *dev)
 {
     uint32_t word;
-    dev->records_read = dev->lost_seen = 0;
+    dev->records_read = dev->lost_seen = dev->torn = 0;
     if ((dev->found = dtoa_read(DTOA_ID_ADDR)) != DTOA_CFG_ID_WORD)
         return DTOA_NO_PERIPHERAL;
     word = dtoa_read(DTOA_VERSION_ADDR);
@@ -47,7 +47,8 @@ enum dtoa_status dtoa_configure(const uint32_t (*settings)[2], int count)
     return DTOA_OK;
 }
 
-/* Read record `seq` into *rec; 0 if it was overwritten before or while it was read. */
+/* Read record `seq` into *rec: 1, or 0 if it was overwritten before it was read, -1 if
+ * while it was read. */
 static int read_record(uint32_t seq, struct dtoa_record *rec)
 {
     rec->seq = dtoa_read(dtoa_record_address(seq, DTOA_REC_SEQ / 4));
@@ -61,7 +62,7 @@ static int read_record(uint32_t seq, struct dtoa_record *rec)
      * of this slot was written after the reads above. */
     soc_bus_error();
     dtoa_write(DTOA_ACK_ADDR, seq);
-    return !soc_bus_error();
+    return soc_bus_error() ? -1 : 1;
 }
 
 int dtoa_poll(struct dtoa *dev, struct dtoa_record *out, int max)
@@ -77,11 +78,13 @@ int dtoa_poll(struct dtoa *dev, struct dtoa_record *out, int max)
             seq = oldest;
             continue;
         }
-        if (read_record(seq, &out[n])) {
+        int got = read_record(seq, &out[n]);
+        if (got > 0) {
             n++;
             dev->records_read++;
         } else {
             dev->lost_seen++;
+            dev->torn += got < 0;
         }
         dev->last_seq = seq;
         seq++;
@@ -91,8 +94,10 @@ int dtoa_poll(struct dtoa *dev, struct dtoa_record *out, int max)
 
 int dtoa_record_complete(const struct dtoa_record *rec)
 {
+    /* OVERFLOW says that writing this record overwrote an unread one: the measure itself
+     * is good. */
     uint32_t all = (1u << DTOA_CFG_CHANNELS) - 1;
     return FIELD(rec->flags, FLAG, VALID) == all
            && (rec->flags & (DTOA_FLAG_TIMEOUT_MASK | DTOA_FLAG_REJECTED_MASK | DTOA_FLAG_INCOMPLETE_MASK
-                             | DTOA_FLAG_SATURATED_MASK | DTOA_FLAG_OVERFLOW_MASK)) == 0;
+                             | DTOA_FLAG_SATURATED_MASK)) == 0;
 }

@@ -32,6 +32,7 @@ struct dtoa {
     uint32_t last_seq;      /* the newest record read (or skipped) */
     uint32_t records_read;
     uint32_t lost_seen;     /* records found overwritten (the peripheral counts them too) */
+    uint32_t torn;          /* of them, overwritten while being read (the ACK commit ended in ERR) */
     uint32_t found;         /* what boot read, for a message: ID, or the mismatching word */
 };
 
@@ -52,7 +53,8 @@ enum dtoa_status dtoa_configure(const uint32_t (*settings)[2], int count);
  * answered without error). */
 int dtoa_poll(struct dtoa *dev, struct dtoa_record *out, int max);
 
-/* Whether a record holds every channel with no flag set: a measure a fix can use. */
+/* Whether a record holds every channel and no flag that marks the measure (OVERFLOW marks
+ * the ring, not the measure): a measure a fix can use. */
 int dtoa_record_complete(const struct dtoa_record *rec);
 
 #endif /* DTOA_H */

@@ -1,12 +1,18 @@
 /* The firmware: boot the peripheral, write its settings, then read every record and print
  * one line per fix on the UART:
  *
+ *   REC <seq>                        (a record read whole, complete or not)
  *   FIX <measure> <x_um> <y_um> <heading_cdeg> <read_cyc> <fix_cyc>
  *   NOFIX <measure>                  (a difference larger than the spacing allows)
+ *   LOST <lost> <torn> <overflows>   (when records were lost: the firmware's counts, all
+ *                                     and those overwritten while being read, and the
+ *                                     peripheral's OVERFLOWS)
  *
  * read_cyc is the clock cycles spent reading the measure's two records (polling
  * included), fix_cyc those of alo_fix(); both from the peripheral's TIMESTAMP.
- * At start it prints "BOOT <status> <word>" and, once the settings are written, "READY".
+ * At start it checks the peripheral and writes the settings, then prints "BOOT <status>
+ * <word>" (the boot check's status and the ID, or the word that did not match) and
+ * "READY", or "HALT <status>" if either failed.
  *
  * Which transmitter a record belongs to follows from the beacon's schedule, built in
  * (fw_config.h): bursts every FW_BURST_PERIOD_CYC, Tx1 first, alternating; the first at
@@ -74,15 +80,18 @@ int main(void)
     static struct slots slots;
     int32_t counts[2][2];
     uint32_t pending = 0xFFFFFFFFu;        /* the measure whose Tx1 record is in counts[0] */
-    uint32_t read_cyc = 0;
+    uint32_t read_cyc = 0, lost = 0;
 
-    enum dtoa_status status = dtoa_boot(&dev);
+    /* The settings first, the lines after: a burst may come while the UART is busy. */
+    enum dtoa_status status = dtoa_boot(&dev), boot = status;
+    if (status == DTOA_OK)
+        status = dtoa_configure(fw_settings, FW_SETTINGS_COUNT);
     put_str("BOOT ");
-    put_int(status);
+    put_int(boot);
     uart_putc(' ');
     put_hex(dev.found);
     uart_putc('\n');
-    if (status != DTOA_OK || (status = dtoa_configure(fw_settings, FW_SETTINGS_COUNT)) != DTOA_OK) {
+    if (status != DTOA_OK) {
         put_str("HALT ");
         put_int(status);
         uart_putc('\n');
@@ -95,11 +104,25 @@ int main(void)
     for (;;) {
         uint32_t start = dtoa_read(DTOA_TIMESTAMP_ADDR);
         int n = dtoa_poll(&dev, batch, BATCH);
+        uint32_t polled = dtoa_read(DTOA_TIMESTAMP_ADDR);
+        if (dev.lost_seen != lost) {
+            lost = dev.lost_seen;
+            put_str("LOST ");
+            put_int(lost);
+            uart_putc(' ');
+            put_int(dev.torn);
+            uart_putc(' ');
+            put_int(dtoa_read(DTOA_OVERFLOWS_ADDR));
+            uart_putc('\n');
+        }
         if (n == 0)
             continue;
-        uint32_t spent = (dtoa_read(DTOA_TIMESTAMP_ADDR) - start) / (uint32_t)n;
+        uint32_t spent = (polled - start) / (uint32_t)n;
         for (int i = 0; i < n; i++) {
             const struct dtoa_record *rec = &batch[i];
+            put_str("REC ");
+            put_int(rec->seq);
+            uart_putc('\n');
             if (!dtoa_record_complete(rec))
                 continue;
             uint32_t k = slot_of(&slots, rec->t_first), measure = k / 2;

@@ -79,6 +79,7 @@ class Soc(wiring.Component):
     """
 
     def __init__(self, regmap=RegisterMap(), image=(), *, cpu="serv", ram_bytes=16384, baud=115200):
+        self._MustUse__silence = True                     # until it is whole: no warning if refused
         cpu_sources(cpu)                                  # refuses an unknown core
         if len(image) > ram_bytes // 4:
             raise ValueError(f"the firmware image is {4 * len(image)} bytes, more than the {ram_bytes}-byte RAM")
@@ -91,6 +92,7 @@ class Soc(wiring.Component):
             "tx": Out(1, init=1),
             "leds": Out(2),
         })
+        self._MustUse__silence = False
 
     def _cpu(self, m, adr, dat_w, sel, we, cyc, dat_r, ack):
         """The core, driving one master bus (byte address)."""

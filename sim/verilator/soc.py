@@ -17,7 +17,7 @@ from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, run_tool, verilat
 from . import CACHE
 
 
-__all__ = ["build_soc_library", "VerilatedSoc", "run_soc", "parse_fixes"]
+__all__ = ["build_soc_library", "VerilatedSoc", "run_soc", "parse_output"]
 
 HARNESS = Path(__file__).resolve().parent / "soc_harness.cpp"
 
@@ -155,17 +155,24 @@ def run_soc(library, waveform, channels, clk_freq, divisor, end_s, *, fixes=0, g
         model.close()
 
 
-def parse_fixes(text):
-    """The firmware's lines (``firmware/main.c``): ``{measure: (x_um, y_um, heading_cdeg,
-    read_cyc, fix_cyc)}`` for ``FIX`` lines, None for ``NOFIX``; ``ValueError`` for a
-    ``HALT`` or a line it does not know."""
-    fixes = {}
-    for line in text.splitlines():
+def parse_output(text):
+    """The firmware's lines (``firmware/main.c``) as a dict: ``fixes``, ``{measure: (x_um,
+    y_um, heading_cdeg, read_cyc, fix_cyc)}`` for ``FIX`` lines and None for ``NOFIX``;
+    ``records``, the sequence numbers of the ``REC`` lines; ``lost``, the last ``LOST``
+    line's ``(lost, torn, overflows)`` (zeros if none). ``ValueError`` for a ``HALT`` or a
+    line it does not know (a partial last line is left out)."""
+    out = {"fixes": {}, "records": [], "lost": (0, 0, 0)}
+    lines = text.split("\n")[:-1]
+    for line in lines:
         word, *values = line.split()
         if word == "FIX" and len(values) == 6:
-            fixes[int(values[0])] = tuple(int(v) for v in values[1:])
+            out["fixes"][int(values[0])] = tuple(int(v) for v in values[1:])
         elif word == "NOFIX" and len(values) == 1:
-            fixes[int(values[0])] = None
-        elif word == "HALT" or word not in ("BOOT", "READY"):
+            out["fixes"][int(values[0])] = None
+        elif word == "REC" and len(values) == 1:
+            out["records"].append(int(values[0]))
+        elif word == "LOST" and len(values) == 3:
+            out["lost"] = tuple(int(v) for v in values)
+        elif word not in ("BOOT", "READY"):
             raise ValueError(f"the firmware printed {line!r}")
-    return fixes
+    return out
