@@ -297,7 +297,11 @@ def cmd_board(args):
     _output_dir("-o", out)
     if args.seed is not None and not args.build:
         raise ValueError(f"--seed {args.seed} needs --build (it is nextpnr's placement seed)")
-    report = build_tree(args.name, out, build=args.build, seed=args.seed, edge_pulses=args.edge_pulses)
+    report = build_tree(args.name, out, build=args.build, seed=args.seed, edge_pulses=args.edge_pulses, soc=args.soc)
+    firmware = report.pop("firmware", None)
+    if firmware:
+        print(f"firmware for {firmware['cpu']}: {firmware['text']} B of code and constants in a "
+              f"{firmware['ram_bytes']}-byte RAM, {firmware['elf']}")
     for kind, entry in report.items():
         line = f"{kind}: build tree in {entry['dir']}"
         if "fmax_mhz" in entry:
@@ -544,6 +548,9 @@ def main(argv=None):
     p.add_argument("--edge-pulses", type=int, metavar="K",
                    help="pulses whose two edges the receiver times for the walk-free arrival, 0 to 15 "
                         "(0: none; default: 8, 0 on the icebreaker, where they miss timing)")
+    p.add_argument("--soc", nargs="?", const="serv", choices=["serv", "picorv32"], metavar="CPU",
+                   help="the SoC (CPU serv, the default, or picorv32, with the C firmware) in place of the "
+                        "receiver's UART bridge")
     p.set_defaults(func=cmd_board)
 
     p = sub.add_parser("synth", help="resource report from Yosys")

@@ -9,10 +9,10 @@ from pathlib import Path
 from toolchain import ToolFailed, check_signal
 from .cache import cached_tree, key_of
 from .catalog import BOARDS
-from .tops import BeaconTop, ReceiverTop, platform_for
+from .tops import BeaconTop, ReceiverTop, SocTop, platform_for
 
 
-__all__ = ["write_verilog", "build_tree", "NEXTPNR_OPTS"]
+__all__ = ["write_verilog", "build_tree", "soc_for_board", "NEXTPNR_OPTS"]
 
 
 def write_verilog(regmap, directory):
@@ -40,8 +40,30 @@ def _yowasp_env():
     return env
 
 
-def build_tree(name, out, *, build=False, seed=None, edge_pulses=None):
-    """Write the receiver and beacon build trees of board ``name`` under ``out``.
+def soc_for_board(board, cpu, out, *, edge_pulses=None):
+    """The SoC for ``board``: the firmware (the demo's installation, the beacon top's
+    schedule of a burst every 100 ms, Tx1's first at the receiver's reset) built for the
+    board's register map into ``out`` in the smallest RAM that holds it
+    (:func:`soc.firmware.build_firmware_fitted`); returns the SoC and the image."""
+    from experiment.demo import TRANSMITTERS
+    from hdl.params import ReceiveParams
+    from soc.firmware import FirmwareConfig, build_firmware_fitted
+    from soc.regmap import RegisterMap
+    from soc.soc import Soc
+    from sw.fixed_point import FixedConfig
+    from sw.sound import SPEED_20C
+
+    pulses = board.edge_pulses if edge_pulses is None else edge_pulses
+    regmap = RegisterMap(ReceiveParams(clk_freq=board.clk_freq, channels=len(board.comparators), edge_pulses=pulses))
+    alo = FixedConfig(board.clk_freq, SPEED_20C, 0.03, tuple(map(tuple, TRANSMITTERS)))
+    image, cfg = build_firmware_fitted(out, FirmwareConfig(alo, 0.0, 0.1, regmap=regmap), cpu)
+    return Soc(regmap, image.words, cpu=cpu, ram_bytes=cfg.ram_bytes), image
+
+
+def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None):
+    """Write the receiver and beacon build trees of board ``name`` under ``out``; with
+    ``soc`` (``"serv"`` or ``"picorv32"``) the SoC's tree (:class:`boards.tops.SocTop`,
+    its firmware in ``out/firmware``) in place of the receiver's.
 
     Returns a dict: per top, the directory and (for ``build``) what happened: the
     bitstream and nextpnr's fmax for iCE40 (and whether the build came from the cache,
@@ -59,9 +81,17 @@ def build_tree(name, out, *, build=False, seed=None, edge_pulses=None):
     nextpnr_opts = NEXTPNR_OPTS if seed is None else f"{NEXTPNR_OPTS} --seed {seed}"
     board = BOARDS[name]
     report = {}
-    for kind, make_top in (("receiver", ReceiverTop), ("beacon", BeaconTop)):
+    if soc is not None:
+        def make_soc(board):
+            top, image = soc_for_board(board, soc, Path(out) / "firmware", edge_pulses=edge_pulses)
+            report["firmware"] = image.as_dict()
+            return SocTop(board, top)
+        tops = (("soc", make_soc), ("beacon", BeaconTop))
+    else:
+        tops = (("receiver", lambda board: ReceiverTop(board, edge_pulses=edge_pulses)), ("beacon", BeaconTop))
+    for kind, make_top in tops:
         # (Made when used: a failure before leaves no top unelaborated.)
-        top = make_top(board, **({"edge_pulses": edge_pulses} if kind == "receiver" else {}))
+        top = make_top(board)
         platform = platform_for(board, kind)
         directory = Path(out) / kind
         entry = {"dir": str(directory)}

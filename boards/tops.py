@@ -11,7 +11,7 @@ from soc.receiver import ReceiverCore
 from soc.regmap import RegisterMap
 
 
-__all__ = ["ReceiverTop", "BeaconTop", "beacon_sequencer", "platform_for"]
+__all__ = ["ReceiverTop", "SocTop", "BeaconTop", "beacon_sequencer", "platform_for"]
 
 
 def _attrs(board):
@@ -20,7 +20,7 @@ def _attrs(board):
 
 def _resources(board, kind):
     res = []
-    if kind == "receiver":
+    if kind in ("receiver", "soc"):
         for k, (c, n, p) in enumerate(board.comparators):
             res.append(Resource("comparator", k, Pins(p, dir="i", conn=(c, n)), _attrs(board)))
         c, n, p = board.trigger
@@ -111,6 +111,46 @@ class ReceiverTop(Elaboratable):
         return m
 
 
+class SocTop(Elaboratable):
+    """Comparator inputs on a header, the SoC (:class:`soc.soc.Soc`: a RISC-V core running
+    the C firmware beside the peripheral) with its UART's transmit line and two LEDs.
+
+    Parameters
+    ----------
+    board : boards.catalog.Board
+    soc : soc.soc.Soc
+        For the board's clock (its firmware built for the same register map).
+    """
+
+    def __init__(self, board, soc):
+        self.board, self.soc = board, soc
+
+    def elaborate(self, platform):
+        from soc.soc import cpu_sources
+
+        m = Module()
+        _clocking(m, self.board)
+        m.submodules.soc = soc = self.soc
+        for path in cpu_sources(soc.cpu):
+            platform.add_file(path.name, path.read_text())
+        for k in range(len(self.board.comparators)):
+            m.d.comb += soc.rx[k].eq(_input(m, platform, "comparator", k))
+        m.d.comb += soc.trigger.eq(_input(m, platform, "rf_trigger", 0))
+        if self.board.uart is None:
+            uart = platform.request("uart", 0, dir={"tx": "-", "rx": "-"})
+            m.submodules.uart_tx = tx = io.Buffer("o", uart.tx)
+            m.d.comb += tx.o.eq(soc.tx)
+        else:
+            _output(m, platform, "host_uart", 0, soc.tx)
+        if self.board.leds is None:
+            names = [("led", k) for k in range(min(2, len([r for r in platform.resources if r[0] == "led"])))]
+        else:
+            names = [("status_led", k) for k in range(min(2, len(self.board.leds)))]
+        for k, (name, number) in enumerate(names):
+            _output(m, platform, name, number, soc.leds[k])
+        return m
+
+
 def beacon_sequencer(clk_freq, *, pulses=(8, 12), slot_s=0.1):
     """The beacon's sequencer for a ``clk_freq`` clock: the 40 kHz carrier and a slot of
     ``slot_s`` seconds in cycles, converted where every other duration is."""
@@ -138,7 +178,8 @@ class BeaconTop(Elaboratable):
 
 
 def platform_for(board, kind):
-    """The board's platform with the resources of a ``"receiver"`` or ``"beacon"`` top."""
+    """The board's platform with the resources of a ``"receiver"`` (or ``"soc"``) or
+    ``"beacon"`` top."""
     platform = board.platform_class()()
     platform.add_resources(_resources(board, kind))
     return platform

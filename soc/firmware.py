@@ -10,6 +10,7 @@ cycles and the installation's constants for the integer ALO path
 (:class:`sw.fixed_point.FixedConfig`).
 """
 
+import dataclasses
 import importlib.util
 import re
 import struct
@@ -26,7 +27,7 @@ from .regmap import RegisterMap
 
 
 __all__ = ["FIRMWARE_DIR", "CPUS", "FirmwareConfig", "FirmwareImage", "config_header", "build_firmware",
-           "zig_cc"]
+           "build_firmware_fitted", "zig_cc"]
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[1] / "firmware"
 SOURCES = ("start.S", "main.c", "dtoa.c", "alo_fixed.c")
@@ -173,6 +174,17 @@ def _section_sizes(elf):
         else:
             sizes["text"] += size
     return sizes["text"], sizes["data"], sizes["bss"]
+
+
+def build_firmware_fitted(out, cfg, cpu="serv", *, stack=1024):
+    """:func:`build_firmware` into the smallest RAM (a multiple of 1 KiB) that holds the
+    image and ``stack`` bytes of stack: built once in ``cfg``'s RAM to learn the sizes,
+    then again for that RAM (the stack starts at its end). Returns the image and the
+    configuration it was built for."""
+    image = build_firmware(out, cfg, cpu)
+    need = image.text + image.data + image.bss + stack
+    fitted = dataclasses.replace(cfg, ram_bytes=-(-need // 1024) * 1024)
+    return build_firmware(out, fitted, cpu), fitted
 
 
 def build_firmware(out, cfg, cpu="serv"):

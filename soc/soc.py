@@ -122,42 +122,53 @@ class Soc(wiring.Component):
         adr, dat_w, dat_r, sel = Signal(32), Signal(32), Signal(32), Signal(4)
         we, cyc, ack = Signal(), Signal(), Signal()
         self._cpu(m, adr, dat_w, sel, we, cyc, dat_r, ack)
-        region = adr[30:32]
-        is_ram, is_dtoa, is_soc, is_none = (cyc & (region == r) for r in range(4))
+
+        # A register slice between the core and the slaves, both ways: the cores drive their
+        # bus from logic, not flip-flops, and the slaves decode their request from it (on
+        # the iCE40 the direct path was 30 ns). An access takes two cycles more. The core
+        # drops cyc the cycle after its ack: no access starts while the ack is high.
+        r_adr, r_dat, r_sel, r_we, r_cyc = Signal(32), Signal(32), Signal(4), Signal(), Signal()
+        with m.If(cyc & ~r_cyc & ~ack):
+            m.d.sync += [r_adr.eq(adr), r_dat.eq(dat_w), r_sel.eq(sel), r_we.eq(we), r_cyc.eq(1)]
+        region = r_adr[30:32]
+        is_ram, is_dtoa, is_soc, is_none = (r_cyc & (region == r) for r in range(4))
 
         # RAM: answers on the cycle after the request, with the word read then.
         words = self.ram_bytes // 4
         m.submodules.ram = ram = memory.Memory(shape=32, depth=words, init=self.image + [0] * (words - len(self.image)))
         rd, wr = ram.read_port(), ram.write_port(granularity=8)
         ram_ack = Signal()
-        m.d.comb += [rd.addr.eq(adr[2:]), wr.addr.eq(adr[2:]), wr.data.eq(dat_w),
-                     wr.en.eq(Mux(is_ram & we & ~ram_ack, sel, 0))]
+        m.d.comb += [rd.addr.eq(r_adr[2:]), wr.addr.eq(r_adr[2:]), wr.data.eq(r_dat),
+                     wr.en.eq(Mux(is_ram & r_we & ~ram_ack, r_sel, 0))]
         m.d.sync += ram_ack.eq(is_ram & ~ram_ack)
 
         # The peripheral: its own three-stage answer, ack or err.
         m.submodules.peripheral = per = self.peripheral
         m.d.comb += [per.rx.eq(self.rx), per.trigger.eq(self.trigger),
-                     per.bus.adr.eq(adr[2:]), per.bus.dat_w.eq(dat_w), per.bus.sel.eq(sel),
-                     per.bus.we.eq(we), per.bus.cyc.eq(is_dtoa), per.bus.stb.eq(is_dtoa)]
+                     per.bus.adr.eq(r_adr[2:]), per.bus.dat_w.eq(r_dat), per.bus.sel.eq(r_sel),
+                     per.bus.we.eq(r_we), per.bus.cyc.eq(is_dtoa), per.bus.stb.eq(is_dtoa)]
 
         # The SoC's registers, and an unmapped address: answered on the next cycle.
         m.submodules.uart = uart = UartTx(self.divisor)
         local_ack, bus_error, local_data = Signal(), Signal(), Signal(32)
-        reg = adr[2:4]
-        m.d.sync += local_ack.eq((is_soc | is_none) & ~local_ack)
-        m.d.comb += [self.tx.eq(uart.tx), uart.data.eq(dat_w[:8]),
-                     uart.start.eq(is_soc & we & ~local_ack & (reg == 0))]
-        with m.If(is_soc & ~we & ~local_ack):
+        reg = r_adr[2:4]
+        first = ~local_ack
+        m.d.sync += local_ack.eq((is_soc | is_none) & first)
+        m.d.comb += [self.tx.eq(uart.tx), uart.data.eq(r_dat[:8]), uart.start.eq(is_soc & r_we & first & (reg == 0))]
+        with m.If(is_soc & ~r_we & first):
             m.d.sync += local_data.eq(Mux(reg == 0, ~uart.ready, Mux(reg == 1, bus_error, 0)))
-        with m.If(is_soc & we & ~local_ack & (reg == 2)):
-            m.d.sync += self.leds.eq(dat_w[:2])
+        with m.If(is_soc & r_we & first & (reg == 2)):
+            m.d.sync += self.leds.eq(r_dat[:2])
         # The latch: set by an ERR (or an unmapped access), cleared by its own read; a
         # set in the cycle of that read wins.
-        with m.If(per.bus.err | (is_none & ~local_ack)):
+        with m.If(per.bus.err | (is_none & first)):
             m.d.sync += bus_error.eq(1)
-        with m.Elif(is_soc & ~we & local_ack & (reg == 1)):
+        with m.Elif(is_soc & ~r_we & local_ack & (reg == 1)):
             m.d.sync += bus_error.eq(0)
 
-        m.d.comb += [ack.eq(ram_ack | per.bus.ack | per.bus.err | local_ack),
-                     dat_r.eq(Mux(ram_ack, rd.data, Mux(local_ack, local_data, per.bus.dat_r)))]
+        # The answer, registered to the core; the request ends with it.
+        answered = ram_ack | per.bus.ack | per.bus.err | local_ack
+        m.d.sync += ack.eq(r_cyc & answered)
+        with m.If(r_cyc & answered):
+            m.d.sync += [r_cyc.eq(0), dat_r.eq(Mux(ram_ack, rd.data, Mux(local_ack, local_data, per.bus.dat_r)))]
         return m

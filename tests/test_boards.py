@@ -90,3 +90,25 @@ def test_icebreaker_bitstream_and_fmax(tmp_path):
     for kind in ("receiver", "beacon"):
         assert again[kind]["cached"] and again[kind]["fmax_mhz"] == report[kind]["fmax_mhz"]
         assert Path(again[kind]["bitstream"]).read_bytes() == Path(report[kind]["bitstream"]).read_bytes()
+
+
+def test_soc_tree_carries_the_core_and_its_firmware(tmp_path):
+    """`build.py board mercury --soc`: the SoC top in place of the receiver, the core's
+    Verilog in the ISE project, the firmware built for the board in the smallest RAM."""
+    report = build_tree("mercury", tmp_path, soc="serv")
+    assert set(report) == {"soc", "beacon", "firmware"}
+    tree = Path(report["soc"]["dir"])
+    project = (tree / "soc.prj").read_text()
+    assert "serv_rf_top.v" in project and "soc.v" in project
+    assert "serv_rf_top" in (tree / "soc.v").read_text()
+    fw = report["firmware"]
+    assert fw["ram_bytes"] % 1024 == 0 and 1024 <= fw["ram_bytes"] - fw["text"] - fw["bss"] < 2048
+    assert Path(fw["hex"]).read_text().count("\n") == fw["ram_bytes"] // 4
+
+
+def test_soc_fits_the_papers_fpga():
+    """Issue 19's bar: SERV, its RAM, the peripheral and the UART within 90 % of the
+    xc3s200a's LUTs and flip-flops and its 16 block RAMs."""
+    r = synthesize("xc3sa", "soc", cpu="serv")
+    assert r["cpu"] == "serv" and r["luts"] > 2000 and r["bram"] >= 5      # the RAM and the ring are block RAM
+    assert r["share_percent"]["luts"] <= 90 and r["share_percent"]["ffs"] <= 90 and r["bram"] <= 16
