@@ -82,10 +82,12 @@ class ReceiverTop(Elaboratable):
     """Comparator inputs on a header, the peripheral behind the UART bridge, status LEDs."""
 
     def __init__(self, board, *, baud=115200, channels=3, edge_pulses=None):
+        self._MustUse__silence = True                     # until it is whole: no warning if refused
         self.board = board
         edge_pulses = board.edge_pulses if edge_pulses is None else edge_pulses
         self.core = ReceiverCore(RegisterMap(ReceiveParams(clk_freq=board.clk_freq, channels=channels,
                                                            edge_pulses=edge_pulses)), baud=baud)
+        self._MustUse__silence = False
 
     def elaborate(self, platform):
         m = Module()

@@ -169,3 +169,22 @@ def test_a_bad_error_budget_is_refused_with_its_value(field, value, words):
     with pytest.raises(ValueError, match=words) as info:
         DemoConfig(**{field: value})
     assert repr(value) in str(info.value)
+
+
+def test_demo_on_the_soc_gives_the_fixed_point_fixes(tmp_path):
+    """`build.py demo --soc`: every configuration also played into the SoC (SERV and the C
+    firmware, Verilator). Every firmware fix is the fixed-point one, integer for integer,
+    so the two rows of the table are the same; with the error budget off there is no slip,
+    and the integer closed form is the paper's float one within its documented 2 mm
+    (tests/test_fixed_point.py)."""
+    cfg = DemoConfig(measures=1, mismatch_s=0.0, tilt_m=0.0, noise=0.0, gains=(1.0, 1.0, 1.0), clk_freq=10e6,
+                     q_spread=0.0)
+    table = run_demo(tmp_path, cfg, trace=False, soc="serv", log=lambda *a: None)
+    report = json.loads((tmp_path / "firmware.json").read_text())
+    assert report["measures"] == 12 and report["fixes_equal"] == 12 and report["fixes_differ"] == []
+    for row in table:
+        assert row["firmware"] == row["fixed-point"] and row["firmware"]["used"] == 1
+        assert abs(row["firmware"]["mean_cm"] - row["paper"]["mean_cm"]) < 0.2
+    assert report["cycles_per_fix"]["max"] > report["cycles_per_record_read"]["max"] > 0
+    measures = json.loads((tmp_path / "measures.json").read_text())
+    assert sum(m["solver"] == "firmware" and m["x_m"] is not None for m in measures) == 12
