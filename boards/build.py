@@ -41,7 +41,7 @@ def _yowasp_env():
 
 
 def soc_for_board(board, cpu, out, *, edge_pulses=None):
-    """The SoC for ``board``: the firmware (the demo's installation, the beacon top's
+    """The SoC for ``board`` at its SoC clock: the firmware (the demo's installation, the beacon top's
     schedule of a burst every 100 ms, Tx1's first at the receiver's reset) built for the
     board's register map into ``out`` in the smallest RAM that holds it
     (:func:`soc.firmware.build_firmware_fitted`); returns the SoC and the image."""
@@ -54,8 +54,9 @@ def soc_for_board(board, cpu, out, *, edge_pulses=None):
     from sw.sound import SPEED_20C
 
     pulses = board.edge_pulses if edge_pulses is None else edge_pulses
-    regmap = RegisterMap(ReceiveParams(clk_freq=board.clk_freq, channels=len(board.comparators), edge_pulses=pulses))
-    alo = FixedConfig(board.clk_freq, SPEED_20C, 0.03, tuple(map(tuple, TRANSMITTERS)))
+    clk = board.soc_clk_freq or board.clk_freq
+    regmap = RegisterMap(ReceiveParams(clk_freq=clk, channels=len(board.comparators), edge_pulses=pulses))
+    alo = FixedConfig(clk, SPEED_20C, 0.03, tuple(map(tuple, TRANSMITTERS)))
     image, cfg = build_firmware_fitted(out, FirmwareConfig(alo, 0.0, 0.1, regmap=regmap), cpu)
     return Soc(regmap, image.words, cpu=cpu, ram_bytes=cfg.ram_bytes), image
 

@@ -16,7 +16,9 @@ class Board:
     resource), ``leds`` (None: the board's own LED resources) and ``transmitters`` (the
     beacon outputs, then the driver enable) are connector pins, ``(connector, number, pin)``.
     ``edge_pulses`` is the receiver's :attr:`hdl.params.ReceiveParams.edge_pulses` (0: no
-    walk-free edge timing) unless a build asks for another.
+    walk-free edge timing) unless a build asks for another. ``soc_clk_freq`` is the SoC
+    top's clock where it is not ``clk_freq`` (from the PLL: the core misses the receiver's
+    clock there).
     """
     name: str
     module: str
@@ -30,6 +32,7 @@ class Board:
     iostandard: str = "LVCMOS33"
     pll: bool = False
     edge_pulses: int = 8
+    soc_clk_freq: float = None
 
     def platform_class(self):
         return getattr(importlib.import_module(f"amaranth_boards.{self.module}"), self.platform)
@@ -57,9 +60,10 @@ BOARDS = {
                    uart=None, leds=None, transmitters=_pins(("pmod", 0), 1, 2, 3)),
     # 12 MHz in, 52.5 MHz from the PLL (the paper's MicroBlaze ran at 52 MHz). Without
     # the edge timing by default: with it (edge_pulses=8) the UP5K is 78 % full and
-    # nextpnr reaches 46-50 MHz only (docs/walk-free-timing.md); without, 56.9 MHz.
+    # nextpnr reaches 46-50 MHz only (docs/walk-free-timing.md); without, 56.9 MHz. The
+    # SoC at 35.25 MHz: SERV's own paths reach 37 MHz on the UP5K (README).
     "icebreaker": Board("icebreaker", "icebreaker", "ICEBreakerPlatform", 52.5e6,
                         comparators=_pins(("pmod", 1), 1, 2, 3), trigger=_pins(("pmod", 1), 4)[0],
                         uart=None, leds=None, transmitters=_pins(("pmod", 1), 1, 2, 3),
-                        iostandard="SB_LVCMOS", pll=True, edge_pulses=0),
+                        iostandard="SB_LVCMOS", pll=True, edge_pulses=0, soc_clk_freq=35.25e6),
 }

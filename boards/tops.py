@@ -37,33 +37,47 @@ def _resources(board, kind):
     return res
 
 
-class _ClockFromPLL(Elaboratable):
-    """iCE40: the 12 MHz pad straight into SB_PLL40_PAD, out at 52.5 MHz (DIVR 0, DIVF 69,
-    DIVQ 4: a 840 MHz VCO), held in reset until the PLL locks."""
+def _pll_dividers(freq):
+    """iCE40 ``SB_PLL40`` dividers for ``freq`` from the 12 MHz pad: DIVR 0 (a 12 MHz
+    phase detector), DIVF and DIVQ with the VCO (12 MHz × (DIVF + 1)) in 533–1066 MHz and
+    the output ``VCO / 2**DIVQ`` exactly ``freq``."""
+    for divq in range(1, 7):
+        for divf in range(128):
+            vco = 12e6 * (divf + 1)
+            if 533e6 <= vco <= 1066e6 and abs(vco / 2 ** divq - freq) < 1:
+                return divf, divq
+    raise ValueError(f"the iCE40 PLL cannot make exactly {freq / 1e6:g} MHz from 12 MHz")
 
-    def __init__(self, domain):
+
+class _ClockFromPLL(Elaboratable):
+    """iCE40: the 12 MHz pad straight into SB_PLL40_PAD, out at ``freq`` (52.5 MHz: DIVR 0,
+    DIVF 69, DIVQ 4, a 840 MHz VCO), held in reset until the PLL locks."""
+
+    def __init__(self, domain, freq):
         self.domain = domain
+        self.divf, self.divq = _pll_dividers(freq)
 
     def elaborate(self, platform):
         m = Module()
         pad = platform.request(platform.default_clk, dir="-")
         sync = self.domain
         lock = Signal()
-        m.submodules.pll = Instance("SB_PLL40_PAD", p_FEEDBACK_PATH="SIMPLE", p_DIVR=0, p_DIVF=69, p_DIVQ=4,
-                                    p_FILTER_RANGE=1, i_PACKAGEPIN=pad.io, i_RESETB=1, i_BYPASS=0,
-                                    o_PLLOUTGLOBAL=sync.clk, o_LOCK=lock)
+        m.submodules.pll = Instance("SB_PLL40_PAD", p_FEEDBACK_PATH="SIMPLE", p_DIVR=0, p_DIVF=self.divf,
+                                    p_DIVQ=self.divq, p_FILTER_RANGE=1, i_PACKAGEPIN=pad.io, i_RESETB=1,
+                                    i_BYPASS=0, o_PLLOUTGLOBAL=sync.clk, o_LOCK=lock)
         m.d.comb += sync.rst.eq(~lock)
         # No add_clock_constraint here: nextpnr derives the constraint from the PLL's
-        # dividers (52.52 MHz), and one on the sync clock would name a net the netlist
-        # does not have (nextpnr warns and ignores it).
+        # dividers (52.52 MHz for 52.5), and one on the sync clock would name a net the
+        # netlist does not have (nextpnr warns and ignores it).
         return m
 
 
-def _clocking(m, board):
-    """The sync domain from the PLL where the board needs one (else the platform's clock)."""
+def _clocking(m, board, freq=None):
+    """The sync domain from the PLL where the board needs one (else the platform's clock),
+    at ``freq`` (default the board's ``clk_freq``)."""
     if board.pll:
         m.domains.sync = sync = ClockDomain("sync")
-        m.submodules.clocking = _ClockFromPLL(sync)
+        m.submodules.clocking = _ClockFromPLL(sync, freq or board.clk_freq)
 
 
 def _input(m, platform, name, number):
@@ -121,7 +135,8 @@ class SocTop(Elaboratable):
     ----------
     board : boards.catalog.Board
     soc : soc.soc.Soc
-        For the board's clock (its firmware built for the same register map).
+        For the board's SoC clock (``soc_clk_freq``, else ``clk_freq``: the PLL is set
+        from the SoC's register map), its firmware built for the same register map.
     """
 
     def __init__(self, board, soc):
@@ -131,7 +146,7 @@ class SocTop(Elaboratable):
         from soc.soc import cpu_sources
 
         m = Module()
-        _clocking(m, self.board)
+        _clocking(m, self.board, self.soc.regmap.params.clk_freq)
         m.submodules.soc = soc = self.soc
         for path in cpu_sources(soc.cpu):
             platform.add_file(path.name, path.read_text())

@@ -112,3 +112,19 @@ def test_soc_fits_the_papers_fpga():
     r = synthesize("xc3sa", "soc", cpu="serv")
     assert r["cpu"] == "serv" and r["luts"] > 2000 and r["bram"] >= 5      # the RAM and the ring are block RAM
     assert r["share_percent"]["luts"] <= 90 and r["share_percent"]["ffs"] <= 90 and r["bram"] <= 16
+
+
+def test_ice40_pll_dividers_are_exact_or_refused():
+    from boards.tops import _pll_dividers
+    assert _pll_dividers(52.5e6) == (69, 4)            # the receiver's: 840 MHz VCO
+    assert _pll_dividers(35.25e6) == (46, 4)           # the SoC's on the iCEBreaker: 564 MHz VCO
+    with pytest.raises(ValueError, match="cannot make exactly 51.1234 MHz"):
+        _pll_dividers(51.1234e6)
+
+
+def test_icebreaker_soc_tree_runs_at_the_socs_clock(tmp_path):
+    report = build_tree("icebreaker", tmp_path, soc="serv")
+    design = (Path(report["soc"]["dir"]) / "soc.il").read_text()
+    assert "DIVF" in design and "46" in design and "serv_rf_top" in design
+    header = (tmp_path / "firmware" / "dtoa_regs.h").read_text()
+    assert "#define DTOA_CFG_CLK_FREQ_HZ 35250000u" in header
