@@ -37,10 +37,15 @@ def _regmap(args):
 
 
 def cmd_verilog(args):
-    from boards import write_verilog
+    from boards import write_soc_verilog, write_verilog
 
     regmap = _regmap(args)
     _output_dir("-o", args.output)
+    if args.soc:
+        path = write_soc_verilog(regmap, args.output, args.soc)
+        print(f"wrote {path}, the {args.soc} core's Verilog beside it and its firmware in "
+              f"{Path(args.output) / 'firmware'}")
+        return
     path = write_verilog(regmap, args.output)
     p = regmap.params
     print(f"wrote {path} ({p.channels} channels, {p.clk_freq:g} Hz clock, "
@@ -438,6 +443,9 @@ def main(argv=None):
     p = sub.add_parser("verilog", help="write the Verilog of the peripheral (receive path, registers, bus)")
     p.add_argument("-o", "--output", default=str(BUILD / "verilog"), metavar="DIR",
                    help="output directory (default: build/verilog)")
+    p.add_argument("--soc", nargs="?", const="serv", choices=["serv", "picorv32"], metavar="CPU",
+                   help="the SoC instead (soc.v: the peripheral with a RISC-V core, serv by default, and the "
+                        "C firmware in its RAM)")
     _add_hardware_options(p)
     p.set_defaults(func=cmd_verilog)
 

@@ -31,21 +31,14 @@ FAMILIES = {
 
 
 def _soc_top(clk_freq, cpu):
-    """The SoC with the default firmware for ``cpu`` in the smallest RAM that holds it
-    (built here: the RAM's contents are the real image), and the core's Verilog files."""
-    from experiment.demo import TRANSMITTERS
-    from soc.firmware import FirmwareConfig, build_firmware_fitted
-    from soc.soc import Soc, cpu_sources
-    from sw.fixed_point import FixedConfig
-    from sw.sound import SPEED_20C
+    """The SoC with the default firmware for ``cpu`` (:func:`boards.build.default_soc`:
+    the RAM's contents are the real image), and the core's Verilog files."""
+    from soc.soc import cpu_sources
+    from .build import default_soc
 
-    regmap = RegisterMap(ReceiveParams(clk_freq=clk_freq))
-    cfg = FirmwareConfig(FixedConfig(clk_freq, SPEED_20C, 0.03, tuple(map(tuple, TRANSMITTERS))), 0.0005, 0.05,
-                         regmap=regmap)
     with tempfile.TemporaryDirectory() as tmp:
-        image, cfg = build_firmware_fitted(tmp, cfg, cpu)
-        words = image.words
-    return Soc(regmap, words, cpu=cpu, ram_bytes=cfg.ram_bytes), cpu_sources(cpu)
+        top, _ = default_soc(RegisterMap(ReceiveParams(clk_freq=clk_freq)), cpu, tmp)
+    return top, cpu_sources(cpu)
 
 
 def _top(kind, clk_freq, cpu="serv"):

@@ -128,3 +128,13 @@ def test_icebreaker_soc_tree_runs_at_the_socs_clock(tmp_path):
     assert "DIVF" in design and "46" in design and "serv_rf_top" in design
     header = (tmp_path / "firmware" / "dtoa_regs.h").read_text()
     assert "#define DTOA_CFG_CLK_FREQ_HZ 35250000u" in header
+
+
+def test_verilog_soc_writes_the_soc_with_its_core_and_firmware(tmp_path):
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "verilog", "--soc", "picorv32", "-o", str(tmp_path)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    text = (tmp_path / "soc.v").read_text()
+    assert "module soc(" in text and "picorv32_wb" in text
+    assert "module picorv32_wb" in (tmp_path / "picorv32.v").read_text()
+    assert (tmp_path / "firmware" / "firmware.hex").stat().st_size > 0
