@@ -20,7 +20,7 @@ from soc.wishbone import Transport, cycles_until
 from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, run_tool, verilator_env
 
 
-__all__ = ["build_library", "VerilatedPeripheral", "VerilatorBus"]
+__all__ = ["build_library", "compile_model", "VerilatedPeripheral", "VerilatorBus"]
 
 HARNESS = Path(__file__).resolve().parent / "harness.cpp"
 CACHE = Path(__file__).resolve().parents[2] / "build" / "verilator"
@@ -50,30 +50,40 @@ def build_library(regmap, *, timestamp_init=0, fast_forward=False, trace=False, 
 
     text = verilog.convert(Peripheral(regmap, timestamp_init=timestamp_init, fast_forward=fast_forward),
                            name="peripheral", emit_src=False)
+    return compile_model(text, "peripheral", HARNESS, lib, trace=trace,
+                         defines=["FAST_FORWARD"] if fast_forward else [])
+
+
+def compile_model(text, top, harness, lib, *, sources=(), verilator_flags=(), make_flags=(), defines=(),
+                  trace=False):
+    """Verilate the Verilog ``text`` (module ``top``, with the Verilog files ``sources``
+    it instantiates) and link it with the C++ ``harness`` into the shared library ``lib``
+    (``-D`` each of ``defines``; ``TRACE`` and ``--trace`` with ``trace``). It is built in a
+    private directory beside ``lib`` and moved into place at the end, so that two
+    processes (pytest-xdist workers) building the same library do not collide."""
     exe, env = verilator_env()
-    out.mkdir(parents=True, exist_ok=True)
-    # Build in a private directory and move the library into place at the end, so that
-    # two processes (pytest-xdist workers) building the same key do not collide.
-    work = Path(tempfile.mkdtemp(prefix="build-", dir=out))
-    (work / "peripheral.v").write_text(text)
+    lib = Path(lib)
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="build-", dir=lib.parent))
+    (work / f"{top}.v").write_text(text)
     obj = work / "obj"
 
-    def run(cmd, **kw):
-        result = run_tool(cmd, env=env, **kw)
+    def run(cmd):
+        result = run_tool(cmd, env=env)
         if result.returncode:
             raise RuntimeError(f"{' '.join(map(str, cmd[:2]))} failed:\n{result.stdout[-2000:]}{result.stderr[-2000:]}")
 
-    run([exe, "--cc", str(work / "peripheral.v"), "--top-module", "peripheral", "-O3", "--Mdir", str(obj),
-         "-Wno-fatal", *VERILATOR_GENERATED_STYLE, *(["--trace"] if trace else []), "-CFLAGS", "-fPIC -O2"])
-    run(["make", "-s", "-C", str(obj), "-f", "Vperipheral.mk", "-j2"])
+    run([exe, "--cc", str(work / f"{top}.v"), *map(str, sources), "--top-module", top, "-O3", "--Mdir", str(obj),
+         "-Wno-fatal", *VERILATOR_GENERATED_STYLE, *verilator_flags, *(["--trace"] if trace else []),
+         "-CFLAGS", "-fPIC -O2"])
+    run(["make", "-s", "-C", str(obj), "-f", f"V{top}.mk", "-j2", *make_flags])
     cxx = shutil.which("g++") or shutil.which("c++")
     if cxx is None:
         raise ToolNotFound("a C++ compiler (g++) is needed for the Verilator backend")
     root = Path(env["VERILATOR_ROOT"])
-    run([cxx, "-shared", "-fPIC", "-O2", "-std=c++20", *(["-DFAST_FORWARD"] if fast_forward else []),
-         *(["-DTRACE"] if trace else []),
+    run([cxx, "-shared", "-fPIC", "-O2", "-std=c++20", *[f"-D{d}" for d in defines], *(["-DTRACE"] if trace else []),
          "-I", str(obj), "-I", str(root / "include"),
-         "-I", str(root / "include" / "vltstd"), str(HARNESS), str(obj / "Vperipheral__ALL.a"),
+         "-I", str(root / "include" / "vltstd"), str(harness), str(obj / f"V{top}__ALL.a"),
          str(obj / "libverilated.a"), "-pthread", "-o", str(work / lib.name)])
     os.replace(work / lib.name, lib)
     shutil.rmtree(work, ignore_errors=True)

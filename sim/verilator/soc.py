@@ -4,17 +4,12 @@ events in, the firmware's UART lines out."""
 
 import ctypes
 import hashlib
-import os
 import re
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, run_tool, verilator_env
-
-from . import CACHE
+from . import CACHE, compile_model
 
 
 __all__ = ["build_soc_library", "VerilatedSoc", "run_soc", "parse_output"]
@@ -40,32 +35,10 @@ def build_soc_library(regmap, image, *, cpu="serv", baud=115200, ram_bytes=16384
     from amaranth.back import verilog
 
     text = verilog.convert(Soc(regmap, image, cpu=cpu, ram_bytes=ram_bytes, baud=baud), name="soc", emit_src=False)
-    exe, env = verilator_env()
-    out.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix="build-", dir=out))   # private: two builders do not collide
-    (work / "soc.v").write_text(text)
-    obj = work / "obj"
-
-    def run(cmd):
-        result = run_tool(cmd, env=env)
-        if result.returncode:
-            raise RuntimeError(f"{' '.join(map(str, cmd[:2]))} failed:\n{result.stdout[-2000:]}{result.stderr[-2000:]}")
-
-    # The cores' own Verilog draws lint warnings of its style (unused bits, widths): not fatal.
-    run([exe, "--cc", str(work / "soc.v"), *map(str, sources), "--top-module", "soc", "-O3", "--Mdir", str(obj),
-         "-Wno-fatal", "-Wno-lint", "-Wno-style", *VERILATOR_GENERATED_STYLE, "-CFLAGS", "-fPIC -O2"])
-    # The wheel's make rules leave out the flag that includes the precompiled header.
-    run(["make", "-s", "-C", str(obj), "-f", "Vsoc.mk", "-j2", "CFG_CXXFLAGS_PCH_I=-include"])
-    cxx = shutil.which("g++") or shutil.which("c++")
-    if cxx is None:
-        raise ToolNotFound("a C++ compiler (g++) is needed for the Verilator backend")
-    root = Path(env["VERILATOR_ROOT"])
-    run([cxx, "-shared", "-fPIC", "-O2", "-std=c++20", "-I", str(obj), "-I", str(root / "include"),
-         "-I", str(root / "include" / "vltstd"), str(HARNESS), str(obj / "Vsoc__ALL.a"),
-         str(obj / "libverilated.a"), "-pthread", "-o", str(work / lib.name)])
-    os.replace(work / lib.name, lib)
-    shutil.rmtree(work, ignore_errors=True)
-    return lib
+    # The cores' own Verilog draws lint warnings of its style (unused bits, widths); the
+    # wheel's make rules leave out the flag that includes the precompiled header.
+    return compile_model(text, "soc", HARNESS, lib, sources=sources, verilator_flags=["-Wno-lint", "-Wno-style"],
+                         make_flags=["CFG_CXXFLAGS_PCH_I=-include"])
 
 
 class VerilatedSoc:
