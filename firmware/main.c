@@ -1,5 +1,5 @@
-/* The firmware: boot the peripheral, write its settings, then read every record and print
- * one line per fix on the UART:
+/* The firmware: boot the peripheral, write its settings, then read every record and say
+ * on the UART what it read and the fix of each measure, one line each:
  *
  *   REC <seq>                        (a record read whole, complete or not)
  *   FIX <measure> <x_um> <y_um> <heading_cdeg> <read_cyc> <fix_cyc>
@@ -53,7 +53,8 @@ static void put_hex(uint32_t v)
 }
 
 /* The burst slot of each complete record: from the first burst's time for the first
- * record, then from the previous record's (so that a wrapping timestamp does no harm). */
+ * record, then from the previous record's (so that a wrapping timestamp does no harm, as
+ * long as complete records are less than 2^32 cycles apart: 86 s at 50 MHz). */
 struct slots {
     int started;
     uint32_t t, k;
