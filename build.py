@@ -398,6 +398,9 @@ def cmd_demo(args):
     measures = 45 if args.full else (args.measures or DemoConfig.measures)
     _output_dir("--out", args.out)
     _check_workers(args)
+    if args.soc and args.scheduler:
+        raise ValueError(f"--soc runs the SoC's Verilator model built on this machine: it needs local workers, "
+                         f"not --scheduler {args.scheduler}")
     budget = {name: value for name, value in (("mismatch_s", args.mismatch_s), ("tilt_m", args.tilt_m),
                                               ("gains", args.gains and tuple(args.gains)), ("noise", args.noise),
                                               ("beam_deg", args.beam_deg), ("drive_db", args.drive_db),
