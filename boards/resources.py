@@ -113,7 +113,7 @@ def synthesize(family="xc3sa", top="receiver", *, blocks=False, cpu="serv"):
     sub-blocks'), by instance name (``top.receive.checker0``, …), from a second synthesis
     that keeps the hierarchy: nothing is optimized across blocks there, so they add up to
     more than the flat total. ``top="soc"`` is :class:`soc.soc.Soc` with ``cpu`` and the
-    default firmware (``build.py firmware``'s) in its RAM.
+    default firmware in its RAM (:func:`boards.build.default_soc`).
     """
     if family not in FAMILIES:
         raise ValueError(f"family must be one of {', '.join(FAMILIES)}, not {family!r}")

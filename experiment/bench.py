@@ -254,6 +254,56 @@ def _hardware(quick, log):
     return out
 
 
+def _firmware(quick, log):
+    """The C firmware on the simulated SoC (Verilator): CPU cycles to read a record and to
+    compute a fix, the fixes per second that leaves at 50 MHz, and the SoC's simulation
+    speed. Ideal bursts (:func:`sim.waveform.square_bursts`) every 5 ms, Tx1 and Tx2 in
+    turn, three receivers a few µs apart: the ALO path's cost does not depend on the
+    physics."""
+    import tempfile
+    from experiment.demo import TRANSMITTERS
+    from hdl.params import ReceiveParams
+    from hdl.settings import Settings
+    from sim.verilator.soc import build_soc_library, parse_output, run_soc
+    from sim.waveform import square_bursts
+    from soc.firmware import FirmwareConfig, build_firmware_fitted
+    from soc.soc import uart_divisor
+    from sw.fixed_point import FixedConfig
+    from sw.sound import SPEED_20C
+
+    params = ReceiveParams()
+    alo = FixedConfig(params.clk_freq, SPEED_20C, 0.03, tuple(map(tuple, TRANSMITTERS)))
+    period, measures = 0.005, 1 if quick else 3
+    bursts = 2 * measures
+    t0 = 0.002 + period * np.arange(bursts) + 1e-3
+    waveform = square_bursts(t0[:, None] + np.array([0.0, 3e-6, -2e-6]), pulses=4)
+    out = {}
+    for cpu in ("serv",) if quick else ("serv", "picorv32"):
+        cfg = FirmwareConfig(alo, 0.002, period, settings=Settings(window_s=1e-3, guard_s=1e-3))
+        with tempfile.TemporaryDirectory() as tmp:
+            image, cfg = build_firmware_fitted(tmp, cfg, cpu)
+            words = image.words
+        library = build_soc_library(cfg.regmap, words, cpu=cpu, ram_bytes=cfg.ram_bytes)
+        start, info = time.perf_counter(), {}
+        text = run_soc(library, waveform, 3, params.clk_freq, uart_divisor(params.clk_freq, 115200),
+                       waveform.duration_s, fixes=measures, info=info)
+        seconds = time.perf_counter() - start
+        fixes = [f for f in parse_output(text)["fixes"].values() if f is not None]
+        if len(fixes) != measures:
+            raise RuntimeError(f"the firmware on {cpu} printed {len(fixes)} fixes of {measures}: {text[-500:]!r}")
+        read = max(f[3] for f in fixes) / 2
+        fix = max(f[4] for f in fixes)
+        out[f"firmware_{cpu}_text_bytes"] = image.text
+        out[f"firmware_{cpu}_cycles_per_record"] = read
+        out[f"firmware_{cpu}_cycles_per_fix"] = fix
+        out[f"firmware_{cpu}_fixes_per_s_at_50mhz"] = params.clk_freq / (2 * read + fix)
+        out[f"soc_{cpu}_verilator_cycles_per_s"] = info["cycles"] / seconds
+        log(f"  firmware on {cpu}: {image.text} B, {read:.0f} cycles a record, {fix:.3g} a fix: "
+            f"{out[f'firmware_{cpu}_fixes_per_s_at_50mhz']:.1f} fixes/s at 50 MHz; SoC simulated at "
+            f"{out[f'soc_{cpu}_verilator_cycles_per_s']:.3g} cycles/s")
+    return out
+
+
 # The peak is the process's own high-water mark (VmHWM: ru_maxrss would carry the parent's
 # from before the exec on Linux).
 _PEAK = """
@@ -367,7 +417,7 @@ def run_bench(*, quick=False, log=print):
         f"{'quick' if quick else 'full'} mode")
     start = time.perf_counter()
     figures = {}
-    for part in (_simulation, _math, _accuracy, _walkfree, _hardware, _inputs):
+    for part in (_simulation, _math, _accuracy, _walkfree, _hardware, _firmware, _inputs):
         figures.update(part(quick, log))
     if not quick:
         figures.update(_demo(log))

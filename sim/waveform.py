@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-__all__ = ["Waveform", "WaveformError"]
+__all__ = ["Waveform", "WaveformError", "square_bursts"]
 
 
 class WaveformError(ValueError):
@@ -97,3 +97,18 @@ class Waveform:
         if "trig" in self.signals:
             keep["trig"] = self.signals["trig"]
         return Waveform(keep, self.duration_s, self.truth)
+
+
+def square_bursts(arrivals_s, *, pulses, period_s=25e-6, high_s=10e-6, tail_s=1e-3):
+    """An ideal comparator waveform: for each burst ``b`` and channel ``k``, ``pulses``
+    high runs of ``high_s`` every ``period_s`` from ``arrivals_s[b][k]`` (no physics: for
+    tests and benchmarks of what reads the records, not of the timing). The recording
+    ends ``tail_s`` after the last burst's arrival."""
+    arrivals = np.asarray(arrivals_s, dtype=float)
+    if arrivals.ndim != 2 or not np.all(np.isfinite(arrivals)):
+        raise WaveformError(f"arrivals must be finite seconds, one row per burst and a column per channel, "
+                            f"not shape {arrivals.shape}")
+    rises = arrivals[:, :, None] + period_s * np.arange(pulses)                   # (burst, channel, pulse)
+    edges = np.stack([rises, rises + high_s], axis=-1)
+    signals = {f"rx{k}": np.sort(edges[:, k].ravel()) for k in range(arrivals.shape[1])}
+    return Waveform(signals, float(arrivals.max()) + tail_s)

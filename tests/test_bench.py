@@ -25,7 +25,8 @@ def test_quick_bench_produces_every_figure(tmp_path):
                 "receiver_ice40_luts", "receiver_ice40_fmax_mhz",
                 "input_vcd_peak_mb", "input_csv_peak_mb", "locate_alo_peak_mb",
                 "first_edge_rmse_s_gain2_noise0.01", "walkfree_rmse_s_gain2_noise0.01", "ringup_rmse_s_gain2_noise0.01",
-                "walkfree_slip_rate_gain0.5_noise0.01", "walkfree_wrong_after_resolution_rate_gain2_noise0.01"]
+                "walkfree_slip_rate_gain0.5_noise0.01", "walkfree_wrong_after_resolution_rate_gain2_noise0.01",
+                "firmware_serv_cycles_per_fix", "firmware_serv_fixes_per_s_at_50mhz", "soc_serv_verilator_cycles_per_s"]
     for name in expected:
         assert name in figures, name
     # Every figure is a finite positive number; a rate may be 0.
@@ -35,6 +36,8 @@ def test_quick_bench_produces_every_figure(tmp_path):
     # ns against microseconds).
     assert figures["walkfree_rmse_s_gain2_noise0.01"] < 0.2 * figures["first_edge_rmse_s_gain2_noise0.01"]
     assert figures["ringup_rmse_s_gain2_noise0.01"] < 0.2 * figures["first_edge_rmse_s_gain2_noise0.01"]
+    # A fix on SERV costs far more cycles than reading its record (README: millions against thousands).
+    assert figures["firmware_serv_cycles_per_fix"] > 100 * figures["firmware_serv_cycles_per_record"]
 
 
 def test_an_unwritable_json_path_is_refused_before_the_work(tmp_path):

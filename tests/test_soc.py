@@ -5,7 +5,7 @@ import pytest
 
 from hdl.settings import Settings
 from sim.capture import CaptureSettings, capture
-from sim.waveform import Waveform
+from sim.waveform import square_bursts
 from sw.fixed_point import alo_integer, burst_slots, pair_measures
 
 from experiment.demo import HEADINGS_DEG, POSITIONS, TRANSMITTERS, DemoConfig, _configuration
@@ -62,14 +62,9 @@ def _fast_bursts(first, period, bursts, rng):
     """Bursts every ``period``: 3 pulses of 40 kHz on three channels, channel 0 10 µs
     after the burst, the others a few µs from it by a different amount each burst (so
     that every record differs from the one it overwrites)."""
-    signals = {f"rx{k}": [] for k in range(3)}
-    for b in range(bursts):
-        t0 = first + b * period + 10e-6
-        for k, d in enumerate((0.0, *rng.uniform(-4e-6, 4e-6, 2))):
-            for p in range(3):
-                rise = t0 + d + p * 25e-6
-                signals[f"rx{k}"] += [rise, rise + 10e-6]
-    return Waveform(signals, first + bursts * period + 1e-3)
+    t0 = first + period * np.arange(bursts) + 10e-6
+    offsets = np.column_stack([np.zeros(bursts), rng.uniform(-4e-6, 4e-6, (bursts, 2))])
+    return square_bursts(t0[:, None] + offsets, pulses=3)
 
 
 def test_firmware_under_overflow_counts_every_loss_and_uses_no_torn_record(tmp_path):

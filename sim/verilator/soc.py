@@ -109,10 +109,11 @@ class VerilatedSoc:
         self.close()
 
 
-def run_soc(library, waveform, channels, clk_freq, divisor, end_s, *, fixes=0, grace_s=1.0):
+def run_soc(library, waveform, channels, clk_freq, divisor, end_s, *, fixes=0, grace_s=1.0, info=None):
     """Play ``waveform`` into the SoC until ``end_s`` (seconds of its clock from cycle 0),
     then on, line by line, until the firmware has printed ``fixes`` FIX or NOFIX lines
-    (what the records allow) or ``grace_s`` more have passed; return the UART text."""
+    (what the records allow) or ``grace_s`` more have passed; return the UART text (and
+    put the cycles simulated in ``info["cycles"]`` if ``info`` is a dict)."""
     from sim.capture import quantize_edges
 
     model = VerilatedSoc(library, channels, divisor)
@@ -123,6 +124,8 @@ def run_soc(library, waveform, channels, clk_freq, divisor, end_s, *, fixes=0, g
         limit = end + round(grace_s * clk_freq)
         while len(re.findall(r"^(?:NO)?FIX .*\n", text, re.M)) < fixes and model.cycle < limit:
             text = model.run(limit, until_line=True)
+        if info is not None:
+            info["cycles"] = model.cycle
         return text
     finally:
         model.close()
