@@ -191,7 +191,7 @@ def _walkfree(quick, log):
                 for r in records:
                     t = int(r.t_first_s > 0.03)
                     truth = np.array(w.truth["emissions"][t]["arrival_with_delay_s"])
-                    if r.flags or r.valid != 0b111:
+                    if not r.complete:
                         continue
                     a = np.array([walkfree_arrival(e) for e in r.pulse_edges_s])
                     # The noise in threshold units (Channel's 0.1), never below the clock's quantum.

@@ -157,7 +157,7 @@ def _configuration(cfg, index, xy, heading_deg, fast_forward=True, soc=None):
     for r in records:
         k = int(round((r.t_first_s - 0.0005) / cfg.schedule_s - 0.2))   # flight time < 0.2 slot
         m, t = divmod(k, 2)
-        if 0 <= m < cfg.measures and not r.flags:
+        if 0 <= m < cfg.measures and r.complete:
             dt[0, m, t] = r.arrivals_s[1:]
             # The robot knows each transmitter's burst and its receivers' noise (threshold
             # units), which is never below the clock's quantum: an edge known to a cycle (20

@@ -14,7 +14,7 @@ from sw.fixed_point import FixedConfig, alo_integer, burst_slots, pair_measures
 from sw.sound import speed_of_sound
 
 
-__all__ = ["SocRun", "prepare", "firmware_fixes", "fixed_point_fixes", "complete", "as_estimates", "cycle_report"]
+__all__ = ["SocRun", "prepare", "firmware_fixes", "fixed_point_fixes", "as_estimates", "cycle_report"]
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ def firmware_fixes(run, waveform, end_s, expected=0):
 def fixed_point_fixes(run, records):
     """:mod:`sw.fixed_point` on the soft-CPU model's ``records``, paired as the firmware
     pairs them: ``{measure: (x_um, y_um, heading_cdeg) or None}``."""
-    good = [r for r in records if complete(r, run.channels)]
+    good = [r for r in records if r.complete]
     first, period, _ = run.firmware.schedule_cyc()
     pairs = pair_measures(burst_slots([r.t_first_cyc for r in good], first, period),
                           [r.arrivals_cyc[1:] for r in good])
@@ -71,12 +71,6 @@ def fixed_point_fixes(run, records):
     xy, heading, ok = alo_integer(np.array([c for _, c in pairs]), run.firmware.alo)
     return {m: (int(xy[i, 0]), int(xy[i, 1]), int(heading[i])) if ok[i] else None
             for i, (m, _) in enumerate(pairs)}
-
-
-def complete(record, channels):
-    """The firmware's ``dtoa_record_complete``: every channel, and no flag but ``overflow``
-    (which says that writing the record overwrote an unread one, not that it is bad)."""
-    return record.valid == (1 << channels) - 1 and not set(record.flags) - {"overflow"}
 
 
 def as_estimates(fixes, measures):

@@ -130,6 +130,13 @@ class Record:
         return tuple(len(e) for e in self.edges_cyc)
 
     @property
+    def complete(self):
+        """Whether the record holds every channel and no flag that marks the measure: a
+        measure a fix can use (the C driver's ``dtoa_record_complete``). ``overflow`` does
+        not count: it says that writing this record overwrote an unread one."""
+        return self.valid == (1 << len(self.arrivals_cyc)) - 1 and not set(self.flags) - {"overflow"}
+
+    @property
     def reference_channel(self):
         """The channel the DTOA differences are taken to (channel 0, else the first); None in TOA mode."""
         if self.mode == "toa":

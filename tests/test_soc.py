@@ -1,5 +1,7 @@
 """The SoC with the C firmware, in Verilator: the driver against the simulated peripheral."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -96,10 +98,31 @@ def test_firmware_under_overflow_counts_every_loss_and_uses_no_torn_record(tmp_p
     assert torn >= 1 and lost == overflows and bursts - 16 <= len(read) + lost <= bursts
     assert read == sorted(read) and len(set(read)) == len(read)
     by_seq = {r.seq: r for r in model_records}
-    used = [by_seq[s] for s in read if not by_seq[s].flags]
+    used = [by_seq[s] for s in read if by_seq[s].complete]
     pairs = pair_measures(burst_slots([r.t_first_cyc for r in used], *fw.schedule_cyc()[:2]),
                           [r.arrivals_cyc[1:] for r in used])
     xy, heading, ok = alo_integer(np.array([c for _, c in pairs]), alo)
     python = {m: (int(xy[i, 0]), int(xy[i, 1]), int(heading[i])) if ok[i] else None for i, (m, _) in enumerate(pairs)}
     assert len(out["fixes"]) >= 2
     assert {m: f and f[:3] for m, f in out["fixes"].items()} == {m: python[m] for m in out["fixes"]}
+
+
+@pytest.mark.parametrize("valid, flags, complete", [
+    (0b111, (), True),
+    (0b111, ("overflow",), True),            # it overwrote an unread record: itself it is whole
+    (0b111, ("saturated",), False),
+    (0b111, ("overflow", "timeout"), False),
+    (0b011, (), False),                      # a channel missing
+])
+def test_a_record_is_complete_as_the_c_driver_says(valid, flags, complete):
+    from soc.cpu import Record
+    arrivals = tuple(0 if valid >> k & 1 else None for k in range(3))
+    record = Record(seq=1, valid=valid, first=0, mode="dtoa", flags=flags, t_first_cyc=0, arrivals_cyc=arrivals,
+                    pulses=(8, 8, 8), clk_freq=50e6)
+    assert record.complete is complete
+    # The C side rejects the same flags: every one of the record's but OVERFLOW.
+    source = (Path(__file__).resolve().parent.parent / "firmware" / "dtoa.c").read_text()
+    body = source[source.index("int dtoa_record_complete"):]
+    for name in ("TIMEOUT", "REJECTED", "INCOMPLETE", "SATURATED"):
+        assert f"DTOA_FLAG_{name}_MASK" in body
+    assert "DTOA_FLAG_OVERFLOW_MASK" not in body
