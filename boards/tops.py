@@ -92,6 +92,39 @@ def _output(m, platform, name, number, value):
     m.d.comb += buf.o.eq(value)
 
 
+def _front(m, platform, board, rx, trigger):
+    """The comparator pins into ``rx``, the RF trigger pin into ``trigger``."""
+    for k in range(len(board.comparators)):
+        m.d.comb += rx[k].eq(_input(m, platform, "comparator", k))
+    m.d.comb += trigger.eq(_input(m, platform, "rf_trigger", 0))
+
+
+def _uart(m, platform, board, tx, rx=None):
+    """``tx`` (and ``rx``, if given) on the board's UART resource, or on its header pins."""
+    if board.uart is None:
+        uart = platform.request("uart", 0, dir={"tx": "-", "rx": "-"})
+        m.submodules.uart_tx = out = io.Buffer("o", uart.tx)
+        m.d.comb += out.o.eq(tx)
+        if rx is not None:
+            m.submodules.uart_rx = pin = io.Buffer("i", uart.rx)
+            m.d.comb += rx.eq(pin.i)
+    else:
+        _output(m, platform, "host_uart", 0, tx)
+        if rx is not None:
+            m.d.comb += rx.eq(_input(m, platform, "host_uart", 1))
+
+
+def _leds(m, platform, board, leds):
+    """As many bits of ``leds`` as the board has status LEDs (its own LED resources where
+    the catalog names none)."""
+    if board.leds is None:
+        names = [("led", k) for k in range(min(len(leds), len([r for r in platform.resources if r[0] == "led"])))]
+    else:
+        names = [("status_led", k) for k in range(min(len(leds), len(board.leds)))]
+    for k, (name, number) in enumerate(names):
+        _output(m, platform, name, number, leds[k])
+
+
 class ReceiverTop(Elaboratable):
     """Comparator inputs on a header, the peripheral behind the UART bridge, status LEDs."""
 
@@ -107,23 +140,9 @@ class ReceiverTop(Elaboratable):
         m = Module()
         _clocking(m, self.board)
         m.submodules.core = core = self.core
-        for k in range(len(self.board.comparators)):
-            m.d.comb += core.rx[k].eq(_input(m, platform, "comparator", k))
-        m.d.comb += core.trigger.eq(_input(m, platform, "rf_trigger", 0))
-        if self.board.uart is None:
-            uart = platform.request("uart", 0, dir={"tx": "-", "rx": "-"})
-            m.submodules.uart_tx = tx = io.Buffer("o", uart.tx)
-            m.submodules.uart_rx = rx = io.Buffer("i", uart.rx)
-            m.d.comb += [tx.o.eq(core.uart_tx), core.uart_rx.eq(rx.i)]
-        else:
-            _output(m, platform, "host_uart", 0, core.uart_tx)
-            m.d.comb += core.uart_rx.eq(_input(m, platform, "host_uart", 1))
-        if self.board.leds is None:
-            names = [("led", k) for k in range(min(4, len([r for r in platform.resources if r[0] == "led"])))]
-        else:
-            names = [("status_led", k) for k in range(len(self.board.leds))]
-        for k, (name, number) in enumerate(names):
-            _output(m, platform, name, number, core.leds[k])
+        _front(m, platform, self.board, core.rx, core.trigger)
+        _uart(m, platform, self.board, core.uart_tx, core.uart_rx)
+        _leds(m, platform, self.board, core.leds)
         return m
 
 
@@ -150,21 +169,9 @@ class SocTop(Elaboratable):
         m.submodules.soc = soc = self.soc
         for path in cpu_sources(soc.cpu):
             platform.add_file(path.name, path.read_text())
-        for k in range(len(self.board.comparators)):
-            m.d.comb += soc.rx[k].eq(_input(m, platform, "comparator", k))
-        m.d.comb += soc.trigger.eq(_input(m, platform, "rf_trigger", 0))
-        if self.board.uart is None:
-            uart = platform.request("uart", 0, dir={"tx": "-", "rx": "-"})
-            m.submodules.uart_tx = tx = io.Buffer("o", uart.tx)
-            m.d.comb += tx.o.eq(soc.tx)
-        else:
-            _output(m, platform, "host_uart", 0, soc.tx)
-        if self.board.leds is None:
-            names = [("led", k) for k in range(min(2, len([r for r in platform.resources if r[0] == "led"])))]
-        else:
-            names = [("status_led", k) for k in range(min(2, len(self.board.leds)))]
-        for k, (name, number) in enumerate(names):
-            _output(m, platform, name, number, soc.leds[k])
+        _front(m, platform, self.board, soc.rx, soc.trigger)
+        _uart(m, platform, self.board, soc.tx)
+        _leds(m, platform, self.board, soc.leds)
         return m
 
 

@@ -20,7 +20,7 @@ from soc.wishbone import Transport, cycles_until
 from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, run_tool, verilator_env
 
 
-__all__ = ["build_library", "compile_model", "VerilatedPeripheral", "VerilatorBus"]
+__all__ = ["build_library", "compile_model", "VerilatedModel", "VerilatedPeripheral", "VerilatorBus"]
 
 HARNESS = Path(__file__).resolve().parent / "harness.cpp"
 CACHE = Path(__file__).resolve().parents[2] / "build" / "verilator"
@@ -90,19 +90,49 @@ def compile_model(text, top, harness, lib, *, sources=(), verilator_flags=(), ma
     return lib
 
 
-class VerilatedPeripheral:
-    """One instance of the compiled peripheral."""
+class VerilatedModel:
+    """A compiled model loaded with ctypes: what every harness has (``sim_new`` with the
+    arguments ``new_args`` of ctypes types, ``sim_free``, ``sim_load`` of the comparator
+    events, ``sim_cycle``); a subclass declares the rest of its harness's functions."""
 
-    def __init__(self, library, channels):
-        self.lib = ctypes.CDLL(str(library))
-        L = self.lib
+    def __init__(self, library, new_args, *args):
+        self.lib = L = ctypes.CDLL(str(library))
         L.sim_new.restype = ctypes.c_void_p
-        L.sim_new.argtypes = [ctypes.c_uint]
+        L.sim_new.argtypes = list(new_args)
         L.sim_free.argtypes = [ctypes.c_void_p]
         L.sim_load.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint64),
                                ctypes.POINTER(ctypes.c_uint32), ctypes.c_uint64]
         L.sim_cycle.restype = ctypes.c_uint64
         L.sim_cycle.argtypes = [ctypes.c_void_p]
+        self.handle = L.sim_new(*args)
+
+    def load(self, cycles, levels):
+        """The comparator events: from cycle ``cycles[i]`` the inputs are ``levels[i]``
+        (receiver bits, the trigger above them)."""
+        self._cycles = np.ascontiguousarray(cycles, dtype=np.uint64)
+        self._levels = np.ascontiguousarray(levels, dtype=np.uint32)
+        self.lib.sim_load(self.handle, self._cycles.ctypes.data_as(ctypes.POINTER(ctypes.c_uint64)),
+                          self._levels.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32)), len(self._cycles))
+
+    @property
+    def cycle(self):
+        return self.lib.sim_cycle(self.handle)
+
+    def close(self):
+        if getattr(self, "handle", None):
+            self.lib.sim_free(self.handle)
+            self.handle = None
+
+    def __del__(self):
+        self.close()
+
+
+class VerilatedPeripheral(VerilatedModel):
+    """One instance of the compiled peripheral."""
+
+    def __init__(self, library, channels):
+        super().__init__(library, [ctypes.c_uint], channels)
+        L = self.lib
         L.sim_skipped.restype = ctypes.c_uint64
         L.sim_skipped.argtypes = [ctypes.c_void_p]
         L.sim_trace.restype = ctypes.c_int
@@ -112,18 +142,7 @@ class VerilatedPeripheral:
         L.sim_bus.restype = ctypes.c_uint32
         L.sim_bus.argtypes = [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_int, ctypes.c_uint32,
                               ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_uint64)]
-        self.handle = L.sim_new(channels)
         self.channels = channels
-
-    def load(self, cycles, levels):
-        self._cycles = np.ascontiguousarray(cycles, dtype=np.uint64)
-        self._levels = np.ascontiguousarray(levels, dtype=np.uint32)
-        self.lib.sim_load(self.handle, self._cycles.ctypes.data_as(ctypes.POINTER(ctypes.c_uint64)),
-                          self._levels.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32)), len(self._cycles))
-
-    @property
-    def cycle(self):
-        return self.lib.sim_cycle(self.handle)
 
     def trace(self, path, clk_freq):
         """Write a VCD of every signal to ``path`` from now on (a library built with
@@ -143,14 +162,6 @@ class VerilatedPeripheral:
         err, cycles = ctypes.c_int(), ctypes.c_uint64()
         data = self.lib.sim_bus(self.handle, adr, int(we), value & 0xFFFF_FFFF, ctypes.byref(err), ctypes.byref(cycles))
         return data, bool(err.value), cycles.value
-
-    def close(self):
-        if self.handle:
-            self.lib.sim_free(self.handle)
-            self.handle = None
-
-    def __del__(self):
-        self.close()
 
 
 class VerilatorBus(Transport):

@@ -7,9 +7,7 @@ import hashlib
 import re
 from pathlib import Path
 
-import numpy as np
-
-from . import CACHE, compile_model
+from . import CACHE, VerilatedModel, compile_model
 
 
 __all__ = ["build_soc_library", "VerilatedSoc", "run_soc", "parse_output"]
@@ -41,7 +39,7 @@ def build_soc_library(regmap, image, *, cpu="serv", baud=115200, ram_bytes=16384
                          make_flags=["CFG_CXXFLAGS_PCH_I=-include"])
 
 
-class VerilatedSoc:
+class VerilatedSoc(VerilatedModel):
     """One instance of the compiled SoC, out of reset.
 
     Parameters
@@ -54,34 +52,16 @@ class VerilatedSoc:
     """
 
     def __init__(self, library, channels, divisor):
-        self.lib = L = ctypes.CDLL(str(library))
-        L.sim_new.restype = ctypes.c_void_p
-        L.sim_new.argtypes = [ctypes.c_uint, ctypes.c_uint32]
-        L.sim_free.argtypes = [ctypes.c_void_p]
-        L.sim_load.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint64),
-                               ctypes.POINTER(ctypes.c_uint32), ctypes.c_uint64]
-        for name in ("sim_cycle", "sim_framing_errors"):
-            getattr(L, name).restype = ctypes.c_uint64
-            getattr(L, name).argtypes = [ctypes.c_void_p]
+        super().__init__(library, [ctypes.c_uint, ctypes.c_uint32], channels, divisor)
+        L = self.lib
+        L.sim_framing_errors.restype = ctypes.c_uint64
+        L.sim_framing_errors.argtypes = [ctypes.c_void_p]
         L.sim_leds.argtypes = [ctypes.c_void_p]
         L.sim_run.restype = ctypes.c_uint64
         L.sim_run.argtypes = [ctypes.c_void_p, ctypes.c_uint64, ctypes.c_int]
         L.sim_uart.restype = ctypes.c_uint64
         L.sim_uart.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_uint64]
-        self.handle = L.sim_new(channels, divisor)
         self.text = ""
-
-    def load(self, cycles, levels):
-        """The comparator events: from cycle ``cycles[i]`` the inputs are ``levels[i]``
-        (receiver bits, the trigger above them)."""
-        self._cycles = np.ascontiguousarray(cycles, dtype=np.uint64)
-        self._levels = np.ascontiguousarray(levels, dtype=np.uint32)
-        self.lib.sim_load(self.handle, self._cycles.ctypes.data_as(ctypes.POINTER(ctypes.c_uint64)),
-                          self._levels.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32)), len(self._cycles))
-
-    @property
-    def cycle(self):
-        return self.lib.sim_cycle(self.handle)
 
     @property
     def leds(self):
@@ -99,14 +79,6 @@ class VerilatedSoc:
         while n := self.lib.sim_uart(self.handle, buf, len(buf)):
             self.text += buf.raw[:n].decode("latin-1")
         return self.text
-
-    def close(self):
-        if self.handle:
-            self.lib.sim_free(self.handle)
-            self.handle = None
-
-    def __del__(self):
-        self.close()
 
 
 def run_soc(library, waveform, channels, clk_freq, divisor, end_s, *, fixes=0, grace_s=1.0, info=None):
