@@ -302,7 +302,8 @@ def cmd_board(args):
     _output_dir("-o", out)
     if args.seed is not None and not args.build:
         raise ValueError(f"--seed {args.seed} needs --build (it is nextpnr's placement seed)")
-    report = build_tree(args.name, out, build=args.build, seed=args.seed, edge_pulses=args.edge_pulses, soc=args.soc)
+    report = build_tree(args.name, out, build=args.build, seed=args.seed, edge_pulses=args.edge_pulses, soc=args.soc,
+                        clk_freq=args.clk_freq)
     firmware = report.pop("firmware", None)
     if firmware:
         print(f"firmware for {firmware['cpu']}: {firmware['text']} B of code and constants in a "
@@ -562,6 +563,9 @@ def main(argv=None):
     p.add_argument("--soc", nargs="?", const="serv", choices=["serv", "picorv32"], metavar="CPU",
                    help="the SoC (CPU serv, the default, or picorv32, with the C firmware) in place of the "
                         "receiver's UART bridge")
+    p.add_argument("--clk-freq", type=float, metavar="HZ",
+                   help="the receiver's (or SoC's) clock on a board with a PLL (icebreaker: one the PLL makes "
+                        "exactly from 12 MHz, e.g. 42e6; default: the board's)")
     p.set_defaults(func=cmd_board)
 
     p = sub.add_parser("synth", help="resource report from Yosys")

@@ -10,7 +10,7 @@ from pathlib import Path
 from toolchain import ToolFailed, check_signal
 from .cache import cached_tree, key_of
 from .catalog import BOARDS
-from .tops import BeaconTop, ReceiverTop, SocTop, platform_for
+from .tops import BeaconTop, ReceiverTop, SocTop, pll_dividers, platform_for
 
 
 __all__ = ["write_verilog", "write_soc_verilog", "default_soc", "build_tree", "soc_for_board", "NEXTPNR_OPTS"]
@@ -46,14 +46,14 @@ def default_soc(regmap, cpu, out):
     return Soc(regmap, image.words, cpu=cpu, ram_bytes=cfg.ram_bytes), image
 
 
-def soc_for_board(board, cpu, out, *, edge_pulses=None):
-    """:func:`default_soc` for ``board`` at its SoC clock (``soc_clk_freq``, else
-    ``clk_freq``) and its edge count (or ``edge_pulses``)."""
+def soc_for_board(board, cpu, out, *, edge_pulses=None, clk_freq=None):
+    """:func:`default_soc` for ``board`` at its SoC clock (``clk_freq``, else
+    ``soc_clk_freq``, else ``clk_freq``) and its edge count (or ``edge_pulses``)."""
     from hdl.params import ReceiveParams
     from soc.regmap import RegisterMap
 
     pulses = board.edge_pulses if edge_pulses is None else edge_pulses
-    regmap = RegisterMap(ReceiveParams(clk_freq=board.soc_clk_freq or board.clk_freq,
+    regmap = RegisterMap(ReceiveParams(clk_freq=clk_freq or board.soc_clk_freq or board.clk_freq,
                                        channels=len(board.comparators), edge_pulses=pulses))
     return default_soc(regmap, cpu, out)
 
@@ -88,7 +88,7 @@ def _yowasp_env():
     return env
 
 
-def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None):
+def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None, clk_freq=None):
     """Write the receiver and beacon build trees of board ``name`` under ``out``; with
     ``soc`` (``"serv"`` or ``"picorv32"``) the SoC's tree (:class:`boards.tops.SocTop`,
     its firmware in ``out/firmware``) in place of the receiver's.
@@ -98,7 +98,8 @@ def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None)
     :mod:`boards.cache`: the same files and tools give the same bitstream), or why the
     Xilinx build did not run. ``seed`` is nextpnr's placement seed (iCE40 only; default:
     nextpnr's own). ``edge_pulses``: the receiver's (default: the board's,
-    :class:`boards.catalog.Board`).
+    :class:`boards.catalog.Board`). ``clk_freq``: the receiver's (or SoC's) clock, Hz, on a
+    board whose clock comes from a PLL (default: the board's); the PLL must make it exactly.
     """
     if name not in BOARDS:
         raise ValueError(f"board must be one of {', '.join(BOARDS)}, not {name!r}")
@@ -106,17 +107,26 @@ def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None)
         raise ValueError(f"nextpnr seed must be a non-negative integer, not {seed!r}")
     if seed is not None and not BOARDS[name].pll:
         raise ValueError(f"a nextpnr seed applies to the icebreaker build only, not to {name!r}")
-    nextpnr_opts = NEXTPNR_OPTS if seed is None else f"{NEXTPNR_OPTS} --seed {seed}"
     board = BOARDS[name]
+    if clk_freq is not None:
+        if not board.pll:
+            raise ValueError(f"the {name} board's clock is its oscillator's, {board.clk_freq / 1e6:g} MHz: "
+                             f"a clock frequency applies to a board with a PLL (icebreaker), not {clk_freq!r}")
+        if isinstance(clk_freq, bool) or not isinstance(clk_freq, (int, float)) or not clk_freq > 0:
+            raise ValueError(f"clock frequency must be a positive number of Hz, not {clk_freq!r}")
+        pll_dividers(clk_freq)          # refused here, by name, when the PLL cannot make it
+    nextpnr_opts = NEXTPNR_OPTS if seed is None else f"{NEXTPNR_OPTS} --seed {seed}"
     report = {}
     if soc is not None:
         def make_soc(board):
-            top, image = soc_for_board(board, soc, Path(out) / "firmware", edge_pulses=edge_pulses)
+            top, image = soc_for_board(board, soc, Path(out) / "firmware", edge_pulses=edge_pulses,
+                                       clk_freq=clk_freq)
             report["firmware"] = image.as_dict()
             return SocTop(board, top)
         tops = (("soc", make_soc), ("beacon", BeaconTop))
     else:
-        tops = (("receiver", lambda board: ReceiverTop(board, edge_pulses=edge_pulses)), ("beacon", BeaconTop))
+        tops = (("receiver", lambda board: ReceiverTop(board, edge_pulses=edge_pulses, clk_freq=clk_freq)),
+                ("beacon", BeaconTop))
     for kind, make_top in tops:
         # (Made when used: a failure before leaves no top unelaborated.)
         top = make_top(board)

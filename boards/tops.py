@@ -11,7 +11,7 @@ from soc.receiver import ReceiverCore
 from soc.regmap import RegisterMap
 
 
-__all__ = ["ReceiverTop", "SocTop", "BeaconTop", "beacon_sequencer", "platform_for"]
+__all__ = ["ReceiverTop", "SocTop", "BeaconTop", "beacon_sequencer", "platform_for", "pll_dividers"]
 
 
 def _attrs(board):
@@ -37,7 +37,7 @@ def _resources(board, kind):
     return res
 
 
-def _pll_dividers(freq):
+def pll_dividers(freq):
     """iCE40 ``SB_PLL40`` dividers for ``freq`` from the 12 MHz pad: DIVR 0 (a 12 MHz
     phase detector), DIVF and DIVQ with the VCO (12 MHz × (DIVF + 1)) in 533–1066 MHz and
     the output ``VCO / 2**DIVQ`` exactly ``freq``."""
@@ -55,7 +55,7 @@ class _ClockFromPLL(Elaboratable):
 
     def __init__(self, domain, freq):
         self.domain = domain
-        self.divf, self.divq = _pll_dividers(freq)
+        self.divf, self.divq = pll_dividers(freq)
 
     def elaborate(self, platform):
         m = Module()
@@ -128,17 +128,18 @@ def _leds(m, platform, board, leds):
 class ReceiverTop(Elaboratable):
     """Comparator inputs on a header, the peripheral behind the UART bridge, status LEDs."""
 
-    def __init__(self, board, *, baud=115200, channels=3, edge_pulses=None):
+    def __init__(self, board, *, baud=115200, channels=3, edge_pulses=None, clk_freq=None):
         self._MustUse__silence = True                     # until it is whole: no warning if refused
         self.board = board
         edge_pulses = board.edge_pulses if edge_pulses is None else edge_pulses
-        self.core = ReceiverCore(RegisterMap(ReceiveParams(clk_freq=board.clk_freq, channels=channels,
+        self.clk_freq = board.clk_freq if clk_freq is None else clk_freq
+        self.core = ReceiverCore(RegisterMap(ReceiveParams(clk_freq=self.clk_freq, channels=channels,
                                                            edge_pulses=edge_pulses)), baud=baud)
         self._MustUse__silence = False
 
     def elaborate(self, platform):
         m = Module()
-        _clocking(m, self.board)
+        _clocking(m, self.board, self.clk_freq)
         m.submodules.core = core = self.core
         _front(m, platform, self.board, core.rx, core.trigger)
         _uart(m, platform, self.board, core.uart_tx, core.uart_rx)

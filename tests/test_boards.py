@@ -92,6 +92,31 @@ def test_icebreaker_bitstream_and_fmax(tmp_path):
         assert Path(again[kind]["bitstream"]).read_bytes() == Path(report[kind]["bitstream"]).read_bytes()
 
 
+def test_icebreaker_receiver_with_edges_meets_a_lower_clock(tmp_path):
+    """With the walk-free edges the UP5K is 78 % full and misses 52.5 MHz (46-51 over
+    seeds, docs/walk-free-timing.md); at 42 MHz (12 MHz x 56 / 16) it meets timing: the
+    receiver runs at the clock asked for and its registers say so."""
+    report = build_tree("icebreaker", tmp_path, build=True, edge_pulses=8, clk_freq=42e6)
+    design = (Path(report["receiver"]["dir"]) / "receiver.il").read_text()
+    assert "edges" in design and "DIVF 55" in design
+    assert report["receiver"]["fmax_mhz"] >= 42, report["receiver"]["fmax_mhz"]
+
+
+def test_a_clock_frequency_is_taken_where_a_pll_makes_it_exactly(tmp_path):
+    from boards.tops import ReceiverTop
+    assert ReceiverTop(BOARDS["icebreaker"], clk_freq=42e6).core.regmap.params.clk_freq == 42e6
+    with pytest.raises(ValueError, match="mercury board's clock is its oscillator's, 50 MHz"):
+        build_tree("mercury", tmp_path, clk_freq=42e6)
+    with pytest.raises(ValueError, match="cannot make exactly 43.1 MHz"):
+        build_tree("icebreaker", tmp_path, clk_freq=43.1e6)
+    for bad in (-1, 0, True, "42e6"):
+        with pytest.raises(ValueError, match=f"clock frequency must be a positive number of Hz, not {bad!r}"):
+            build_tree("icebreaker", tmp_path, clk_freq=bad)
+    run = subprocess.run([sys.executable, str(ROOT / "build.py"), "board", "icebreaker", "--clk-freq", "43.1e6",
+                          "-o", str(tmp_path / "cli")], capture_output=True, text=True)
+    assert run.returncode == 2 and "cannot make exactly 43.1 MHz" in run.stderr, run.stderr
+
+
 def test_soc_tree_carries_the_core_and_its_firmware(tmp_path):
     """`build.py board mercury --soc`: the SoC top in place of the receiver, the core's
     Verilog in the ISE project, the firmware built for the board in the smallest RAM."""
@@ -115,11 +140,11 @@ def test_soc_fits_the_papers_fpga():
 
 
 def test_ice40_pll_dividers_are_exact_or_refused():
-    from boards.tops import _pll_dividers
-    assert _pll_dividers(52.5e6) == (69, 4)            # the receiver's: 840 MHz VCO
-    assert _pll_dividers(35.25e6) == (46, 4)           # the SoC's on the iCEBreaker: 564 MHz VCO
+    from boards.tops import pll_dividers
+    assert pll_dividers(52.5e6) == (69, 4)            # the receiver's: 840 MHz VCO
+    assert pll_dividers(35.25e6) == (46, 4)           # the SoC's on the iCEBreaker: 564 MHz VCO
     with pytest.raises(ValueError, match="cannot make exactly 51.1234 MHz"):
-        _pll_dividers(51.1234e6)
+        pll_dividers(51.1234e6)
 
 
 def test_icebreaker_soc_tree_runs_at_the_socs_clock(tmp_path):
