@@ -40,7 +40,10 @@ def _resources(board, kind):
 def pll_dividers(freq):
     """iCE40 ``SB_PLL40`` dividers for ``freq`` from the 12 MHz pad: DIVR 0 (a 12 MHz
     phase detector), DIVF and DIVQ with the VCO (12 MHz × (DIVF + 1)) in 533–1066 MHz and
-    the output ``VCO / 2**DIVQ`` exactly ``freq``."""
+    the output ``VCO / 2**DIVQ`` exactly ``freq``, which must be in the PLL's 16–275 MHz
+    (Lattice's iCE40 sysCLOCK PLL Design and Usage Guide)."""
+    if not 16e6 <= freq <= 275e6:
+        raise ValueError(f"the iCE40 PLL's output is 16 to 275 MHz, not {freq / 1e6:g} MHz")
     for divq in range(1, 7):
         for divf in range(128):
             vco = 12e6 * (divf + 1)

@@ -145,6 +145,8 @@ def test_ice40_pll_dividers_are_exact_or_refused():
     assert pll_dividers(35.25e6) == (46, 4)           # the SoC's on the iCEBreaker: 564 MHz VCO
     with pytest.raises(ValueError, match="cannot make exactly 51.1234 MHz"):
         pll_dividers(51.1234e6)
+    with pytest.raises(ValueError, match="output is 16 to 275 MHz, not 10.5 MHz"):
+        pll_dividers(10.5e6)            # (12 MHz x 56 / 64 would make it)
 
 
 def test_icebreaker_soc_tree_runs_at_the_socs_clock(tmp_path):
