@@ -23,17 +23,19 @@ from toolchain import VERILATOR_GENERATED_STYLE, ToolNotFound, run_tool, verilat
 __all__ = ["build_library", "compile_model", "VerilatedModel", "VerilatedPeripheral", "VerilatorBus"]
 
 HARNESS = Path(__file__).resolve().parent / "harness.cpp"
+#: The comparator events, shared by both harnesses.
+EVENTS = Path(__file__).resolve().parent / "events.h"
 CACHE = Path(__file__).resolve().parents[2] / "build" / "verilator"
 
 
 def _design_key(regmap, timestamp_init, fast_forward, trace=False):
     """The cache key of a compiled model, without generating its Verilog: the
     configuration, the sources it is generated from (every module of ``hdl/`` and ``soc/``,
-    the harness) and the versions of Amaranth and Verilator."""
+    the harness and its events header) and the versions of Amaranth and Verilator."""
     from importlib.metadata import version
     from boards.cache import source_digest
     return hashlib.sha256(repr((regmap, timestamp_init, bool(fast_forward), bool(trace), version("amaranth"),
-                                version("verilator"), source_digest("hdl", "soc", files=[HARNESS]))).encode()
+                                version("verilator"), source_digest("hdl", "soc", files=[HARNESS, EVENTS]))).encode()
                           ).hexdigest()[:16]
 
 

@@ -8,9 +8,9 @@
 // the next input event or the end of the run (see soc/peripheral.py). Bus accesses are
 // always simulated cycle by cycle.
 #include <cstdint>
-#include <vector>
 #include "Vperipheral.h"
 #include "verilated.h"
+#include "events.h"
 #ifdef TRACE
 #include "verilated_vcd_c.h"
 #endif
@@ -22,10 +22,7 @@ struct Sim {
     VerilatedContext ctx;
     Vperipheral *top;
     uint64_t cycle = 0;
-    std::vector<uint64_t> ev_cycle;
-    std::vector<uint32_t> ev_level;   // rx bits, trigger in bit `channels`
-    size_t next = 0;
-    unsigned channels = 0;
+    Events events;
     uint64_t skipped = 0;             // cycles left out by the fast-forward
 #ifdef TRACE
     VerilatedVcdC *vcd = nullptr;     // built with -DTRACE: a VCD of every signal, each half cycle
@@ -39,16 +36,8 @@ static void dump(Sim *s, uint64_t half) {
 #endif
 }
 
-static void apply_events(Sim *s) {
-    while (s->next < s->ev_cycle.size() && s->ev_cycle[s->next] <= s->cycle) {
-        uint32_t level = s->ev_level[s->next++];
-        s->top->rx = level & ((1u << s->channels) - 1);
-        s->top->trigger = (level >> s->channels) & 1;
-    }
-}
-
 static void tick(Sim *s) {
-    apply_events(s);
+    s->events.apply(s->top, s->cycle);
     s->top->clk = 0;
     s->top->eval();
     dump(s, 2 * s->cycle);
@@ -62,14 +51,12 @@ static void tick(Sim *s) {
 // One clock edge that stands for as many cycles as may be left out before `limit` (at
 // least one cycle, the one of this edge).
 static void leap(Sim *s, uint64_t limit) {
-    apply_events(s);
+    s->events.apply(s->top, s->cycle);
     s->top->clk = 0;
     s->top->eval();
     uint64_t gap = 0;
     if (s->top->ff_quiet) {
-        uint64_t until = limit;
-        if (s->next < s->ev_cycle.size() && s->ev_cycle[s->next] < until) until = s->ev_cycle[s->next];
-        gap = until - s->cycle - 1;              // the event's cycle is simulated
+        gap = s->events.next_before(limit) - s->cycle - 1;              // the event's cycle is simulated
         if (gap > s->top->ff_span) gap = s->top->ff_span;
     }
     s->top->ff_skip = static_cast<uint32_t>(gap);
@@ -88,7 +75,7 @@ extern "C" {
 void *sim_new(unsigned channels) {
     Sim *s = new Sim();
     s->top = new Vperipheral(&s->ctx);
-    s->channels = channels;
+    s->events.channels = channels;
     s->top->clk = 0;
     s->top->rst = 0;
     s->top->rx = 0;
@@ -113,10 +100,7 @@ void sim_free(void *p) {
 }
 
 void sim_load(void *p, const uint64_t *cycles, const uint32_t *levels, uint64_t n) {
-    Sim *s = static_cast<Sim *>(p);
-    s->ev_cycle.assign(cycles, cycles + n);
-    s->ev_level.assign(levels, levels + n);
-    s->next = 0;
+    static_cast<Sim *>(p)->events.load(cycles, levels, n);
 }
 
 uint64_t sim_cycle(void *p) { return static_cast<Sim *>(p)->cycle; }

@@ -1,21 +1,18 @@
 // C interface to the Verilated SoC (soc/soc.py: a RISC-V core running the C firmware
 // beside the peripheral), loaded from Python with ctypes (sim/verilator/__init__.py).
-// Comparator events as in harness.cpp (applied before the rising edge of their cycle);
-// the UART's 8N1 line is decoded here into bytes, sampled in the middle of each bit.
+// Comparator events as in harness.cpp (events.h: applied before the rising edge of their
+// cycle); the UART's 8N1 line is decoded here into bytes, sampled in the middle of each bit.
 #include <cstdint>
 #include <string>
-#include <vector>
 #include "Vsoc.h"
 #include "verilated.h"
+#include "events.h"
 
 struct Sim {
     VerilatedContext ctx;
     Vsoc *top;
     uint64_t cycle = 0;
-    std::vector<uint64_t> ev_cycle;
-    std::vector<uint32_t> ev_level;   // rx bits, trigger in bit `channels`
-    size_t next = 0;
-    unsigned channels = 0;
+    Events events;
     uint32_t divisor = 0;             // cycles per UART bit
     // UART decoder: 0 idle; else counting down to the next sample of bit `bit`.
     uint32_t countdown = 0;
@@ -26,11 +23,7 @@ struct Sim {
 };
 
 static void tick(Sim *s) {
-    while (s->next < s->ev_cycle.size() && s->ev_cycle[s->next] <= s->cycle) {
-        uint32_t level = s->ev_level[s->next++];
-        s->top->rx = level & ((1u << s->channels) - 1);
-        s->top->trigger = (level >> s->channels) & 1;
-    }
+    s->events.apply(s->top, s->cycle);
     s->top->clk = 0;
     s->top->eval();
     s->top->clk = 1;
@@ -63,7 +56,7 @@ extern "C" {
 void *sim_new(unsigned channels, uint32_t divisor) {
     Sim *s = new Sim();
     s->top = new Vsoc(&s->ctx);
-    s->channels = channels;
+    s->events.channels = channels;
     s->divisor = divisor;
     s->top->clk = 0;
     s->top->rx = 0;
@@ -84,10 +77,7 @@ void sim_free(void *p) {
 }
 
 void sim_load(void *p, const uint64_t *cycles, const uint32_t *levels, uint64_t n) {
-    Sim *s = static_cast<Sim *>(p);
-    s->ev_cycle.assign(cycles, cycles + n);
-    s->ev_level.assign(levels, levels + n);
-    s->next = 0;
+    static_cast<Sim *>(p)->events.load(cycles, levels, n);
 }
 
 uint64_t sim_cycle(void *p) { return static_cast<Sim *>(p)->cycle; }
