@@ -9,7 +9,8 @@ from amaranth.hdl import Assert, Assume
 from amaranth.hdl._ast import AnyConst
 
 from hdl.params import ReceiveParams
-from soc.regfile import RecordRing, RegisterFile
+from soc.regfile import RegisterFile
+from soc.ring import RecordRing
 from soc.regmap import RegisterMap
 from soc.wishbone_properties import ClassicSlaveProperties
 from tests.formal import failed_asserts, free_register_file_inputs, line_of, proved, run_check
