@@ -9,7 +9,8 @@ from .arith import SplitIncrement
 from .capture import Capture, MeasureSignature
 from .params import ReceiveParams
 from .settings import settings_defaults, settings_layout
-from .us_checker import CheckerLimits, USChecker
+from .pulses import CheckerLimits
+from .us_checker import USChecker
 
 
 __all__ = ["ReceivePath"]
@@ -23,7 +24,7 @@ class ReceivePath(wiring.Component):
     every difference, so an arrival is known to the sampling uncertainty of ±1 cycle.
 
     The settings come in one port (:func:`hdl.settings.settings_layout`): the checker group
-    is registered once with its derived values (:class:`~hdl.us_checker.CheckerLimits`) and
+    is registered once with its derived values (:class:`~hdl.pulses.CheckerLimits`) and
     shared by every US checker, the capture group goes to the capture unit. Its reset value is
     the defaults of :class:`ReceiveParams` (in simulation; in the generated Verilog it is a
     port driven by the register file).
