@@ -135,7 +135,7 @@ class FirmwareImage:
     def words(self):
         """The RAM image, 32-bit little-endian words (zero-padded to the RAM size)."""
         raw = self.bin.read_bytes()
-        raw += bytes(-len(raw) % 4)
+        raw += bytes(self.ram_bytes - len(raw))
         return list(struct.unpack(f"<{len(raw) // 4}I", raw))
 
     def as_dict(self):
@@ -212,7 +212,5 @@ def build_firmware(out, cfg, cpu="serv"):
         raise ValueError(f"the firmware needs {text + data + bss} bytes and a stack, more than the "
                          f"{cfg.ram_bytes}-byte RAM holds")
     image = FirmwareImage(elf, binary, hexfile, cpu, text, data, bss, cfg.ram_bytes)
-    words = image.words
-    words += [0] * (cfg.ram_bytes // 4 - len(words))
-    hexfile.write_text("".join(f"{w:08x}\n" for w in words))
+    hexfile.write_text("".join(f"{w:08x}\n" for w in image.words))
     return image
