@@ -34,6 +34,7 @@ from sw.sound import speed_of_sound
 from sw.calibration import apply_delays, calibrate
 from sw.ringup import fit_ringup
 from sw.tracking import CARRIER_PERIOD, correct_cycle_slips, median_position, reject_outliers, resolve_periods
+from .report import print_table, write_outputs
 
 
 __all__ = ["DemoConfig", "run_demo", "POSITIONS", "HEADINGS_DEG", "TRANSMITTERS"]
@@ -45,9 +46,6 @@ PULSES = (8, 12)                                                   # per transmi
 #: The estimators of the table: the paper's closed form on the first rising edges, the exact
 #: solver on the same, and the exact solver on the walk-free arrivals (issue 14).
 SOLVERS = ("paper", "exact", "walkfree", "calibrated")
-SOLVER_NAMES = {"paper": "closed form", "exact": "exact solver", "walkfree": "walk-free + exact",
-                "calibrated": "calibrated walk-free", "fixed-point": "fixed point (Python)",
-                "firmware": "C firmware on the SoC"}
 #: With ``--soc`` (:mod:`experiment.soc_demo`): the integer ALO path on the first-edge
 #: differences, in Python on the soft-CPU model's records and in C on the simulated SoC.
 SOC_SOLVERS = ("fixed-point", "firmware")
@@ -360,10 +358,10 @@ def run_demo(out, cfg=DemoConfig(), *, workers=None, scheduler=None, fast_forwar
     table = [results[i][0] for i in sorted(results)]
     measures = [m for i in sorted(results) for m in results[i][1]]
     records = [r for i in sorted(results) for r in results[i][2]]
-    _print_table(table, log)
+    print_table(table, (*SOLVERS, *SOC_SOLVERS), log)
     log(f"simulated {cycles / 1e6:.0f} M cycles of gateware ({skipped / max(1, cycles):.1%} of them jumped over "
         f"by the fast-forward) in {sim_seconds:.1f} s on {workers} Dask workers")
-    _write_outputs(out, cfg, table, measures, records)
+    write_outputs(out, table, measures, records, transmitters=TRANSMITTERS, headings_deg=HEADINGS_DEG)
     (out / "calibration.json").write_text(json.dumps({**calibration.as_dict(), "injected": _injected(cfg)}, indent=1))
     if soc_run is not None:
         _write_firmware_report(out, soc_run, measures, log)
@@ -459,22 +457,6 @@ def _num(v):
     return v if math.isfinite(v) else None
 
 
-def _print_table(table, log):
-    solvers = [s for s in (*SOLVERS, *SOC_SOLVERS) if s in table[0]]
-    log("\nLocalization error (seed 002 Table 2): " + " | ".join(SOLVER_NAMES[s] for s in solvers) + "; cm, degrees")
-    log("  position     heading |" + " |".join("  median   mean    std heading" for _ in solvers))
-    for row in table:
-        cells = " |".join(f" {row[s]['median_cm']:6.2f} {row[s]['mean_cm']:6.2f} {row[s]['std_cm']:6.2f} "
-                          f"{row[s]['heading_deg']:6.2f}" for s in solvers)
-        log(f"  {row['position'][0] * 100:3.0f}-{row['position'][1] * 100:3.0f} cm {row['heading_deg']:5d}° |{cells}")
-    for solver in solvers:
-        med = np.nanmean([r[solver]["median_cm"] for r in table])
-        mean = np.nanmean([r[solver]["mean_cm"] for r in table])
-        heading = np.nanmean([r[solver]["heading_deg"] for r in table])
-        log(f"  average over the table, {SOLVER_NAMES[solver]}: {med:.2f} cm at the median position, "
-            f"{mean:.2f} cm mean error, {heading:.2f}° heading error")
-
-
 def write_trace(out, cfg):
     """A VCD of every signal (and a GTKWave save file) of one measure, simulated by
     Verilator cycle by cycle: the emission is placed so that the burst arrives 0.3 ms into
@@ -488,64 +470,3 @@ def write_trace(out, cfg):
     params = ReceiveParams(clk_freq=cfg.clk_freq, channels=3)
     capture(w, params=params, settings=CaptureSettings(window_s=3e-4, guard_s=3e-4), backend="verilator",
             vcd=Path(out) / "measure.vcd")
-
-
-def _write_outputs(out, cfg, table, measures, records):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    (out / "table.json").write_text(json.dumps(table, indent=1))
-    (out / "measures.json").write_text(json.dumps(measures, indent=1))
-    (out / "records.json").write_text(json.dumps(records, indent=1))
-    with open(out / "measures.csv", "w") as f:
-        f.write("x_true_m,y_true_m,heading_true_deg,measure,solver,x_m,y_m,heading_deg,slip_periods\n")
-        for m in measures:
-            f.write(",".join("" if v is None else str(v) for v in (
-                m["position"][0], m["position"][1], m["heading_deg"], m["measure"], m["solver"],
-                m["x_m"], m["y_m"], m["heading_est_deg"], m["slip_periods"])) + "\n")
-    fig, ax = plt.subplots(figsize=(9, 9))
-    tx = TRANSMITTERS
-    ax.plot(tx[:, 0], tx[:, 1], "rx", ms=12, mew=3, label="transmitters")
-    colors = plt.cm.tab10(np.arange(4))
-    for row_i, row in enumerate(table):
-        p, h = np.array(row["position"]), np.radians(row["heading_deg"])
-        ax.plot(*p, "ko", ms=6)
-        ax.arrow(*p, 0.15 * np.cos(h), 0.15 * np.sin(h), color="k", width=0.005)
-    for m in measures:
-        if m["x_m"] is None:
-            continue
-        color = colors[HEADINGS_DEG.index(m["heading_deg"])]
-        ax.plot(m["x_m"], m["y_m"], {"paper": "+", "exact": ".", "walkfree": "x", "calibrated": "1", "fixed-point": "3",
-                                         "firmware": "4"}[m["solver"]],
-                color=color, alpha=0.6, ms=6)
-    for i, hd in enumerate(HEADINGS_DEG):
-        ax.plot([], [], "s", color=colors[i], label=f"heading {hd}°")
-    ax.plot([], [], "k+", label="closed form (paper)")
-    ax.plot([], [], "k.", label="exact solver")
-    ax.plot([], [], "kx", label="walk-free arrivals, exact solver")
-    ax.plot([], [], "k1", label="calibrated walk-free")
-    ax.set_xlim(-0.3, 2.7)
-    ax.set_ylim(-0.3, 2.7)
-    ax.set_aspect("equal")
-    ax.grid(alpha=0.3)
-    ax.set_xlabel("x, m")
-    ax.set_ylabel("y, m")
-    ax.set_title("ALO room: true positions and headings (black), estimates")
-    ax.legend(loc="upper left", fontsize=8)
-    fig.savefig(out / "map.png", dpi=90)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for solver, style in (("paper", "tab:red"), ("exact", "tab:blue"), ("walkfree", "tab:green"),
-                          ("calibrated", "tab:purple")):
-        err = [math.hypot(m["x_m"] - m["position"][0], m["y_m"] - m["position"][1]) * 100
-               for m in measures if m["solver"] == solver and m["x_m"] is not None]
-        if err:
-            ax.hist(err, bins=30, alpha=0.6, color=style, label=f"{SOLVER_NAMES[solver]} (median {np.median(err):.1f} cm)")
-    ax.set_xlabel("position error of each measure, cm")
-    ax.set_ylabel("measures")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "errors.png", dpi=90)
-    plt.close(fig)
