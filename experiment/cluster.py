@@ -4,6 +4,8 @@ scheduler (``tcp://HOST:PORT``, started with ``dask scheduler`` and ``dask worke
 import asyncio
 import contextlib
 import logging
+import multiprocessing.forkserver
+import multiprocessing.resource_tracker
 import os
 import signal
 import socket
@@ -72,6 +74,7 @@ def dask_client(scheduler=None, workers=None, *, handshake_s=HANDSHAKE_S, worker
         worker within ``worker_wait_s`` (the jobs would wait for one forever)."""
     import dask
     from distributed import Client, LocalCluster
+    from distributed.utils import get_mp_context
 
     if scheduler is not None:
         if workers is not None:
@@ -96,24 +99,41 @@ def dask_client(scheduler=None, workers=None, *, handshake_s=HANDSHAKE_S, worker
     # adaptive mmap threshold: every large array is then mapped and faulted in afresh, and
     # the physics synthesis (large temporary arrays) takes 1.5 times as long (a --full
     # configuration: 8.7 s against 5.7 s, most of it system time). Left unset here.
-    # Ctrl-C: the terminal sends SIGINT to every process of the group; the workers ignore
-    # it (dask_setup, their preload), so that only this process hears it and leaves
-    # (closing the cluster: no orphans) with one line (build.py), not a traceback from
-    # each worker. Blocked here until the cluster stands (a mask survives fork and exec:
-    # the workers start with it blocked): a Ctrl-C during its start arrives just after,
+    # Ctrl-C: the terminal sends SIGINT to every process of the group. The workers ignore
+    # it from their first instruction: they are forked by a fork server started with SIGINT
+    # ignored (a disposition survives exec, and Python started with SIGINT ignored installs
+    # no KeyboardInterrupt; the fork server's children keep its disposition), so a worker
+    # interrupted while it starts is as quiet as one at work (dask_setup, their preload).
+    # Only this process hears it and leaves (closing the cluster: no orphans) with one line
+    # (build.py). During the cluster's start it is noted and raised once the cluster stands,
     # not into its half-made state.
-    blocked = threading.current_thread() is threading.main_thread()
-    if blocked:
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
-                LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                             silence_logs=logging.CRITICAL + 1, preload=[__name__]) as cluster, \
-                Client(cluster) as client:
-            if blocked:
-                blocked = False
-                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-            yield client
-    finally:
-        if blocked:
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+    main = threading.current_thread() is threading.main_thread()
+    interrupted = []
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver",
+                          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        if main:
+            handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            try:
+                get_mp_context().set_forkserver_preload(    # distributed's preloads, and the reaper
+                    multiprocessing.forkserver._forkserver._preload_modules + ["experiment._forkserver"])
+                multiprocessing.forkserver.ensure_running()
+            finally:
+                signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
+        try:
+            with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                              silence_logs=logging.CRITICAL + 1, preload=[__name__]) as cluster, \
+                    Client(cluster) as client:
+                if main:
+                    main = False
+                    signal.signal(signal.SIGINT, handler)
+                    if interrupted:
+                        raise KeyboardInterrupt
+                yield client
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, handler)
+            # The fork server, its workers and the resource tracker the fork server started
+            # end with the cluster, waited for (none is left a zombie for init to reap:
+            # experiment/_forkserver.py).
+            multiprocessing.forkserver._forkserver._stop()
+            multiprocessing.resource_tracker._resource_tracker._stop()

@@ -34,8 +34,8 @@ crosses the threshold one or more periods late: cycle slips come out of the phys
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import iirpeak, lfilter
-from scipy.special import j1
+# scipy.signal and scipy.special are imported where they are used: together 1.5 s, which
+# every command that only reads a scenario or checks its options would pay.
 
 from sw.sound import speed_of_sound
 from .waveform import Waveform
@@ -135,6 +135,7 @@ class Transducer:
         c = np.asarray(cos_off_axis, dtype=float)
         if self.beam_deg is None:
             return np.ones_like(c)
+        from scipy.special import j1
         # 2 J1(x) / x = 1/2 at x = 2.2152: the -6 dB half angle fixes ka.
         ka = 2.2152 / np.sin(np.radians(self.beam_deg) / 2)
         x = ka * np.sqrt(np.clip(1 - c ** 2, 0, None))
@@ -299,6 +300,7 @@ def noise_filter(q, detune_hz=0.0, fs=4e6):
     of quality factor q at f0 + detune_hz (-3 dB bandwidth f / q), ``(b, a)``, and the
     gain that makes white noise of unit standard deviation per sample come out of it with
     unit RMS."""
+    from scipy.signal import iirpeak, lfilter
     f = CARRIER_HZ + detune_hz
     b, a = iirpeak(f, q, fs)
     # The output variance of unit white noise is the impulse response's energy; 40 time
@@ -452,6 +454,7 @@ def _single(emissions, receivers, channels, q_rx, room, c, alpha, transducer, rn
 
 def _cascade(emissions, receivers, channels, q_rx, room, c, alpha, transducer, rng, fs, tail_s, duration_s, truth):
     """The two resonators in cascade, band-limited noise the whole time (the default)."""
+    from scipy.signal import lfilter
     n = len(receivers)
     # The carrier phases first (in the order of the emissions), the noise after: the same
     # rng gives the same waveform.

@@ -27,7 +27,6 @@ show; a prior on the transmitters (``transmitter_sigma_m``) or a second known po
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from .alo_exact import alo_jacobian, exact
 
@@ -158,6 +157,7 @@ def calibrate(dt, poses, transmitters, *, points=None, spacing=0.03, speed=343.2
         Too few good measures, poses with one of ``x, y`` unknown, or a pose set that
         leaves a parameter unobservable (named).
     """
+    from scipy.optimize import least_squares      # here: 0.5 s that option checks need not pay
     dt = np.asarray(dt, dtype=float)
     poses = np.asarray(poses, dtype=float)
     tx0 = np.asarray(transmitters, dtype=float)

@@ -32,7 +32,6 @@ differ by some 10 %.
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from .tracking import CARRIER_PERIOD
 from .walkfree import walkfree_arrival
@@ -168,6 +167,7 @@ class _Model:
 
     def fit(self, x0, echo, max_nfev=None):
         """Least squares from ``x0`` (``max_nfev``: at most that many steps)."""
+        from scipy.optimize import least_squares      # here: 0.5 s that option checks need not pay
         n = self.n
         lo = np.tile([-np.inf, -5, self.log_tau - 1], n)
         hi = np.tile([np.inf, 10, self.log_tau + 1], n)

@@ -11,6 +11,13 @@ for path in (ROOT, ROOT / "tests"):
 import pytest
 
 
+def pytest_configure(config):
+    """The contributor's tier (``-m "not slow"``) runs the costliest property tests with
+    fewer examples (tests/tier.py)."""
+    import tier
+    tier.QUICK = "not slow" in (config.getoption("markexpr") or "")
+
+
 @pytest.fixture(scope="session", autouse=True)
 def yowasp_ready():
     """Every YoWASP tool compiled before any test runs one (each xdist worker waits on the
@@ -39,6 +46,9 @@ SLOW = {
         "the SoC's Verilog with its firmware built; test_soc_tree_carries_the_core_and_its_firmware writes the tree",
     **{f"test_boards.py::test_every_board_tree_is_written[{name}]":
        "another Spartan board's ISE tree, written as [mercury]'s is; [icebreaker] and [mercury] stay"
+       for name in ("atlys", "mimas", "sk_xc6slx9")},
+    **{f"test_boards.py::test_a_receiver_of_sixteen_channels_has_a_pin_for_each_comparator[{name}]":
+       "another Spartan board's 16-channel pins, elaborated as [mercury]'s are; [icebreaker] and [mercury] stay"
        for name in ("atlys", "mimas", "sk_xc6slx9")},
     **{f"test_boards.py::test_receiver_fits_every_family[{family}]":
        "Yosys synthesis for another family; [ice40] stays" for family in ("xc3sa", "xc6s")},
@@ -91,6 +101,8 @@ SLOW = {
         "every cycle of a 2 s scenario simulated; the other scenarios and the corpus are quick",
     "test_fast_forward.py::test_a_verilator_trace_shows_every_cycle_and_its_save_file_names_real_signals":
         "a trace of every cycle written and read back",
+    "test_new_user.py::test_ctrl_c_in_analyze_is_one_line_and_leaves_no_process[12.0]":
+        "Ctrl-C in the analysis's work, 12 s in; [3.0] interrupts it in the cluster's start",
     # The demo, the benchmark, the SoC running its firmware.
     "test_experiment.py::test_small_demo_reproduces_the_experiment":
         "the demo's whole pipeline; test_analyze_and_demo_json_on_standard_output runs a short one",

@@ -30,6 +30,14 @@ def burst(start_cyc, pulses=8, period_cyc=25, high_cyc=8, clk=TEST_CLK):
     return Burst(cyc(start_cyc, clk), pulses, period_cyc / clk, high_cyc / clk)
 
 
+def run_until_done(sim, until_s, clk_freq):
+    """Advance ``sim`` until its testbenches other than the background ones are done, or
+    ``until_s`` at most (each clock cycle is at least two of the simulator's time steps)."""
+    for _ in range(int(2 * until_s * clk_freq)):
+        if not sim.advance():
+            return
+
+
 def read_measure(ctx, measure, channels):
     return {
         "valid":      ctx.get(measure.valid),

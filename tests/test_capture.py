@@ -13,6 +13,7 @@ from hdl.params import ReceiveParams
 from hdl.settings import setting
 from sim.playback import Burst, burst_edges, play_edges
 from rxsim import TEST_PARAMS, TEST_SETTINGS, burst, cyc, read_measure, run
+from tier import examples
 
 
 WINDOW, GUARD = TEST_SETTINGS["window"], TEST_SETTINGS["guard"]
@@ -212,7 +213,7 @@ def test_capture_rejects_bad_parameters():
 
 # --- Properties on random pulse trains ----------------------------------------------------
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25), deadline=None)
 @given(st.lists(st.floats(0, 300), min_size=3, max_size=3),
        st.floats(22.0, 28.0), st.integers(3, 10),
        st.lists(st.floats(100, 1200), max_size=3))

@@ -8,6 +8,7 @@ from hypothesis import given, settings, strategies as st
 from hdl.params import ReceiveParams
 from sim.capture import CaptureSettings, capture
 from sim.waveform import Waveform
+from tier import examples
 
 CLK = 1e6                       # the carrier period is 25 cycles
 PARAMS = ReceiveParams(clk_freq=CLK, channels=3, max_window_s=0.01)
@@ -101,7 +102,7 @@ def test_a_missing_channel_has_no_edges_and_toa_mode_refers_to_the_trigger():
     assert r.mode == "toa" and r.centre_arrivals_cyc[0] == 100 and r.centre_arrivals_cyc[2] == 150
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15), deadline=None)
 @given(st.lists(st.tuples(st.integers(2, 12), st.integers(-2, 2)), min_size=3, max_size=11),
        st.integers(0, 24), st.integers(1, 8))
 def test_edges_of_random_trains_match_the_pulses(shape, shift, centre_pulses):

@@ -9,7 +9,7 @@ from soc.cpu import SoftCPU, WishboneMaster
 from soc.peripheral import Peripheral
 from soc.regmap import RegisterMap
 from sim.playback import burst_edges, play_edges
-from rxsim import TEST_PARAMS, TEST_SETTINGS, burst, cyc
+from rxsim import TEST_PARAMS, TEST_SETTINGS, burst, cyc, run_until_done
 
 
 REGMAP = RegisterMap(TEST_PARAMS, ring_depth=8)
@@ -42,7 +42,7 @@ def run_peripheral(bursts, *, ctrl=0b001, trigger_s=(), records=2, use_irq=False
     sim.add_clock(1 / REGMAP.params.clk_freq)
     sim.add_testbench(firmware)
     sim.add_testbench(stimulus, background=True)
-    sim.run_until(until_s)
+    run_until_done(sim, until_s, REGMAP.params.clk_freq)
     return got, info
 
 

@@ -12,6 +12,7 @@ from hdl.edge_stamp import EdgeStamps
 from hdl.train_engine import ENGINE_STAGES, TrainEngine
 from hdl.us_checker import USChecker
 from tests.test_train_model import levels_of, runs_from, runs_strategy
+from tier import examples
 
 
 SETTINGS = dict(period_min=21, period_max=29, min_high=2, pulses_required=3)
@@ -79,7 +80,7 @@ def test_a_burst_is_accepted_and_ends_at_the_checkers_cycles():
     assert ("accept", 10 + 50 + 2 + 1, 10) in got[0] and ("ended", 10 + 125 + 29 + 3, 6, 0) in got[0]
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @example([[(25, 8)] * 10, [(25, 1), (25, 8)] * 4, [(30, 2)] * 6], 3, 3)
 @given(st.lists(runs_strategy, min_size=2, max_size=4), st.sampled_from([3, 4, 6]), st.sampled_from([1, 3, 4]))
 def test_the_engine_matches_the_checker(gaps_per_channel, min_high, required):
@@ -90,7 +91,7 @@ def test_the_engine_matches_the_checker(gaps_per_channel, min_high, required):
     assert want == got
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30), deadline=None)
 @given(runs_strategy, st.sampled_from([2, 3]))
 def test_saturating_counts_match(gaps, pulse_width):
     runs, end = runs_from([(25, 8)] * 9 + gaps, 6)
@@ -100,7 +101,7 @@ def test_saturating_counts_match(gaps, pulse_width):
     assert want == got
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=examples(4), deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 400), st.integers(3, 7), st.integers(17, 60), st.booleans()),
                 min_size=16, max_size=16))
 def test_sixteen_channels_at_a_service_period_of_sixteen(trains):

@@ -11,6 +11,7 @@ from amaranth.sim import Simulator
 from hdl.edge_stamp import EdgeStamps
 from hdl.us_checker import USChecker
 from tests.train_model import TrainEngineModel
+from tier import examples
 
 
 SETTINGS = dict(period_min=21, period_max=29, min_high=2, pulses_required=3)
@@ -95,7 +96,7 @@ gap = st.one_of(st.integers(19, 31), st.integers(19, 31), st.integers(4, 70))
 runs_strategy = st.lists(st.tuples(gap, st.integers(1, 12)), min_size=1, max_size=14)
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=examples(120), deadline=None)
 @example([[(25, 8)] * 10, [(25, 1), (25, 8)] * 4, [(30, 2)] * 6], 2, 3)
 @given(st.lists(runs_strategy, min_size=2, max_size=4), st.sampled_from([1, 2, 3, 5]), st.sampled_from([1, 3, 4]))
 def test_the_model_from_the_stamps_matches_the_checker(gaps_per_channel, min_high, required):
@@ -106,7 +107,7 @@ def test_the_model_from_the_stamps_matches_the_checker(gaps_per_channel, min_hig
     assert want == got
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30), deadline=None)
 @given(runs_strategy, st.sampled_from([2, 3]))
 def test_saturating_counts_match(gaps, pulse_width):
     runs, end = runs_from([(25, 8)] * 9 + gaps, 6)

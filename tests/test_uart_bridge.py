@@ -12,7 +12,7 @@ from soc.wishbone import BusError
 from soc.receiver import ReceiverCore
 from soc.regmap import RegisterMap
 from soc.uart_bridge import UartBus
-from rxsim import TEST_SETTINGS, burst
+from rxsim import TEST_SETTINGS, burst, run_until_done
 
 
 PARAMS = ReceiveParams(clk_freq=1e6, channels=3, max_window_s=0.01)
@@ -36,7 +36,7 @@ def run_core(body, bursts=None, until_s=0.05):
         async def stimulus(ctx):
             await play_edges(ctx, {k: dut.rx[k] for k in range(3)}, edges)
         sim.add_testbench(stimulus, background=True)
-    sim.run_until(until_s)
+    run_until_done(sim, until_s, PARAMS.clk_freq)
     return result.get("value")
 
 

@@ -5,6 +5,7 @@ from hypothesis import example, given, settings, strategies as st
 from amaranth.sim import Simulator
 
 from hdl.us_checker import USChecker
+from tier import examples
 
 
 SETTINGS = dict(period_min=21, period_max=29, min_high=2, pulses_required=3)
@@ -164,7 +165,7 @@ gap = st.one_of(st.integers(19, 31), st.integers(19, 31), st.integers(2, 60))
 runs_strategy = st.lists(st.tuples(gap, st.integers(1, 6)), min_size=1, max_size=16)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150), deadline=None)
 @given(runs_strategy)
 def test_accepts_match_the_reference_model(gaps_and_highs):
     runs, t = [], 5
@@ -177,7 +178,7 @@ def test_accepts_match_the_reference_model(gaps_and_highs):
     assert got == want
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @example([(2, 1), (2, 1), (2, 1), (25, 1), (2, 1)], [False] * 8, 1, 1)   # pulses two cycles apart
 @given(runs_strategy, st.lists(st.booleans(), min_size=8, max_size=8), st.sampled_from([1, 2]),
        st.sampled_from([1, 3]))
