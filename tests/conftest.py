@@ -21,9 +21,10 @@ def pytest_configure(config):
 @pytest.fixture(scope="session", autouse=True)
 def yowasp_ready():
     """Every YoWASP tool compiled before any test runs one (each xdist worker waits on the
-    same machine-wide lock; see toolchain.warm_yowasp)."""
+    same machine-wide lock, and the first warms them for all: see toolchain.warm_yowasp)."""
+    import os
     from toolchain import warm_yowasp
-    warm_yowasp()
+    warm_yowasp(once_per=os.environ.get("PYTEST_XDIST_TESTRUNUID"))
 
 
 # --- The two tiers ------------------------------------------------------------------------
@@ -48,8 +49,9 @@ SLOW = {
        "another Spartan board's ISE tree, written as [mercury]'s is; [icebreaker] and [mercury] stay"
        for name in ("atlys", "mimas", "sk_xc6slx9")},
     **{f"test_boards.py::test_a_receiver_of_sixteen_channels_has_a_pin_for_each_comparator[{name}]":
-       "another Spartan board's 16-channel pins, elaborated as [mercury]'s are; [icebreaker] and [mercury] stay"
-       for name in ("atlys", "mimas", "sk_xc6slx9")},
+       "a 16-channel tree of another board, written as [icebreaker]'s is; "
+       "test_sixteen_comparators_have_pins_of_their_own checks every board's pins"
+       for name in ("atlys", "mercury", "mimas", "sk_xc6slx9")},
     **{f"test_boards.py::test_receiver_fits_every_family[{family}]":
        "Yosys synthesis for another family; [ice40] stays" for family in ("xc3sa", "xc6s")},
     # The full formal proofs and most mutants (each property can fail); the bus proof and a

@@ -9,6 +9,7 @@ from sw.alo import (angle_1d, arrival_differences, closed_form, horizontal_dista
 from sw.alo_exact import exact
 from sw.bounds import grid
 from sw.sound import SPEED_20C as C
+from tier import examples
 
 
 TX = np.array([[0.0, 0.0, 2.80], [2.40, 0.0, 2.80]])   # seed 002 §6
@@ -20,7 +21,7 @@ def plane_wave_dt(u, spacing):
     return -spacing * np.asarray(u)[..., 0] / C, -spacing * np.asarray(u)[..., 1] / C
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50), deadline=None)
 @given(st.floats(-np.pi, np.pi), st.floats(0.05, np.pi / 2 - 0.05), st.floats(0.005, 0.3))
 def test_reception_angles_round_trip_a_plane_wave(alpha, beta, spacing):
     u = np.array([np.cos(beta) * np.cos(alpha), np.cos(beta) * np.sin(alpha), np.sin(beta)])

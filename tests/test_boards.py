@@ -168,13 +168,18 @@ def test_verilog_soc_writes_the_soc_with_its_core_and_firmware(tmp_path):
 
 
 @pytest.mark.parametrize("name", sorted(BOARDS))
-def test_a_receiver_of_sixteen_channels_has_a_pin_for_each_comparator(tmp_path, name):
-    """`build.py board NAME --channels 16`: the receiver's register map has 16 channels
-    and every comparator input is on a pin of its own, none shared with the trigger,
-    the UART or another comparator."""
+def test_sixteen_comparators_have_pins_of_their_own(name):
+    """Every comparator input of a 16-channel board is on a pin of its own, none shared
+    with the trigger, the UART, the LEDs or another comparator."""
     board = BOARDS[name].with_channels(16)
     pins = board.comparators + (board.trigger,) + (board.uart or ()) + (board.leds or ())
     assert len(board.comparators) == 16 and len(set(pins)) == len(pins)
+
+
+@pytest.mark.parametrize("name", sorted(BOARDS))
+def test_a_receiver_of_sixteen_channels_has_a_pin_for_each_comparator(tmp_path, name):
+    """`build.py board NAME --channels 16`: the receiver is built with 16 channels, each
+    comparator constrained to its pin."""
     report = build_tree(name, tmp_path, channels=16)
     tree = Path(report["receiver"]["dir"])
     constraints = next(tree.glob("receiver.[pu]cf")).read_text()

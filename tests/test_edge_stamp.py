@@ -7,6 +7,7 @@ from hypothesis import given, settings, strategies as st
 from amaranth.sim import Simulator
 
 from hdl.edge_stamp import EdgeStamps, stamp_width
+from tier import examples
 
 
 def simulate(levels, *, synchronize=False, width=None, period=None):
@@ -114,7 +115,7 @@ levels_strategy = st.integers(2, 4).flatmap(
                        min_size=n, max_size=n))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(levels_strategy)
 def test_presentations_match_the_documented_rule_for_any_levels(levels):
     """Any levels, chatter at every cycle included: each presentation is the documented

@@ -11,6 +11,7 @@ from sim.physics import CARRIER_HZ, SINGLE, Channel, Emission, Room, synthesize
 from sw.alo import receiver_positions
 from sw.ringup import fit_ringup
 from sw.walkfree import walkfree_arrival
+from tier import examples
 
 PERIOD = 1 / CARRIER_HZ
 PULSES = 8
@@ -162,7 +163,7 @@ def test_a_missing_channel_and_no_reflection_asked():
     assert np.all(np.isnan(nothing.arrivals_s))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40), deadline=None)
 @given(counts=st.lists(st.integers(0, 8), min_size=3, max_size=3), seed=st.integers(0, 2 ** 32 - 1),
        burst=st.sampled_from([8, 12, None]), echo=st.booleans())
 def test_any_train_gives_an_arrival_before_its_first_pulse(counts, seed, burst, echo):

@@ -80,16 +80,21 @@ def _yowasp_cache():
     return Path(os.environ.get("YOWASP_CACHE_DIR", platformdirs.user_cache_dir("YoWASP", appauthor=False)))
 
 
-def warm_yowasp(log=None):
+def warm_yowasp(log=None, once_per=None):
     """Run each YoWASP tool once, one after the other, under a lock shared by every process
     of this machine, so that the compiled modules are in the cache before tools run side by
     side. (YoWASP writes a compiled module non-atomically: a second process that maps it
-    meanwhile dies of SIGBUS with an empty stderr.) Returns the tools that had to compile."""
+    meanwhile dies of SIGBUS with an empty stderr.) ``once_per``: a key (a test run's id,
+    which its parallel workers share); a process that finds the tools warmed under the same
+    key runs none. Returns the tools that had to compile."""
     cache = _yowasp_cache()
     cache.mkdir(parents=True, exist_ok=True)
     compiled = []
+    stamp = cache / "ultrasonic-dtoa-warm.key"
     with open(cache / "ultrasonic-dtoa-warm.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
+        if once_per is not None and stamp.is_file() and stamp.read_text() == once_per:
+            return compiled
         for name, argument in YOWASP_TOOLS:
             command = [tool_path(name), argument]
             result = run_tool(command, timeout=900)
@@ -97,6 +102,7 @@ def warm_yowasp(log=None):
                 compiled.append(name)
                 if log:
                     log(f"compiled {name} into the YoWASP cache at {cache}")
+        stamp.write_text(once_per or "")
     return compiled
 
 
