@@ -112,10 +112,13 @@ def dask_client(scheduler=None, workers=None, *, handshake_s=HANDSHAKE_S, worker
     with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver",
                           "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
         if main:
+            # Ignored (lost) only while the fork server is started: milliseconds.
             handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
             try:
-                get_mp_context().set_forkserver_preload(    # distributed's preloads, and the reaper
-                    multiprocessing.forkserver._forkserver._preload_modules + ["experiment._forkserver"])
+                context = get_mp_context()                  # sets distributed's preloads
+                preload = multiprocessing.forkserver._forkserver._preload_modules
+                if "experiment._forkserver" not in preload:    # and the reaper
+                    context.set_forkserver_preload(preload + ["experiment._forkserver"])
                 multiprocessing.forkserver.ensure_running()
             finally:
                 signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
