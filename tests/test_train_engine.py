@@ -10,8 +10,7 @@ from amaranth.sim import Simulator
 
 from hdl.edge_stamp import EdgeStamps
 from hdl.train_engine import ENGINE_STAGES, TrainEngine
-from hdl.us_checker import USChecker
-from tests.test_train_model import levels_of, runs_from, runs_strategy
+from tests.test_train_model import CheckerBench, by_cycle, levels_of, runs_from, runs_strategy
 from tier import examples
 
 
@@ -19,6 +18,7 @@ SETTINGS = dict(period_min=21, period_max=29, min_high=2, pulses_required=3)
 
 
 def run_both(levels, pulse_width=8, **overrides):
+    """The checkers' events, the engine's, and the front's overload count."""
     s = {**SETTINGS, **overrides}
     n, cycles = len(levels), len(levels[0])
     period = max(n, ENGINE_STAGES)
@@ -28,30 +28,19 @@ def run_both(levels, pulse_width=8, **overrides):
                                                pulse_width=pulse_width, timestamp_width=16)
     for name in ("channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged", "present"):
         m.d.comb += getattr(engine, name).eq(getattr(front, name))
-    checkers = []
-    for k in range(n):
-        m.submodules[f"checker{k}"] = checker = USChecker(period_width=8, timestamp_width=16,
-                                                          pulse_width=pulse_width)
-        checkers.append(checker)
-    want, got = [[] for _ in range(n)], [[] for _ in range(n)]
+    bench = CheckerBench(m, n, pulse_width)
+    got, overloads = [[] for _ in range(n)], []
 
     async def testbench(ctx):
-        for checker in checkers:
-            for name, value in s.items():
-                ctx.set(checker.settings[name], value)
+        bench.configure(ctx, s)
         for name, value in s.items():
             ctx.set(engine.settings[name], value)
         for t in range(cycles):
             ctx.set(front.timestamp, t % (1 << front.width))
             ctx.set(engine.timestamp, t)
-            for k, checker in enumerate(checkers):
-                ctx.set(checker.rx, levels[k][t])
+            bench.step(ctx, levels, t)
+            for k in range(n):
                 ctx.set(front.rx[k], levels[k][t])
-                ctx.set(checker.timestamp, t)
-                if ctx.get(checker.train.ended):
-                    want[k].append(("ended", t, ctx.get(checker.train.pulses), ctx.get(checker.train.saturated)))
-                if ctx.get(checker.train.accept):
-                    want[k].append(("accept", t, ctx.get(checker.train.arrival)))
             k = ctx.get(engine.event_channel)
             if ctx.get(engine.ended):
                 got[k].append(("ended", ctx.get(engine.ended_at), ctx.get(engine.pulses), ctx.get(engine.saturated)))
@@ -60,17 +49,14 @@ def run_both(levels, pulse_width=8, **overrides):
                 got[k].append(("accept", ctx.get(engine.accept_at), ctx.get(engine.arrival)))
                 assert t - ctx.get(engine.accept_at) <= period + 1 + ENGINE_STAGES
             await ctx.tick()
-        want.append(ctx.get(front.overloads))
+        overloads.append(ctx.get(front.overloads))
 
     sim = Simulator(m)
     sim.add_clock(1e-6)
     sim.add_testbench(testbench)
     sim.run()
-    overloads = want.pop()
     horizon = cycles - period - ENGINE_STAGES - 3
-    def order(events):
-        return [sorted((e for e in ev if e[1] <= horizon), key=lambda e: (e[1], e[0] != "ended")) for ev in events]
-    return order(want), order(got), overloads
+    return by_cycle(bench.events, horizon), by_cycle(got, horizon), overloads[0]
 
 
 def test_a_burst_is_accepted_and_ends_at_the_checkers_cycles():

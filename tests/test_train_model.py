@@ -17,51 +17,69 @@ from tier import examples
 SETTINGS = dict(period_min=21, period_max=29, min_high=2, pulses_required=3)
 
 
+class CheckerBench:
+    """One US checker per channel of a testbench's levels, beside the design under test:
+    their acceptances and train ends, by channel, are the events it must match."""
+
+    def __init__(self, m, channels, pulse_width):
+        self.checkers = []
+        for k in range(channels):
+            m.submodules[f"checker{k}"] = checker = USChecker(period_width=8, timestamp_width=16,
+                                                              pulse_width=pulse_width)
+            self.checkers.append(checker)
+        self.events = [[] for _ in range(channels)]
+
+    def configure(self, ctx, settings):
+        for checker in self.checkers:
+            for name, value in settings.items():
+                ctx.set(checker.settings[name], value)
+
+    def step(self, ctx, levels, t):
+        """Cycle ``t``: each checker's level, and the events it strobes."""
+        for k, checker in enumerate(self.checkers):
+            ctx.set(checker.rx, levels[k][t])
+            ctx.set(checker.timestamp, t)
+            if ctx.get(checker.train.ended):
+                self.events[k].append(("ended", t, ctx.get(checker.train.pulses), ctx.get(checker.train.saturated)))
+            if ctx.get(checker.train.accept):
+                self.events[k].append(("accept", t, ctx.get(checker.train.arrival)))
+
+
+def by_cycle(events, horizon):
+    """Each channel's events of cycles up to ``horizon`` (those the design under test could
+    know of by the end), in cycle order, an end before an acceptance of the same cycle."""
+    return [sorted((e for e in ev if e[1] <= horizon), key=lambda e: (e[1], e[0] != "ended")) for ev in events]
+
+
 def run_both(levels, pulse_width=8, **overrides):
     """The checkers' events, the model's, and the front's overload count."""
     s = {**SETTINGS, **overrides}
     n, cycles = len(levels), len(levels[0])
     m = Module()
     m.submodules.front = front = EdgeStamps(n, synchronize=False)
-    checkers = []
-    for k in range(n):
-        m.submodules[f"checker{k}"] = checker = USChecker(period_width=8, timestamp_width=16,
-                                                          pulse_width=pulse_width)
-        checkers.append(checker)
+    bench = CheckerBench(m, n, pulse_width)
     model = TrainEngineModel(n, front.width, pulse_width=pulse_width, **s)
-    want = [[] for _ in range(n)]
+    overloads = []
 
     async def testbench(ctx):
-        for checker in checkers:
-            for name, value in s.items():
-                ctx.set(checker.settings[name], value)
+        bench.configure(ctx, s)
         for t in range(cycles):
             ctx.set(front.timestamp, t % (1 << front.width))
-            for k, checker in enumerate(checkers):
-                ctx.set(checker.rx, levels[k][t])
+            bench.step(ctx, levels, t)
+            for k in range(n):
                 ctx.set(front.rx[k], levels[k][t])
-                ctx.set(checker.timestamp, t)
-                if ctx.get(checker.train.ended):
-                    want[k].append(("ended", t, ctx.get(checker.train.pulses), ctx.get(checker.train.saturated)))
-                if ctx.get(checker.train.accept):
-                    want[k].append(("accept", t, ctx.get(checker.train.arrival)))
             if ctx.get(front.present):
                 model.present(t, {name: ctx.get(getattr(front, name)) for name in
                                   ("channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged")})
             await ctx.tick()
-        want.append(ctx.get(front.overloads))
+        overloads.append(ctx.get(front.overloads))
 
     sim = Simulator(m)
     sim.add_clock(1e-6)
     sim.add_testbench(testbench)
     sim.run()
-    overloads = want.pop()
-    # Only the events the model could know of: those of cycles up to the last presentation's.
-    horizon = cycles - n - 3
-    got = [sorted((e for e in model.events[k] if e[1] <= horizon), key=lambda e: (e[1], e[0] != "ended"))
-           for k in range(n)]
-    want = [sorted((e for e in w if e[1] <= horizon), key=lambda e: (e[1], e[0] != "ended")) for w in want]
-    return want, got, overloads
+    horizon = cycles - n - 3                    # the last presentation's cycle
+    return by_cycle(bench.events, horizon), by_cycle(model.events, horizon), overloads[0]
 
 
 def levels_of(runs_per_channel, cycles):
