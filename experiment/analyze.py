@@ -71,9 +71,6 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
     step : float, metres: grid step over the area (the paper's figures: about 5 cm)
     timing_error_s : float or None: amplification mismatch (default 500 ns, seed 002 §5)
     """
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from sw.error_analysis import MISMATCH_S
 
     timing_error_s = MISMATCH_S if timing_error_s is None else timing_error_s
@@ -123,6 +120,9 @@ def analyze(out, *, spacings=DEFAULT_SPACINGS, step=0.05, timing_error_s=None, t
                 _require_fixes(np.array([points[key]]), f"a {key[2]:g} m spacing ({key[1]})", timing_error_s)
     results["diverged"] = diverged
 
+    import matplotlib                          # here: 0.7 s that a refused option need not pay
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
     for solver in solvers:
         fig, axes = plt.subplots(2, 3, figsize=(15, 9))
         for ax, (number, source, spacing) in zip(axes.ravel(), FIGURES):
