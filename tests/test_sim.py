@@ -588,7 +588,7 @@ def test_capture_command_on_the_example_recording_and_a_scenario(tmp_path):
     assert "verilator simulated" in run.stderr
     vcd = tmp_path / "trace.vcd"
     run = subprocess.run([sys.executable, str(ROOT / "build.py"), "capture", "--scenario", "sync-bench",
-                          "--clk-freq", "1e6", "--guard-s", "0.002", "--window-s", "0.004", "--vcd", str(vcd)],
+                          "--clk-freq", "1e6", "--guard-s", "0.0005", "--window-s", "0.002", "--vcd", str(vcd)],
                          capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     [record] = [json.loads(line) for line in run.stdout.splitlines()]

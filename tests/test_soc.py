@@ -22,18 +22,18 @@ from sw.sound import SPEED_20C
 
 
 def test_firmware_fixes_equal_the_fixed_point_ones_on_the_same_waveforms(tmp_path):
-    """One pose of the demo, two measures: the SoC's firmware (SERV) prints the fixes that
-    sw.fixed_point computes from the records the soft-CPU model read, integer for integer,
-    and reads every record."""
-    cfg = DemoConfig(measures=2)
+    """One pose of the demo, one measure (the SoC demo, in the slow tier, runs them all): the
+    SoC's firmware (SERV) prints the fix that sw.fixed_point computes from the records the
+    soft-CPU model read, integer for integer, and reads every record."""
+    cfg = DemoConfig(measures=1)
     run = prepare(cfg, TRANSMITTERS, "serv", tmp_path)
     _, rows, info = _configuration(cfg, 5, POSITIONS[1], HEADINGS_DEG[1], True, run)
     python, firmware = info["integer_fixes"]["fixed-point"], info["integer_fixes"]["firmware"]
-    assert len(rows) == 4 and sorted(python) == [0, 1]
+    assert len(rows) == 2 and sorted(python) == [0]
     assert {m: f[:3] for m, f in firmware.items()} == python
     assert info["firmware_records"] == [r["seq"] for r in rows]
     # read_cyc: two records; fix_cyc: the integer path on SERV (3.2e6 measured; a bound well
-    # above it, and far below the run's 10 M cycles, catches a loop that never ends).
+    # above it, and far below the run's 5 M cycles, catches a loop that never ends).
     assert all(0 < f[3] < 50_000 and 0 < f[4] < 8_000_000 for f in firmware.values())
 
 
