@@ -105,6 +105,9 @@ SLOW = {
         "a trace of every cycle written and read back",
     "test_new_user.py::test_ctrl_c_in_analyze_is_one_line_and_leaves_no_process[12.0]":
         "Ctrl-C in the analysis's work, 12 s in; [3.0] interrupts it in the cluster's start",
+    "test_new_user.py::test_analyze_leaves_diverged_fixes_out_and_counts_them":
+        "a second analysis on a Dask cluster (two spacings, 713 points); "
+        "test_experiment.py::test_analyze_and_demo_json_on_standard_output is the analysis's smoke",
     # The demo, the benchmark, the SoC running its firmware.
     "test_experiment.py::test_small_demo_reproduces_the_experiment":
         "the demo's whole pipeline; test_analyze_and_demo_json_on_standard_output runs a short one",
