@@ -3,7 +3,6 @@
 
 import argparse
 import json
-import math
 import os
 import sys
 from pathlib import Path
@@ -530,19 +529,9 @@ def cmd_demo(args):
                      scheduler=args.scheduler, fast_forward=not args.no_fast_forward, soc=args.soc,
                      log=_log_for(args))
     if args.json:
+        from experiment.report import null_nan
         # A figure that could not be computed (NaN) is null: JSON has no NaN.
-        print(json.dumps(_finite_or_null(table), indent=1, allow_nan=False))
-
-
-def _finite_or_null(value):
-    """``value`` (JSON-like: dicts, lists, numbers) with every NaN or infinity None."""
-    if isinstance(value, dict):
-        return {k: _finite_or_null(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite_or_null(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+        print(json.dumps(null_nan(table), indent=1, allow_nan=False))
 
 
 def cmd_analyze(args):

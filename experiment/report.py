@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 
-__all__ = ["SOLVER_NAMES", "print_table", "summarize", "write_outputs"]
+__all__ = ["SOLVER_NAMES", "null_nan", "print_table", "summarize", "write_outputs"]
 
 #: The estimators' names in the table and the plots.
 SOLVER_NAMES = {"paper": "closed form", "exact": "exact solver", "walkfree": "walk-free + exact",
@@ -59,14 +59,14 @@ def summarize(table, solver):
             "tracked_cm": mean("tracked_cm")}
 
 
-def _null_nan(value):
+def null_nan(value):
     """JSON with ``null`` for the NaN a row without a fix has (``NaN`` is not JSON)."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: _null_nan(v) for k, v in value.items()}
+        return {k: null_nan(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_null_nan(v) for v in value]
+        return [null_nan(v) for v in value]
     return value
 
 
@@ -79,8 +79,8 @@ def write_outputs(out, table, measures, records, *, transmitters, headings_deg):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    (out / "table.json").write_text(json.dumps(_null_nan(table), indent=1))
-    (out / "measures.json").write_text(json.dumps(_null_nan(measures), indent=1))
+    (out / "table.json").write_text(json.dumps(null_nan(table), indent=1))
+    (out / "measures.json").write_text(json.dumps(null_nan(measures), indent=1))
     (out / "records.json").write_text(json.dumps(records, indent=1))
     with open(out / "measures.csv", "w") as f:
         f.write("x_true_m,y_true_m,heading_true_deg,measure,solver,status,x_m,y_m,heading_deg,slip_periods\n")
