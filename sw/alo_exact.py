@@ -39,7 +39,7 @@ def alo_jacobian(xy, heading, transmitters, spacing, c):
     return model.reshape(n, m), j.reshape(n, m, 3)
 
 
-def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1e-10):
+def exact(dt, transmitters, spacing, c, *, init=None, cov_s2=None, iterations=30, tolerance=1e-10):
     """Levenberg–Marquardt fit of (x, y, heading) to the measured arrival differences.
 
     Parameters
@@ -51,6 +51,11 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
     c : float, m/s
     init : tuple (xy, heading) or None
         Starting point; default the closed form (first two transmitters).
+    cov_s2 : ndarray, shape (n, 2T, 2T), s², or None
+        The covariance of each measure's differences (in the order of ``dt`` flattened):
+        generalized least squares, the residuals whitened by it (two differences that share
+        receiver 1's arrival are correlated; a weaker record weighs less). None: every
+        difference alike.
     iterations : int
     tolerance : float
         Converged when a step is below this many metres (and radians), or the residual
@@ -75,10 +80,17 @@ def exact(dt, transmitters, spacing, c, *, init=None, iterations=30, tolerance=1
     alive = np.all(np.isfinite(xy), axis=-1) & np.isfinite(heading) & np.all(np.isfinite(target), axis=-1)
     theta = np.concatenate([np.nan_to_num(xy), np.nan_to_num(heading)[:, None]], axis=1)
 
+    if cov_s2 is not None:
+        # Whitened residuals ``L^-1 r`` with ``L L^T`` the covariance in metres of path.
+        whiten = np.linalg.inv(np.linalg.cholesky(c ** 2 * np.asarray(cov_s2, dtype=float)))
+
     def residual_jac(th):
         # Residuals in metres of path (c * seconds) keep the normal equations well scaled.
         model, jac = alo_jacobian(th[:, :2], th[:, 2], transmitters, spacing, c)
-        return c * (model - np.nan_to_num(target)), c * jac
+        r, j = c * (model - np.nan_to_num(target)), c * jac
+        if cov_s2 is not None:
+            r, j = np.einsum("nab,nb->na", whiten, r), np.einsum("nab,nbk->nak", whiten, j)
+        return r, j
 
     theta, converged = levenberg_marquardt(residual_jac, theta, iterations, tolerance, done=~alive,
                                            cost_floor=1e-24)

@@ -24,6 +24,7 @@ whole-period choice fits, or two fit alike far apart) or ``"no-solution"``.
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,8 +36,8 @@ from .ringup import fit_ringup
 from .tracking import CARRIER_PERIOD, _slip_patterns
 
 
-__all__ = ["ESTIMATORS", "STATUSES", "TRACKERS", "TrackError", "Fix", "PeriodTracker", "burst_slots", "measures",
-           "track"]
+__all__ = ["ESTIMATORS", "STATUSES", "TRACKERS", "TrackError", "Fix", "PeriodTracker", "Measure", "burst_slots",
+           "measures", "track"]
 
 ESTIMATORS = ("paper", "exact", "walkfree")
 STATUSES = ("acquired", "tracked", "incomplete", "unresolved", "no-solution")
@@ -217,13 +218,28 @@ def _rounds(records, installation):
     return [rounds[m] for m in sorted(rounds)]
 
 
-def measures(records, installation, estimator="walkfree", *, noise=0.1):
-    """Arrival differences of each measure by ``estimator``.
+class Measure(NamedTuple):
+    """One measure's arrival differences (:func:`measures`)."""
+    index: int
+    time_s: float
+    dt_s: np.ndarray            # (T, 2) seconds, or None: a burst missing or flagged
+    seqs: tuple
+    period_chi2: np.ndarray     # (T, channels, 3), or None (first edges: no ring-up fit)
+    cov_s2: np.ndarray          # (2T, 2T) s², the differences' covariance, or None (first edges)
+    scatter: float = math.nan   # the edges' RMS residual to their ring-up fits over the noise believed
 
-    Returns
-    -------
-    list of (index, time_s, dt (T, 2) seconds or None, seqs, period_chi2 (T, channels, 3) or None)
-        ``dt`` is None for a measure with a burst missing or flagged.
+
+#: The differences ``[a2 - a1, a3 - a1]`` of one record's three arrivals.
+_DIFFERENCES = np.array([[-1.0, 1.0, 0.0], [-1.0, 0.0, 1.0]])
+
+
+def measures(records, installation, estimator="walkfree", *, noise=0.1):
+    """Arrival differences of each measure by ``estimator``: a list of :class:`Measure`.
+
+    For ``walkfree``, each record's ring-up fit gives its arrivals' covariance (the model's
+    Cramér–Rao bound, :attr:`sw.ringup.RingUpFit.arrivals_cov_s2`), scaled up where the edges
+    scatter more than the noise believed; the records of a measure are independent, so
+    the differences' covariance is block-diagonal, one 2 × 2 block per transmitter.
     """
     if estimator not in ESTIMATORS:
         raise TrackError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {estimator!r}")
@@ -231,21 +247,30 @@ def measures(records, installation, estimator="walkfree", *, noise=0.1):
     for m in _rounds(records, installation):
         seqs = tuple(None if r is None else r["seq"] for r in m.records)
         if any(r is None or not r["complete"] for r in m.records):
-            out.append((m.index, m.time_s, None, seqs, None))
+            out.append(Measure(m.index, m.time_s, None, seqs, None, None))
             continue
-        dt, chi2 = [], []
+        dt, chi2, blocks, rms = [], [], [], []
         for t, r in enumerate(m.records):
             if estimator == "walkfree":
                 fit = fit_ringup(r["edges"], burst_s=installation.burst_pulses[t] / CARRIER_HZ, noise=noise,
                                  period_costs=True)
                 a = fit.arrivals_s
                 # Where the edges scatter more than the noise believed, their chi-square is
-                # worth that much less.
-                chi2.append(fit.period_chi2 / max(1.0, (fit.rms / noise) ** 2))
+                # worth that much less (and their covariance that much more).
+                excess = max(1.0, (fit.rms / noise) ** 2)
+                rms.append(fit.rms)
+                chi2.append(fit.period_chi2 / excess)
+                blocks.append(excess * _DIFFERENCES @ fit.arrivals_cov_s2 @ _DIFFERENCES.T)
             else:
                 a = np.array(r["arrivals"], dtype=float)
             dt.append([a[1] - a[0], a[2] - a[0]])
-        out.append((m.index, m.time_s, np.array(dt), seqs, np.array(chi2) if chi2 else None))
+        cov = None
+        if blocks:
+            cov = np.zeros((2 * len(blocks),) * 2)
+            for t, block in enumerate(blocks):
+                cov[2 * t:2 * t + 2, 2 * t:2 * t + 2] = block
+        out.append(Measure(m.index, m.time_s, np.array(dt), seqs, np.array(chi2) if chi2 else None, cov,
+                           float(np.sqrt(np.mean(np.square(rms)))) / noise if rms else math.nan))
     return out
 
 
@@ -284,7 +309,11 @@ class PeriodTracker:
     fix that fits better by more than that wins (the robot was lifted, or the previous fix
     was wrong) and is a new acquisition. The best choice is kept if its score is within
     ``gate`` and every choice whose fix lies more than ``separation_m`` away scores at
-    least ``margin`` more; else the measure is unresolved.
+    least ``margin`` more; else the measure is unresolved. With ``confirm_jumps``, a jump
+    is taken only when the next measure's fix lands near it too (:func:`track`; until
+    then that measure is unresolved): one difference torn by noise can make the four fit
+    a pose decimetres away as well as the right one (the demo at ``--noise 0.03``: fixes
+    1-2 m off with 23 µm of misfit).
     """
     fit_sigma_m: float = 20e-6
     slip_chi2: float = 0.0
@@ -297,6 +326,16 @@ class PeriodTracker:
     margin: float = 9.0
     separation_m: float = 0.03
     max_periods: int = 1
+    confirm_jumps: bool = True
+
+    def motion_chi2(self, cand_xy, cand_h, previous, elapsed_s):
+        """How unlikely a move from ``previous`` (x, y, heading) to each candidate is in
+        ``elapsed_s`` seconds, a chi-square."""
+        sigma_xy = self.motion_sigma_m + self.max_speed_m_s * elapsed_s
+        sigma_h = self.motion_sigma_rad + self.max_turn_rad_s * elapsed_s
+        d = np.linalg.norm(np.atleast_2d(cand_xy) - previous[:2], axis=1)
+        dh = wrap_angle(np.atleast_1d(cand_h) - previous[2])
+        return (d / sigma_xy) ** 2 + (dh / sigma_h) ** 2
 
     def choose(self, cand_xy, cand_h, status, misfit, prior_chi2, previous, elapsed_s, moved=None):
         """The index of the choice kept (None: unresolved) and whether it is a new
@@ -308,11 +347,7 @@ class PeriodTracker:
         score = np.where((status == "ok") & np.isfinite(misfit), score, np.inf)
         near = np.ones(len(score), bool)
         if previous is not None:
-            sigma_xy = self.motion_sigma_m + self.max_speed_m_s * elapsed_s
-            sigma_h = self.motion_sigma_rad + self.max_turn_rad_s * elapsed_s
-            d = np.linalg.norm(cand_xy - previous[:2], axis=1)
-            dh = wrap_angle(cand_h - previous[2])
-            motion = (d / sigma_xy) ** 2 + (dh / sigma_h) ** 2
+            motion = self.motion_chi2(cand_xy, cand_h, previous, elapsed_s)
             near = motion < self.jump_chi2
             score = score + np.minimum(motion, self.jump_chi2)
         score = np.where(np.isfinite(score), score, np.inf)      # (no solution: NaN pose)
@@ -373,8 +408,8 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
     tracker = TRACKERS[estimator] if tracker is None else tracker
     offsets, _ = _slip_patterns(len(tx), tracker.max_periods)
     moved = np.abs(offsets).sum(axis=(1, 2))
-    fixes, previous, last_time = [], None, None
-    for index, time_s, dt, seqs, chi2 in measures(records, installation, estimator, noise=noise):
+    fixes, previous, last_time, pending = [], None, None, None
+    for index, time_s, dt, seqs, chi2, cov, _ in measures(records, installation, estimator, noise=noise):
         base = dict(measure=index, time_s=time_s, seqs=seqs)
         if dt is None:
             fixes.append(Fix(status="incomplete", **base))
@@ -390,9 +425,28 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
             fixes.append(Fix(status="unresolved" if np.any(st == "ok") else "no-solution",
                              dt_s=tuple(map(tuple, dt)), **base))
             continue
-        periods, fix = offsets[best], (xy[best], h[best], misfit[best])
+        if acquired and previous is not None and tracker.confirm_jumps:
+            # A jump away from the track: four differences can fit a wrong pose well
+            # when one of them is off (a ring-up fit on a noise-torn record), so a jump is
+            # taken only when the next measure lands near it too (the robot was moved).
+            candidate = np.array([*xy[best], h[best]])
+            confirmed = pending is not None and \
+                tracker.motion_chi2(xy[best], h[best], pending[0], time_s - pending[1])[0] < tracker.jump_chi2
+            if not confirmed:
+                pending = (candidate, time_s)
+                fixes.append(Fix(status="unresolved", dt_s=tuple(map(tuple, dt)), **base))
+                continue
+        pending = None
+        periods, (x, y), heading = offsets[best], xy[best], h[best]
+        if cov is not None and np.all(np.isfinite(cov)) and np.all(np.linalg.eigvalsh(cov) > 0):
+            # The periods chosen, the fix is the generalized least squares on the
+            # differences' covariance, from the unweighted one.
+            gls_xy, gls_h, gls_st = exact(cand[best][None], tx, spacing, c, init=(xy[best][None], h[best][None]),
+                                          cov_s2=cov[None])
+            if gls_st[0] == "ok":
+                (x, y), heading = gls_xy[0], gls_h[0]
+        m = residual_m(cand[best][None], np.array([[x, y]]), np.array([heading]), tx, spacing, c)[0]
         status = "acquired" if acquired else "tracked"
-        (x, y), heading, m = fix
         fixes.append(Fix(status=status, x_m=float(x), y_m=float(y), heading_rad=float(heading), misfit_m=float(m),
                          periods=tuple(map(tuple, periods)), dt_s=tuple(map(tuple, dt)), **base))
         previous, last_time = np.array([x, y, heading]), time_s

@@ -150,3 +150,26 @@ def test_exact_solver_flags_a_nan_measure_and_solves_the_rest():
         assert list(status) == ["ok", "bad-input", "ok"], (init is None, status)
         assert np.isnan(xy[1]).all() and np.isnan(h[1])
         np.testing.assert_allclose(xy[[0, 2]], pts[[0, 2]], atol=1e-6)   # noise-free: micrometres
+
+
+def test_exact_solver_weighs_the_differences_by_their_covariance():
+    """Generalized least squares: a difference said to be a hundred times noisier than the
+    others moves the fix far less than in the unweighted fit, and a covariance proportional
+    to the identity gives the unweighted fix."""
+    pts = np.array([[1.0, 1.0], [1.6, 2.0]])
+    heading = np.array([0.4, -1.0])
+    dt = arrival_differences(pts, heading, TX, 0.03, C)
+    dt[:, 1, 0] += 300e-9                                  # Tx2's first difference off by 300 ns
+    plain, plain_h, _ = exact(dt, TX, 0.03, C)
+    cov = np.tile(np.diag([1.0, 1.0, 1e4, 1.0]) * (30e-9) ** 2, (2, 1, 1))
+    weighted, weighted_h, status = exact(dt, TX, 0.03, C, cov_s2=cov)
+    assert (status == "ok").all()
+    plain_err = np.linalg.norm(plain - pts, axis=1)
+    weighted_err = np.linalg.norm(weighted - pts, axis=1)
+    # Down-weighted by 100 in standard deviation: its pull is ~1e-4 of the unweighted one's
+    # (the other three differences fit the three unknowns exactly); a factor 30 leaves room.
+    assert np.all(plain_err > 3e-3), plain_err            # 300 ns: 0.1 mm of path, millimetres on the floor
+    assert np.all(weighted_err < plain_err / 30), (weighted_err, plain_err)
+    same, same_h, _ = exact(dt, TX, 0.03, C, cov_s2=np.tile(np.eye(4) * 4e-16, (2, 1, 1)))
+    np.testing.assert_allclose(same, plain, atol=1e-9)     # the same minimum: LM's tolerance
+    np.testing.assert_allclose(same_h, plain_h, atol=1e-9)

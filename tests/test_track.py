@@ -105,6 +105,26 @@ def test_a_first_fix_two_period_choices_explain_alike_is_unresolved():
     assert tracker.choose(xy, h, status, misfit, np.zeros(len(offsets)), np.array([2.0, 1.02, 0.0]), 0.1) == (0, True)
 
 
+def test_a_jump_away_from_the_track_is_taken_only_when_the_next_measure_confirms_it():
+    """Four differences can fit a wrong pose well (one of them torn by noise): a measure
+    whose fix jumps far from the track is unresolved until the next one lands near it
+    (the robot was moved: a new acquisition); a lone one leaves the track as it was."""
+    here, there, heading = (1.0, 1.0), (2.0, -1.0), math.radians(30)
+    a, b = _records(here, heading, 4), _records(there, heading, 4)
+    moved = a[:4] + b[4:]                                  # measures 0-1 here, 2-3 there
+    fixes = track(moved, ROOM, estimator="exact")
+    assert [f.status for f in fixes] == ["acquired", "tracked", "unresolved", "acquired"]
+    assert math.hypot(fixes[3].x_m - there[0], fixes[3].y_m - there[1]) < 1e-6
+    lone = a[:4] + b[4:6] + a[6:]                          # measure 2 alone elsewhere
+    fixes = track(lone, ROOM, estimator="exact")
+    assert [f.status for f in fixes] == ["acquired", "tracked", "unresolved", "tracked"]
+    assert math.hypot(fixes[3].x_m - here[0], fixes[3].y_m - here[1]) < 1e-6
+    # Without the confirmation (a tracker that believes every jump), the lone one is taken.
+    eager = PeriodTracker(fit_sigma_m=1e-3, slip_chi2=9.0, margin=0.0, confirm_jumps=False)
+    assert [f.status for f in track(lone, ROOM, estimator="exact", tracker=eager)] == \
+        ["acquired", "tracked", "acquired", "acquired"]
+
+
 def test_the_timestamp_wrap_is_unwrapped_by_the_records_clock():
     """A board's recording longer than 2**32 cycles (86 s at 50 MHz): the records' times
     wrap; with their clk_freq the tracker carries on, without it it says why it cannot."""
