@@ -15,7 +15,10 @@ The path, one function per step:
    (``walkfree``).
 3. :func:`track`: the fixes. Whole carrier periods are chosen from the data
    (:class:`PeriodTracker`) with the tracker's own previous fix as the only prior; a
-   measure no choice explains is reported as such, never dropped.
+   measure no choice explains is reported as such, never dropped. With no track yet, the
+   first fix is acquired from two measures together (:meth:`PeriodTracker.acquire`): it is
+   known one measure later, and both get their fixes then; a jump away from the track is
+   taken once the next measure confirms it.
 
 Every fix carries a status: ``"acquired"`` (a first fix, no prior), ``"tracked"``, and,
 without a position, ``"incomplete"`` (a burst missing or flagged), ``"unresolved"`` (no
@@ -313,7 +316,9 @@ class PeriodTracker:
     is taken only when the next measure's fix lands near it too (:func:`track`; until
     then that measure is unresolved): one difference torn by noise can make the four fit
     a pose decimetres away as well as the right one (the demo at ``--noise 0.03``: fixes
-    1-2 m off with 23 µm of misfit).
+    1-2 m off with 23 µm of misfit). With ``acquire_pairs``, a first fix (no track) is
+    chosen from two measures together (:meth:`acquire`), for the same reason: alone, the
+    first measure's best choice there was 107 cm off, and the pair's is right.
     """
     fit_sigma_m: float = 20e-6
     slip_chi2: float = 0.0
@@ -327,6 +332,7 @@ class PeriodTracker:
     separation_m: float = 0.03
     max_periods: int = 1
     confirm_jumps: bool = True
+    acquire_pairs: bool = True
 
     def motion_chi2(self, cand_xy, cand_h, previous, elapsed_s):
         """How unlikely a move from ``previous`` (x, y, heading) to each candidate is in
@@ -337,14 +343,41 @@ class PeriodTracker:
         dh = wrap_angle(np.atleast_1d(cand_h) - previous[2])
         return (d / sigma_xy) ** 2 + (dh / sigma_h) ** 2
 
-    def choose(self, cand_xy, cand_h, status, misfit, prior_chi2, previous, elapsed_s, moved=None):
-        """The index of the choice kept (None: unresolved) and whether it is a new
-        acquisition (no previous fix, or a jump away from it). ``moved``: periods each
-        choice moves (for ``slip_chi2``)."""
+    def fit_chi2(self, status, misfit, prior_chi2, moved=None):
+        """Each choice's chi-square from its measure alone (misfit, ring-up, the slip
+        prior); infinite for a choice with no solution."""
         score = (misfit / self.fit_sigma_m) ** 2 + prior_chi2
         if moved is not None:
             score = score + self.slip_chi2 * moved
-        score = np.where((status == "ok") & np.isfinite(misfit), score, np.inf)
+        return np.where((status == "ok") & np.isfinite(score), score, np.inf)
+
+    def acquire(self, first, second, elapsed_s):
+        """A first fix from two measures ``elapsed_s`` apart, each ``(cand_xy, cand_h,
+        chi2)`` (:meth:`fit_chi2`): the pair of choices ``(i, j)`` that explains both
+        with the likeliest move between them, or None. Kept if its score is within twice
+        ``gate`` and every pair whose fixes lie more than ``separation_m`` from the
+        best's (in either measure) scores at least ``margin`` more."""
+        (xy1, h1, s1), (xy2, h2, s2) = first, second
+        sigma_xy = self.motion_sigma_m + self.max_speed_m_s * elapsed_s
+        sigma_h = self.motion_sigma_rad + self.max_turn_rad_s * elapsed_s
+        d = np.linalg.norm(xy1[:, None] - xy2[None], axis=-1)
+        dh = wrap_angle(h2[None] - h1[:, None])
+        total = s1[:, None] + s2[None] + (d / sigma_xy) ** 2 + (dh / sigma_h) ** 2
+        total = np.where(np.isfinite(total), total, np.inf)   # (no solution: NaN pose)
+        i, j = np.unravel_index(int(np.argmin(total)), total.shape)
+        if not total[i, j] <= 2 * self.gate:
+            return None
+        far = (np.linalg.norm(xy1 - xy1[i], axis=1) > self.separation_m)[:, None] | \
+            (np.linalg.norm(xy2 - xy2[j], axis=1) > self.separation_m)[None]
+        if np.min(np.where(far, total, np.inf)) - total[i, j] < self.margin:
+            return None
+        return int(i), int(j)
+
+    def choose(self, cand_xy, cand_h, chi2, previous, elapsed_s):
+        """From one measure's choices and their :meth:`fit_chi2`: the index of the choice
+        kept (None: unresolved) and whether it is a new acquisition (no previous fix, or a
+        jump away from it)."""
+        score = chi2
         near = np.ones(len(score), bool)
         if previous is not None:
             motion = self.motion_chi2(cand_xy, cand_h, previous, elapsed_s)
@@ -408,46 +441,74 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
     tracker = TRACKERS[estimator] if tracker is None else tracker
     offsets, _ = _slip_patterns(len(tx), tracker.max_periods)
     moved = np.abs(offsets).sum(axis=(1, 2))
-    fixes, previous, last_time, pending = [], None, None, None
+    def fixed(measure, k, status):
+        """The fix of choice ``k`` of a measure: with the periods chosen, the generalized
+        least squares on the differences' covariance, from the unweighted fix."""
+        cand, xy, h, cov = measure["cand"], measure["xy"], measure["h"], measure["cov"]
+        (x, y), heading = xy[k], h[k]
+        if cov is not None and np.all(np.isfinite(cov)) and np.all(np.linalg.eigvalsh(cov) > 0):
+            gls_xy, gls_h, gls_st = exact(cand[k][None], tx, spacing, c, init=(xy[k][None], h[k][None]),
+                                          cov_s2=cov[None])
+            if gls_st[0] == "ok":
+                (x, y), heading = gls_xy[0], gls_h[0]
+        m = residual_m(cand[k][None], np.array([[x, y]]), np.array([heading]), tx, spacing, c)[0]
+        return Fix(status=status, x_m=float(x), y_m=float(y), heading_rad=float(heading), misfit_m=float(m),
+                   periods=tuple(map(tuple, offsets[k])), **measure["base"])
+
+    fixes, previous, last_time = [], None, None
+    pending = None          # a jump away from the track, waiting for the next measure to confirm it
+    held = None             # with no track: a first measure, waiting for the next to acquire with it
     for index, time_s, dt, seqs, chi2, cov, _ in measures(records, installation, estimator, noise=noise):
         base = dict(measure=index, time_s=time_s, seqs=seqs)
         if dt is None:
             fixes.append(Fix(status="incomplete", **base))
             continue
+        base["dt_s"] = tuple(map(tuple, dt))
         measured = dt if calibration is None else apply_delays(dt[None], calibration)[0]
         cand = measured + CARRIER_PERIOD * offsets
         xy, h, st = solve(cand)
         misfit = residual_m(cand, xy, h, tx, spacing, c)
-        elapsed = 0.0 if last_time is None else time_s - last_time
         ringup = _pattern_chi2(chi2, offsets) if chi2 is not None else np.zeros(len(offsets))
-        best, acquired = tracker.choose(xy, h, st, misfit, ringup, previous, elapsed, moved)
+        this = dict(base=base, cand=cand, xy=xy, h=h, cov=cov, time_s=time_s, position=len(fixes),
+                    chi2=tracker.fit_chi2(st, misfit, ringup, moved))
+        if not np.any(st == "ok"):
+            fixes.append(Fix(status="no-solution", **base))
+            continue
+        if previous is None and tracker.acquire_pairs:
+            # No track: a first fix from this measure and the next together (one measure
+            # later), the choices that explain both with the likeliest move between them.
+            fixes.append(Fix(status="unresolved", **base))
+            pair = None if held is None else tracker.acquire(
+                (held["xy"], held["h"], held["chi2"]), (xy, h, this["chi2"]), time_s - held["time_s"])
+            if pair is None:
+                held = this
+                continue
+            fixes[held["position"]] = fixed(held, pair[0], "acquired")
+            fixes[-1] = fixed(this, pair[1], "tracked")
+            held = None
+            previous, last_time = np.array([fixes[-1].x_m, fixes[-1].y_m, fixes[-1].heading_rad]), time_s
+            continue
+        elapsed = 0.0 if last_time is None else time_s - last_time
+        best, acquired = tracker.choose(xy, h, this["chi2"], previous, elapsed)
         if best is None:
-            fixes.append(Fix(status="unresolved" if np.any(st == "ok") else "no-solution",
-                             dt_s=tuple(map(tuple, dt)), **base))
+            fixes.append(Fix(status="unresolved", **base))
             continue
         if acquired and previous is not None and tracker.confirm_jumps:
             # A jump away from the track: four differences can fit a wrong pose well
             # when one of them is off (a ring-up fit on a noise-torn record), so a jump is
             # taken only when the next measure lands near it too (the robot was moved).
-            candidate = np.array([*xy[best], h[best]])
             confirmed = pending is not None and \
                 tracker.motion_chi2(xy[best], h[best], pending[0], time_s - pending[1])[0] < tracker.jump_chi2
             if not confirmed:
-                pending = (candidate, time_s)
-                fixes.append(Fix(status="unresolved", dt_s=tuple(map(tuple, dt)), **base))
+                pending = (np.array([*xy[best], h[best]]), time_s)
+                fixes.append(Fix(status="unresolved", **base))
                 continue
         pending = None
-        periods, (x, y), heading = offsets[best], xy[best], h[best]
-        if cov is not None and np.all(np.isfinite(cov)) and np.all(np.linalg.eigvalsh(cov) > 0):
-            # The periods chosen, the fix is the generalized least squares on the
-            # differences' covariance, from the unweighted one.
-            gls_xy, gls_h, gls_st = exact(cand[best][None], tx, spacing, c, init=(xy[best][None], h[best][None]),
-                                          cov_s2=cov[None])
-            if gls_st[0] == "ok":
-                (x, y), heading = gls_xy[0], gls_h[0]
-        m = residual_m(cand[best][None], np.array([[x, y]]), np.array([heading]), tx, spacing, c)[0]
-        status = "acquired" if acquired else "tracked"
-        fixes.append(Fix(status=status, x_m=float(x), y_m=float(y), heading_rad=float(heading), misfit_m=float(m),
-                         periods=tuple(map(tuple, periods)), dt_s=tuple(map(tuple, dt)), **base))
-        previous, last_time = np.array([x, y, heading]), time_s
+        fixes.append(fixed(this, best, "acquired" if acquired else "tracked"))
+        previous, last_time = np.array([fixes[-1].x_m, fixes[-1].y_m, fixes[-1].heading_rad]), time_s
+    if held is not None:
+        # The records ended before a second measure: the first fix from that one alone.
+        best, _ = tracker.choose(held["xy"], held["h"], held["chi2"], None, 0.0)
+        if best is not None:
+            fixes[held["position"]] = fixed(held, best, "acquired")
     return fixes

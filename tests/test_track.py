@@ -95,14 +95,33 @@ def test_a_first_fix_two_period_choices_explain_alike_is_unresolved():
     status = np.full(len(offsets), "ok")
     misfit = np.array([1e-6, 1.1e-6] + [1e-3] * (len(offsets) - 2))
     tracker = PeriodTracker()
-    assert tracker.choose(xy, h, status, misfit, np.zeros(len(offsets)), None, 0.0) == (None, False)
+
+    def chi2(misfit, ringup=np.zeros(len(offsets))):
+        return tracker.fit_chi2(status, misfit, ringup)
+    assert tracker.choose(xy, h, chi2(misfit), None, 0.0) == (None, False)
     # The previous fix tells them apart.
-    assert tracker.choose(xy, h, status, misfit, np.zeros(len(offsets)), np.array([2.0, 1.02, 0.0]), 0.1) == (1, False)
+    assert tracker.choose(xy, h, chi2(misfit), np.array([2.0, 1.02, 0.0]), 0.1) == (1, False)
     # So does the ring-up's own likelihood of the periods each moves.
-    assert tracker.choose(xy, h, status, misfit, np.r_[0.0, 20.0, np.zeros(len(offsets) - 2)], None, 0.0) == (0, True)
+    assert tracker.choose(xy, h, chi2(misfit, np.r_[0.0, 20.0, np.zeros(len(offsets) - 2)]), None, 0.0) == (0, True)
     # A choice far from the previous fix that fits far better is a new acquisition.
     misfit[1] = 200e-6
-    assert tracker.choose(xy, h, status, misfit, np.zeros(len(offsets)), np.array([2.0, 1.02, 0.0]), 0.1) == (0, True)
+    assert tracker.choose(xy, h, chi2(misfit), np.array([2.0, 1.02, 0.0]), 0.1) == (0, True)
+
+
+def test_a_first_fix_is_acquired_from_two_measures_that_agree():
+    """The demo at --noise 0.03, seed 1, pose (1.6, 2.0) at 90°, its first two measures'
+    scores: alone, the first measure's best choice (chi-square 3.9) is 107 cm off and the
+    right one scores 29; the second's best (4.8) is right, a rival 3.5 m away scores 8.8.
+    Together only the right pair explains both with a plausible move."""
+    tracker = PeriodTracker()
+    right, wrong, far = [1.6, 2.0], [2.6, 1.6], [-1.5, 0.5]
+    first = (np.array([wrong, right]), np.array([1.2, 1.57]), np.array([3.9, 29.1]))
+    second = (np.array([right, far]), np.array([1.57, 0.3]), np.array([4.8, 8.8]))
+    assert tracker.choose(*first, None, 0.0) == (0, True)             # alone: the wrong one
+    assert tracker.acquire(first, second, 0.1) == (1, 0)
+    # Two measures that do not agree on any pose give no first fix.
+    elsewhere = (np.array([far, [0.2, 0.2]]), np.array([0.3, 0.0]), np.array([1.0, 2.0]))
+    assert tracker.acquire((first[0][:1], first[1][:1], first[2][:1]), elsewhere, 0.1) is None
 
 
 def test_a_jump_away_from_the_track_is_taken_only_when_the_next_measure_confirms_it():
