@@ -358,11 +358,8 @@ class PeriodTracker:
         ``gate`` and every pair whose fixes lie more than ``separation_m`` from the
         best's (in either measure) scores at least ``margin`` more."""
         (xy1, h1, s1), (xy2, h2, s2) = first, second
-        sigma_xy = self.motion_sigma_m + self.max_speed_m_s * elapsed_s
-        sigma_h = self.motion_sigma_rad + self.max_turn_rad_s * elapsed_s
-        d = np.linalg.norm(xy1[:, None] - xy2[None], axis=-1)
-        dh = wrap_angle(h2[None] - h1[:, None])
-        total = s1[:, None] + s2[None] + (d / sigma_xy) ** 2 + (dh / sigma_h) ** 2
+        motion = np.array([self.motion_chi2(xy2, h2, np.r_[p, q], elapsed_s) for p, q in zip(xy1, h1)])
+        total = s1[:, None] + s2[None] + motion
         total = np.where(np.isfinite(total), total, np.inf)   # (no solution: NaN pose)
         i, j = np.unravel_index(int(np.argmin(total)), total.shape)
         if not total[i, j] <= 2 * self.gate:
@@ -441,6 +438,7 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
     tracker = TRACKERS[estimator] if tracker is None else tracker
     offsets, _ = _slip_patterns(len(tx), tracker.max_periods)
     moved = np.abs(offsets).sum(axis=(1, 2))
+
     def fixed(measure, k, status):
         """The fix of choice ``k`` of a measure: with the periods chosen, the generalized
         least squares on the differences' covariance, from the unweighted fix."""
