@@ -253,6 +253,8 @@ def cmd_track(args):
         changes["transmitters_m"] = args.transmitters
     if args.burst_pulses:
         changes["burst_pulses"] = tuple(args.burst_pulses)
+    if args.floor:
+        changes["floor_m"] = (tuple(args.floor[:2]), tuple(args.floor[2:]))
     if changes:
         installation = Installation(**{**installation.as_dict(), **changes})
     calibration = _calibration_file(args.calibration) if args.calibration else None
@@ -647,6 +649,8 @@ def main(argv=None):
                         "lengths tell the transmitters apart)")
     p.add_argument("--burst-pulses", type=_positive_int, nargs=2, metavar="N", help="carrier periods per burst, "
                                                                                       "by transmitter (default: 8 12)")
+    p.add_argument("--floor", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+                   help="the floor the robot moves on, metres: no fix outside it (default: anywhere)")
     p.add_argument("--noise", type=float, default=0.1, metavar="SIGMA",
                    help="comparator input noise, RMS in threshold units, as believed (default: 0.1)")
     p.add_argument("--json", action="store_true", help="print a JSON array instead of CSV")

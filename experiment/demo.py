@@ -134,8 +134,9 @@ class DemoConfig:
     def installation(self):
         """What the robot believes: the paper's room, this spacing, this temperature, the
         beacons' schedule (not when they fire on the robot's clock: the burst lengths tell
-        which transmitter fired)."""
-        return Installation(TRANSMITTERS, self.spacing, self.temperature_c, PULSES, self.schedule_s)
+        which transmitter fired), the floor within the room's walls (its plan)."""
+        floor = tuple((o, o + size) for o, size in zip(ROOM.origin[:2], ROOM.size[:2]))
+        return Installation(TRANSMITTERS, self.spacing, self.temperature_c, PULSES, self.schedule_s, floor_m=floor)
 
     def transmitter_qs(self):
         """Each transmitter's quality factor (sim.physics.Emission.q), drawn as the receivers'

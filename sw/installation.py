@@ -40,6 +40,10 @@ class Installation:
         Emission time of a Tx1 burst on the receiver's clock, where the beacons and the
         receiver share a time base; None (the default): not known, the burst lengths tell
         which transmitter fired (:func:`sw.track.burst_slots`).
+    floor_m : ((x_min, x_max), (y_min, y_max)) or None, metres
+        The floor the robot moves on, from the room's plan: a fix outside it is not a
+        choice the tracker makes (a whole-period choice can put one metres away, through
+        a wall, as well as the right one fits). None (the default): anywhere.
     """
     transmitters_m: np.ndarray = field(default_factory=lambda: TRANSMITTERS.copy())
     spacing_m: float = 0.03
@@ -47,6 +51,7 @@ class Installation:
     burst_pulses: tuple = BURST_PULSES
     schedule_s: float = 0.05
     first_burst_s: float = None
+    floor_m: tuple = None
 
     def __post_init__(self):
         tx = np.array(self.transmitters_m, dtype=float)
@@ -66,6 +71,12 @@ class Installation:
         if len(pulses) != len(tx) or not all(isinstance(p, int) and p > 0 for p in pulses):
             raise ValueError(f"burst pulses must be one positive integer per transmitter, not {self.burst_pulses!r}")
         object.__setattr__(self, "burst_pulses", pulses)
+        if self.floor_m is not None:
+            floor = np.array(self.floor_m, dtype=float).reshape(2, 2) if np.size(self.floor_m) == 4 else None
+            if floor is None or not np.all(np.isfinite(floor)) or not np.all(floor[:, 0] < floor[:, 1]):
+                raise ValueError(f"the floor must be ((x_min, x_max), (y_min, y_max)) in metres, each min below its "
+                                 f"max, not {self.floor_m!r}")
+            object.__setattr__(self, "floor_m", tuple(map(tuple, floor.tolist())))
 
     @property
     def speed_m_s(self):
@@ -74,7 +85,8 @@ class Installation:
     def as_dict(self):
         return {"transmitters_m": self.transmitters_m.tolist(), "spacing_m": self.spacing_m,
                 "temperature_c": self.temperature_c, "burst_pulses": list(self.burst_pulses),
-                "schedule_s": self.schedule_s, "first_burst_s": self.first_burst_s}
+                "schedule_s": self.schedule_s, "first_burst_s": self.first_burst_s,
+                "floor_m": None if self.floor_m is None else [list(r) for r in self.floor_m]}
 
 
 #: The paper's room with the demo's compressed schedule (a burst every 50 ms).

@@ -467,6 +467,9 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
         xy, h, st = solve(cand)
         misfit = residual_m(cand, xy, h, tx, spacing, c)
         ringup = _pattern_chi2(chi2, offsets) if chi2 is not None else np.zeros(len(offsets))
+        if installation.floor_m is not None:
+            (x0, x1), (y0, y1) = installation.floor_m
+            st = np.where((x0 <= xy[:, 0]) & (xy[:, 0] <= x1) & (y0 <= xy[:, 1]) & (xy[:, 1] <= y1), st, "off-floor")
         this = dict(base=base, cand=cand, xy=xy, h=h, cov=cov, time_s=time_s, position=len(fixes),
                     chi2=tracker.fit_chi2(st, misfit, ringup, moved))
         if not np.any(st == "ok"):

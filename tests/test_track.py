@@ -144,6 +144,26 @@ def test_a_jump_away_from_the_track_is_taken_only_when_the_next_measure_confirms
         ["acquired", "tracked", "acquired", "acquired"]
 
 
+def test_the_floor_plan_rules_out_a_fix_through_a_wall():
+    """A choice whose fix lies off the installation's floor is not one the tracker makes;
+    a measure that nothing on the floor explains is unresolved, said."""
+    here, heading = (1.0, 1.0), math.radians(30)
+    records = _records(here, heading, 2)
+    inside = Installation(floor_m=((-1.3, 3.7), (-3.5, 3.5)))
+    assert [f.status for f in track(records, inside, estimator="exact")] == ["acquired", "tracked"]
+    elsewhere = Installation(floor_m=((1.5, 3.7), (-3.5, 3.5)))             # a wall at x = 1.5 m
+    # The walk-free tracker (a wrong period leaves 0.15 mm of misfit, weighed at 20 µm):
+    # nothing on that floor explains the measures.
+    strict = PeriodTracker()
+    assert [f.status for f in track(records, inside, estimator="exact", tracker=strict)] == ["acquired", "tracked"]
+    assert [f.status for f in track(records, elsewhere, estimator="exact", tracker=strict)] == ["unresolved"] * 2
+    # The first edges' lax one (1 mm) takes the best choice on the floor, never one off it.
+    assert all(f.x_m >= 1.5 for f in track(records, elsewhere, estimator="exact"))
+    with pytest.raises(ValueError, match=r"the floor must be \(\(x_min, x_max\), \(y_min, y_max\)\) in metres, "
+                                         r"each min below its max, not \(\(3, 1\), \(0, 1\)\)"):
+        Installation(floor_m=((3, 1), (0, 1)))
+
+
 def test_the_timestamp_wrap_is_unwrapped_by_the_records_clock():
     """A board's recording longer than 2**32 cycles (86 s at 50 MHz): the records' times
     wrap; with their clk_freq the tracker carries on, without it it says why it cannot."""
