@@ -524,7 +524,7 @@ def cmd_demo(args):
     budget = {name: value for name, value in (("mismatch_s", args.mismatch_s), ("tilt_m", args.tilt_m),
                                               ("gains", args.gains and tuple(args.gains)), ("noise", args.noise),
                                               ("beam_deg", args.beam_deg), ("drive_db", args.drive_db),
-                                              ("known_points", args.known_points),
+                                              ("known_points", args.known_points), ("pulses", args.pulses),
                                               ("transmitter_sigma_m", args.transmitter_sigma))
               if value is not None}
     table = run_demo(args.out, DemoConfig(measures=measures, seed=args.seed, **budget), workers=args.workers,
@@ -767,6 +767,9 @@ def main(argv=None):
     p.add_argument("--noise", type=float, metavar="SIGMA",
                    help="comparator-input noise, its RMS there (band-limited by each receiver's resonator, "
                         "present all the time), in the units of the 0.1 threshold (default: 0.01, a tenth of it)")
+    p.add_argument("--pulses", type=int, metavar="N",
+                   help="consecutive carrier pulses that accept a burst (the PULSES_REQUIRED register; default: "
+                        "its reset value, 3): more keep noise trains out in a noisy room")
     p.add_argument("--beam-deg", type=float, metavar="DEG",
                    help="the transducers' -6 dB beam angle, degrees (a baffled piston; default: omnidirectional)")
     p.add_argument("--drive-db", type=float, metavar="DB",

@@ -422,6 +422,7 @@ def _demo(quick, log):
 ROBUSTNESS = {
     "default": {},
     "noise 0.03": {"noise": 0.03},
+    "noise 0.03, 5 pulses required": {"noise": 0.03, "pulses": 5},
     "gains 0.5 1.0 1.5": {"gains": (0.5, 1.0, 1.5)},
     "noise 0.03, gains 0.5 1.0 1.5": {"noise": 0.03, "gains": (0.5, 1.0, 1.5)},
     "beam 40°": {"beam_deg": 40.0},

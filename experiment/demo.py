@@ -94,6 +94,7 @@ class DemoConfig:
     calibration_pose_error_deg: float = 0.1     # and on each heading there (RMS)
     fit_speed: bool = True          # the calibration fits the speed of sound
     temperature_change_c: float = 0.0   # the air at the test this much warmer than at the calibration
+    pulses: int = None              # consecutive pulses that accept a burst (None: the peripheral's reset 3)
     seed: int = 1
 
     def __post_init__(self):
@@ -117,6 +118,8 @@ class DemoConfig:
         if not isinstance(self.known_points, int) or not 1 <= self.known_points <= len(CALIBRATION_POSITIONS):
             raise ValueError(f"known calibration points must be an integer from 1 to {len(CALIBRATION_POSITIONS)}, "
                              f"not {self.known_points!r}")
+        if self.pulses is not None:
+            CaptureSettings(pulses=self.pulses).cycles(ReceiveParams(clk_freq=self.clk_freq, channels=3))  # its range
         gains = tuple(self.gains)
         if len(gains) != 3 or not all(number(g) and g > 0 for g in gains):
             raise ValueError(f"gains must be three positive numbers, one a receiver, not {self.gains!r}")
@@ -171,7 +174,7 @@ def _configuration(cfg, index, xy, heading_deg, fast_forward=True, soc=None, tem
     waveform = synthesize(_emissions(cfg), rx, cfg.channels(), room=ROOM, temperature_c=temperature, rng=rng,
                           transducer=cfg.transducer())
     params = ReceiveParams(clk_freq=cfg.clk_freq, channels=3)
-    records, info = capture(waveform, params=params, settings=CaptureSettings(), backend="verilator",
+    records, info = capture(waveform, params=params, settings=CaptureSettings(pulses=cfg.pulses), backend="verilator",
                             fast_forward=fast_forward)
     if soc is not None:
         from . import soc_demo

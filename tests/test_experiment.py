@@ -122,6 +122,7 @@ def test_coarse_analysis_matches_seed_002(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["demo", "--measures", "0"], "measures per transmitter must be at least 1, not 0"),
+    (["demo", "--pulses", "0"], "pulses required must be between 1 and 255, not 0"),
     (["demo", "--full", "--measures", "2"], "give --full (the paper's 45 measures per transmitter) or --measures 2"),
     (["demo", "--soc", "--scheduler", "tcp://10.0.0.1:8786"], "--soc runs the SoC's Verilator model built on this "
                                                                "machine: it needs local workers, not --scheduler"),
