@@ -1,8 +1,8 @@
 """The event-driven receive path's shared train engine (issue 33): the US checker's train
 logic for every channel, one presentation of :class:`hdl.edge_stamp.EdgeStamps` a cycle,
-each channel's state in a small RAM."""
+each channel's state in a small LUT RAM."""
 
-from amaranth import Cat, Module, Mux, Signal, signed
+from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -12,10 +12,21 @@ from .settings import group_layout
 
 __all__ = ["TrainEngine", "ENGINE_STAGES"]
 
-#: Cycles from a presentation to its channel's state written back (and its events out):
-#: the service period must be at least this, so that a channel's next presentation reads
-#: what the last one wrote.
+#: Cycles from a presentation to its events out (and its channel's state written back in
+#: the cycle before): the service period must be at least this, so that a channel's next
+#: presentation reads what the last one wrote.
 ENGINE_STAGES = 3
+
+
+def _signed(value):
+    """The top bit of a modular difference: it is negative (for values within half the
+    range of each other)."""
+    return value[len(value) - 1]
+
+
+def _minus_one_more(a, b, width):
+    """``a - b - 1`` modulo ``2**width``, as ``a + ~b`` (one carry chain, no carry-in)."""
+    return (a + ~Cat(b, Const(0, width - len(b))))[:width]
 
 
 class TrainEngine(wiring.Component):
@@ -24,10 +35,10 @@ class TrainEngine(wiring.Component):
     Each presentation (a channel's edges since its last one, :class:`EdgeStamps`) is
     handled in :data:`ENGINE_STAGES` cycles against that channel's state (level and run,
     the previous pulse's rise, the train: active, accepted, count, saturation, arrival),
-    read from and written back to a RAM of one word a channel. The outcomes are the US
-    checker's (:class:`hdl.us_checker.USChecker`), at the cycles it would strobe them,
-    computed from the times (``tests/train_model.py`` states the formulas;
-    ``tests/test_train_engine.py`` checks this engine against the checker):
+    kept in a LUT RAM of one word a channel. The outcomes are the US checker's
+    (:class:`hdl.us_checker.USChecker`), at the cycles it would strobe them, computed from
+    the times (``tests/train_model.py`` states the formulas; ``tests/test_train_engine.py``
+    checks this engine against the checker):
 
     * a run from rise ``r`` is a pulse at ``p = r + mh - 1`` if still high then;
     * a pulse extends the active train if its period (``r`` minus the previous pulse's
@@ -40,9 +51,27 @@ class TrainEngine(wiring.Component):
     It is exact (the same outcomes as the checker) when nothing was merged and
     ``min_high >= period - 1`` and ``period_max >= min_high + period`` (``period`` the
     service period): then an interval holds at most one pulse and no silence after one.
-    Events are presented :data:`ENGINE_STAGES` cycles after their presentation, at most
-    ``period + 1 + ENGINE_STAGES`` cycles after the cycle they stand for, which they carry
-    (``accept_at``, ``ended_at``; ``tests/test_train_engine.py`` checks the bound).
+
+    *Local times.* Nothing is kept or computed at the timestamp's full width. A
+    presentation's interval (the cycles ``e - period + 1 .. e``, ``e`` two before the
+    presentation's cycle ``c``) is worked on as offsets from ``e`` of ``width`` bits: the
+    edges', the pending pulse's and the silence candidate's, each with a flag *due* (in
+    the interval) when it may also lie later. The state keeps the previous pulse's and the
+    latest run's rises in ``lw = period_width + 2`` low bits (their differences with ``c``
+    are small while they matter) and the arrival in ``arrival_width`` bits. Events carry
+    the low ``event_width`` bits of the cycles they stand for, and the arrival its low
+    ``arrival_width`` bits: the consumer lifts them (the latest time at or before the
+    output's cycle with those bits, as ``tests/train_model.lift`` does).
+
+    *Schedule.* In the cycle of the presentation (stage A) its channel's word is read and
+    the wide differences with the timestamp are registered (the pending run's pulse and
+    the silence candidate relative to ``e``); in stage B the interval is resolved with
+    compares of ``width`` bits (which run pulses, where the silence lies) and the period
+    test prepared; in stage C the word is read again (at the write address), the train
+    is updated, the word written back and the events registered: they are out
+    :data:`ENGINE_STAGES` cycles after the presentation, at most
+    ``period + 1 + ENGINE_STAGES`` cycles after the cycle they stand for (at most
+    ``period + 2``; ``tests/test_train_engine.py`` checks the bound).
 
     Parameters
     ----------
@@ -56,35 +85,52 @@ class TrainEngine(wiring.Component):
     Members
     -------
     timestamp : In(timestamp_width)
-        The free-running timestamp (whose low bits the front latches).
+        The free-running timestamp (whose low bits the front latches); only its low
+        ``arrival_width`` bits are read.
     present, rose, fell, fall_first, high, merged : In(1)
     channel : In(range(channels))
     rise, fall : In(width)
         The front's presentation.
     settings : In(group_layout("checker", ...))
         ``pulses_required``, ``period_min``, ``period_max``, ``min_high`` (registered here).
-    accept : Out(1), accept_at : Out(timestamp_width), arrival : Out(timestamp_width)
-        A train of ``event_channel`` was accepted in cycle ``accept_at``; its first rise.
-    ended : Out(1), ended_at : Out(timestamp_width), pulses : Out(pulse_width), saturated : Out(1)
-        An accepted train of ``event_channel`` ended in cycle ``ended_at``, with its count.
+    accept : Out(1), accept_at : Out(event_width), arrival : Out(arrival_width)
+        A train of ``event_channel`` was accepted in the cycle whose low bits are
+        ``accept_at``; the low bits of its first rise.
+    ended : Out(1), ended_at : Out(event_width), pulses : Out(pulse_width), saturated : Out(1)
+        An accepted train of ``event_channel`` ended in cycle ``ended_at`` (low bits), with
+        its count.
     event_channel : Out(range(channels))
+
+    Attributes
+    ----------
+    arrival_width : int
+        ``min(timestamp_width, period_width + pulse_width + 1)``: an acceptance comes less
+        than ``2**(period_width + pulse_width)`` cycles after its train's first rise.
+    event_width : int
+        Bits of an event's cycle: ``2**event_width > period + 1 + ENGINE_STAGES``.
     """
 
     def __init__(self, *, channels, period, width, period_width, pulse_width, timestamp_width, timestamp_init=0):
         if period < max(channels, ENGINE_STAGES):
             raise ValueError(f"the engine needs a service period of at least {max(channels, ENGINE_STAGES)} "
                              f"cycles, not {period!r}")
+        if (1 << width) <= period + 1:
+            raise ValueError(f"a service period of {period} cycles needs edge times of more than {width} bits")
         self.channels, self.period, self.width = channels, period, width
         self.period_width, self.pulse_width, self.timestamp_width = period_width, pulse_width, timestamp_width
         self.timestamp_init = timestamp_init
-        lw = period_width + 2               # local times: modulo 2**lw, compared as differences
-        self.lw = lw
+        self.lw = lw = period_width + 2     # local times: modulo 2**lw, compared as differences
+        self.arrival_width = aw = min(timestamp_width, period_width + pulse_width + 1)
+        self.event_width = (period + 1 + ENGINE_STAGES).bit_length()
         self.word = data.StructLayout({
-            "level": 1, "pulsed": 1, "run_r": timestamp_width, "r_p": lw, "aged": 1,
-            "active": 1, "accepted": 1, "count": pulse_width, "saturated": 1, "arrival": timestamp_width,
+            "level": 1, "pulsed": 1, "run_r": aw, "r_p": lw, "aged": 1,
+            "active": 1, "accepted": 1, "count": pulse_width, "saturated": 1, "arrival": aw,
         })
         init = {"r_p": timestamp_init % (1 << lw)}
-        self.ram = Memory(shape=self.word, depth=channels, init=[init] * channels)
+        # In LUT RAM (RAM16X1D on xc3sa) even for a few channels: its reads are
+        # asynchronous, one at the presentation's channel, one at the write address.
+        self.ram = Memory(shape=self.word, depth=channels, init=[init] * channels,
+                          attrs={"ram_style": "distributed"})
         super().__init__({
             "timestamp":  In(timestamp_width),
             "present":    In(1),
@@ -99,10 +145,10 @@ class TrainEngine(wiring.Component):
             "settings":   In(group_layout("checker", period_width=period_width, pulse_width=pulse_width,
                                           edge_count_width=1)),
             "accept":     Out(1),
-            "accept_at":  Out(timestamp_width),
-            "arrival":    Out(timestamp_width),
+            "accept_at":  Out(self.event_width),
+            "arrival":    Out(aw),
             "ended":      Out(1),
-            "ended_at":   Out(timestamp_width),
+            "ended_at":   Out(self.event_width),
             "pulses":     Out(pulse_width),
             "saturated":  Out(1),
             "event_channel": Out(range(channels)),
@@ -110,93 +156,114 @@ class TrainEngine(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        tw, lw, w, cw, pw = self.timestamp_width, self.lw, self.width, self.pulse_width, self.period_width
+        lw, aw, w, ew = self.lw, self.arrival_width, self.width, self.event_width
+        pw, cw, period = self.period_width, self.pulse_width, self.period
         top = (1 << cw) - 1
         m.submodules.ram = ram = self.ram
-        rd = ram.read_port(domain="comb")
-        wr = ram.write_port()
+        read_a = ram.read_port(domain="comb")
+        read_c = ram.read_port(domain="comb")
+        write = ram.write_port()
+        ts = self.timestamp
 
-        # The settings, registered, with the values derived from them.
+        # The settings, registered (0 acts as 1 for min_high and pulses_required), with the
+        # window of the period test: a period p is in [period_min, period_max] iff
+        # u = period_max + 1 - p is in [1, window].
         s = self.settings
-        mh, required, pmin, pmax = Signal(pw, init=1), Signal(cw, init=1), Signal(pw), Signal(pw)
+        mh, required_m1 = Signal(pw, init=1), Signal(cw)
+        window, pmax = Signal(pw + 2), Signal(pw)
         m.d.sync += [mh.eq(Mux(s.min_high == 0, 1, s.min_high)),
-                     required.eq(Mux(s.pulses_required == 0, 1, s.pulses_required)),
-                     pmin.eq(s.period_min), pmax.eq(s.period_max)]
+                     required_m1.eq(Mux(s.pulses_required == 0, 0, s.pulses_required - 1)),
+                     pmax.eq(s.period_max), window.eq(s.period_max + 1 - s.period_min)]
 
-        def local(x):
-            return x[:lw]
-
-        def earlier(a, b):              # a < b, for local times within 2**(lw - 1) of each other
-            return (a - b)[:lw].as_signed() < 0
-
-        # --- Stage A: the presentation, its channel's state, the edges' times lifted ------
-        a_valid, a_ch, a_state = Signal(), Signal.like(self.channel), Signal(self.word)
-        a_r, a_f, a_e = Signal(tw), Signal(lw), Signal(lw)
+        # --- Stage A: the channel's word; the wide differences with now (= c) -------------
+        st = read_a.data
+        m.d.comb += read_a.addr.eq(self.channel)
+        # The edges as offsets from e = c - 2 (in [0, period - 1]), and the rise's from c.
+        rise_c = (ts[:w] - self.rise)[:w]
+        # The pending run's pulse p_a = run_r + mh - 1 as an offset from e:
+        # e - p_a = (c - run_r) - mh - 1 = (c - run_r) + ~mh (lw bits; c - run_r is at
+        # most mh + period + 1 while the run is pending).
+        since_run = (ts[:lw] - st.run_r[:lw])[:lw]
+        pa = _minus_one_more(since_run, mh, lw)
+        # The silence candidate x0 = r_p + period_max + 1 (S - 1) as an offset from c:
+        # c - x0 = (c - r_p) + ~period_max. Valid (lw bits) until the previous pulse is
+        # older than 2**pw + period_max: then `aged` (sticky) says x0 is long past.
+        x0_c = _minus_one_more((ts[:lw] - st.r_p)[:lw], pmax, lw)
+        a_valid, a_ch = Signal(), Signal.like(self.channel)
+        a_level, a_pulsed, a_active = Signal(), Signal(), Signal()
         a_rose, a_fell, a_ff, a_high = Signal(), Signal(), Signal(), Signal()
-        now = self.timestamp
-        mask = (1 << w) - 1
-
-        def lifted(low):
-            return now - ((now[:w] - low) & mask)
+        a_r, a_r_c, a_f = Signal(w), Signal(w), Signal(w)
+        a_pa_due, a_pa = Signal(), Signal(w)
+        a_x_due, a_x, a_aged = Signal(), Signal(w), Signal()
+        a_since_run, a_x0_c = Signal(lw), Signal(lw)
+        aged = st.aged | (~x0_c[lw - 1] & x0_c[lw - 2])         # c - x0 >= 2**pw
+        passed = aged | (~_signed(x0_c) & (x0_c > period + 1))  # x0 < s = e - period + 1
         m.d.sync += [a_valid.eq(self.present), a_ch.eq(self.channel),
-                     a_r.eq(lifted(self.rise)), a_f.eq(local(lifted(self.fall))), a_e.eq(local(now - 2)),
-                     a_rose.eq(self.rose), a_fell.eq(self.fell), a_ff.eq(self.fall_first), a_high.eq(self.high)]
-        # The state is read in stage B, a cycle after the presentation (no copy carried
-        # through stage A): its channel's last write, at the end of stage C of its last
-        # presentation, was period - 1 >= 2 cycles before, so it is in the RAM.
-        m.d.comb += [rd.addr.eq(a_ch), a_state.eq(rd.data)]
+                     a_level.eq(st.level), a_pulsed.eq(st.pulsed), a_active.eq(st.active),
+                     a_rose.eq(self.rose), a_fell.eq(self.fell), a_ff.eq(self.fall_first), a_high.eq(self.high),
+                     a_r.eq(rise_c - 2), a_r_c.eq(rise_c), a_f.eq(ts[:w] - 2 - self.fall),
+                     a_pa_due.eq(~_signed(pa)), a_pa.eq(pa[:w]),
+                     # max(x0, s), due if at most e
+                     a_x_due.eq(passed | (~_signed(x0_c) & (x0_c >= 2))),
+                     a_x.eq(Mux(passed, period - 1, x0_c[:w] - 2)), a_aged.eq(aged),
+                     a_since_run.eq(since_run), a_x0_c.eq(x0_c)]
 
-        # --- Stage B: the runs of the interval, the pulse and the silence candidates -----
-        st = a_state
-        run_r = local(st.run_r)
-        level0, pulsed0 = st.level, st.pulsed
-        # The ongoing run (high before the interval, not yet a pulse), ended by the fall.
-        on_a = level0 & ~pulsed0
-        p_a = (run_r + mh - 1)[:lw]
-        a_pulse = on_a & ~earlier(a_e, p_a) & (~a_fell | earlier(p_a, a_f))
+        # --- Stage B: the runs of the interval, the pulse and the silence -----------------
+        # Offsets from e: a larger offset is an earlier cycle; "due" is at most e.
+        def before(a_due, a, b_due, b):     # cycle a < cycle b (b not due: later than e)
+            return a_due & (~b_due | (a > b))
+
+        on_a = a_level & ~a_pulsed                  # a run pending since before the interval
+        fall_a = a_fell & before(1, a_f, a_pa_due, a_pa)
+        a_pulse = on_a & a_pa_due & (~a_fell | (a_pa > a_f))         # still high at p_a
+        end_a_due, end_a = a_pa_due | fall_a, Mux(fall_a, a_f, a_pa)
         # A new run from the rise (after the fall if the level was high), ended by a fall
-        # after it (only when the level was low before).
-        new_b = a_rose & (~level0 | a_ff)
-        b_falls = ~level0 & a_fell & ~a_ff
-        p_b = (local(a_r) + mh - 1)[:lw]
-        b_pulse = new_b & ~earlier(a_e, p_b) & (~b_falls | earlier(p_b, a_f))
-        # The silence: from S = r_p + period_max + 2 (or the interval's first cycle, s),
-        # the first c - 1 not pending.
-        s_first = (a_e - (self.period - 1))[:lw]
-        age = (a_e - st.r_p)[:lw]
-        aged = st.aged | age[lw - 1]                    # older than 2**(lw - 1): long silent
-        x0 = (st.r_p + pmax + 1)[:lw]                   # S - 1
-        x = Mux(aged | earlier(x0, s_first), s_first, x0)
-        end_a = Mux(a_fell & level0 & earlier(a_f, p_a), a_f, p_a)
-        x1 = Mux(on_a & earlier(x, end_a), end_a, x)
-        end_b = Mux(b_falls & earlier(a_f, p_b), a_f, p_b)
-        x2 = Mux(new_b & ~earlier(x1, local(a_r)) & earlier(x1, end_b), end_b, x1)
-
-        b_valid, b_ch, b_state = Signal(), Signal.like(a_ch), Signal(self.word)
-        b_pulse_on, b_pulse_at, b_prise, b_new = Signal(), Signal(lw), Signal(tw), Signal()
-        b_silence, b_silent_x, b_aged, b_high, b_rose, b_r = Signal(), Signal(lw), Signal(), Signal(), Signal(), Signal(tw)
+        # after it (only when the level was low before). Its pulse p_b = r + mh - 1:
+        # e - p_b = (c - r) + ~mh, due when mh is small enough and that is not negative.
+        new_b = a_rose & (~a_level | a_ff)
+        b_falls = ~a_level & a_fell & ~a_ff
+        pb = _minus_one_more(a_r_c, mh[:w + 1], w + 2)       # signed
+        pb_due = (mh[w + 1:] == 0) & ~_signed(pb)
+        pb_o = pb[:w]
+        fall_b = b_falls & before(1, a_f, pb_due, pb_o)
+        b_pulse = new_b & pb_due & (~b_falls | (pb_o > a_f))
+        end_b_due, end_b = pb_due | fall_b, Mux(fall_b, a_f, pb_o)
+        # The silence: from x = max(x0, s), the first cycle not pending: deferred to the
+        # end of a pending run that covers it (the pending one, then the new one).
+        defer_a = on_a & before(a_x_due, a_x, end_a_due, end_a)
+        x1_due, x1 = Mux(defer_a, end_a_due, a_x_due), Mux(defer_a, end_a, a_x)
+        defer_b = new_b & ~before(x1_due, x1, 1, a_r) & before(x1_due, x1, end_b_due, end_b)
+        x2_due, x2 = Mux(defer_b, end_b_due, x1_due), Mux(defer_b, end_b, x1)
         pulse_any = a_pulse | b_pulse
-        pulse_at = Mux(a_pulse, p_a, p_b)
-        m.d.sync += [b_valid.eq(a_valid), b_ch.eq(a_ch), b_state.eq(a_state),
-                     b_pulse_on.eq(pulse_any), b_pulse_at.eq(pulse_at),
-                     b_prise.eq(Mux(a_pulse, st.run_r, a_r)), b_new.eq(b_pulse),
-                     b_silence.eq(st.active & ~earlier(a_e, x2) & (~pulse_any | earlier(x2, pulse_at))),
-                     b_silent_x.eq(x2), b_aged.eq(aged), b_high.eq(a_high), b_rose.eq(new_b), b_r.eq(a_r)]
+        pulse_o = Mux(a_pulse, a_pa, pb_o)
+        silence = a_active & x2_due & (~pulse_any | (x2 > pulse_o))
+        # The period test of the pulse's rise r_q: u = x0 - r_q = (c - r_q) - (c - x0).
+        since_rise = Mux(a_pulse, a_since_run, a_r_c)
+        u = (since_rise - a_x0_c)[:lw]
+        period_ok = ~a_aged & ~_signed(u) & (u != 0) & (u.as_signed() <= window.as_signed())
 
-        # --- Stage C: the train, the events, the state written back ---------------------
-        st = b_state
-        active, accepted, count, saturated, arrival = (Signal(), Signal(), Signal(cw), Signal(), Signal(tw))
-        m.d.comb += [active.eq(st.active), accepted.eq(st.accepted), count.eq(st.count),
-                     saturated.eq(st.saturated), arrival.eq(st.arrival)]
-        ended, ended_at = Signal(), Signal(lw)
-        active1 = Signal()
-        m.d.comb += active1.eq(active & ~b_silence)
+        b_valid, b_ch = Signal(), Signal.like(a_ch)
+        b_pulse_on, b_from_a, b_new, b_pulse_o = Signal(), Signal(), Signal(), Signal(w)
+        b_silence, b_x, b_aged, b_high, b_rose, b_r_c, b_ok = (Signal(), Signal(w), Signal(), Signal(), Signal(),
+                                                              Signal(w), Signal())
+        m.d.sync += [b_valid.eq(a_valid), b_ch.eq(a_ch),
+                     b_pulse_on.eq(pulse_any), b_from_a.eq(a_pulse), b_new.eq(b_pulse), b_pulse_o.eq(pulse_o),
+                     b_silence.eq(silence), b_x.eq(x2), b_aged.eq(a_aged), b_high.eq(a_high),
+                     b_rose.eq(new_b), b_r_c.eq(a_r_c), b_ok.eq(period_ok)]
+
+        # --- Stage C: the train, the events, the word written back ------------------------
+        st = read_c.data
+        m.d.comb += read_c.addr.eq(b_ch)
+        # The rise, lifted: r = c - (c - r), and now = c + 2.
+        rise = (ts[:aw] - (b_r_c + 2))[:aw]
+        prise = Mux(b_from_a, st.run_r, rise)               # the pulse's rise
+        active, accepted, count, saturated, arrival = st.active, st.accepted, st.count, st.saturated, st.arrival
+        ended, end_o = Signal(), Signal(w)              # the end's offset (of T - 1, or of p) from e
+        active1 = active & ~b_silence
         with m.If(b_silence & accepted):
-            m.d.comb += [ended.eq(1), ended_at.eq(b_silent_x + 2)]        # T + 1 = (c - 1) + 2
-        period = (local(b_prise) - st.r_p)[:lw]
-        ok = ~b_aged & ~period[lw - 1] & (period >= pmin) & (period <= pmax)
-        extends = active1 & ok
-        n_active, n_accepted, n_count, n_sat, n_arrival = (Signal(), Signal(), Signal(cw), Signal(), Signal(tw))
+            m.d.comb += [ended.eq(1), end_o.eq(b_x)]
+        extends = active1 & b_ok
+        n_active, n_accepted, n_count, n_sat, n_arrival = (Signal(), Signal(), Signal(cw), Signal(), Signal(aw))
         m.d.comb += [n_active.eq(active1), n_accepted.eq(accepted & active1), n_count.eq(Mux(active1, count, 0)),
                      n_sat.eq(saturated), n_arrival.eq(arrival)]
         accept = Signal()
@@ -206,29 +273,29 @@ class TrainEngine(wiring.Component):
                     m.d.comb += n_sat.eq(1)
                 with m.Else():
                     m.d.comb += n_count.eq(count + 1)
-                with m.If(~accepted & (count >= required - 1)):
+                with m.If(~accepted & (count >= required_m1)):
                     m.d.comb += [n_accepted.eq(1), accept.eq(1)]
             with m.Else():
                 with m.If(active1 & accepted):
-                    m.d.comb += [ended.eq(1), ended_at.eq(b_pulse_at + 2)]
-                m.d.comb += [n_active.eq(1), n_count.eq(1), n_sat.eq(0), n_arrival.eq(b_prise),
-                             n_accepted.eq(required == 1), accept.eq(required == 1)]
+                    m.d.comb += [ended.eq(1), end_o.eq(b_pulse_o)]
+                m.d.comb += [n_active.eq(1), n_count.eq(1), n_sat.eq(0), n_arrival.eq(prise),
+                             n_accepted.eq(required_m1 == 0), accept.eq(required_m1 == 0)]
 
         new = Signal(self.word)
-        m.d.comb += [new.level.eq(b_high), new.run_r.eq(Mux(b_rose, b_r, st.run_r)),
+        m.d.comb += [new.level.eq(b_high), new.run_r.eq(Mux(b_rose, rise, st.run_r)),
                      new.pulsed.eq(Mux(b_rose, b_new, st.pulsed | (b_pulse_on & ~b_new))),
-                     new.r_p.eq(Mux(b_pulse_on, local(b_prise), st.r_p)), new.aged.eq(b_aged & ~b_pulse_on),
+                     new.r_p.eq(Mux(b_pulse_on, prise[:lw], st.r_p)), new.aged.eq(b_aged & ~b_pulse_on),
                      new.active.eq(n_active), new.accepted.eq(n_accepted), new.count.eq(n_count),
                      new.saturated.eq(n_sat), new.arrival.eq(n_arrival)]
-        m.d.comb += [wr.addr.eq(b_ch), wr.data.eq(new), wr.en.eq(b_valid)]
+        m.d.comb += [write.addr.eq(b_ch), write.data.eq(new), write.en.eq(b_valid)]
 
-        # The events, with the cycles they stand for (lifted from the local times: they
-        # lie within a period of the presentation, before it).
-        def full(t):
-            return self.timestamp - ((self.timestamp[:lw] - t)[:lw])
+        # The events' cycles: p + 2 and T + 1 = (T - 1) + 2, from offsets o from e = now - 4:
+        # e - o + 2 = now - 2 - o.
+        def event_time(o):
+            return (ts[:ew] - 2 - o)[:ew]
         m.d.sync += [self.event_channel.eq(b_ch),
-                     self.accept.eq(b_valid & accept), self.accept_at.eq(full((b_pulse_at + 2)[:lw])),
-                     self.arrival.eq(Mux(extends, arrival, b_prise)),
-                     self.ended.eq(b_valid & ended), self.ended_at.eq(full(ended_at)),
+                     self.accept.eq(b_valid & accept), self.accept_at.eq(event_time(b_pulse_o)),
+                     self.arrival.eq(Mux(extends, arrival, prise)),
+                     self.ended.eq(b_valid & ended), self.ended_at.eq(event_time(end_o)),
                      self.pulses.eq(count), self.saturated.eq(saturated)]
         return m

@@ -11,6 +11,7 @@ from amaranth.sim import Simulator
 from hdl.edge_stamp import EdgeStamps
 from hdl.train_engine import ENGINE_STAGES, TrainEngine
 from tests.test_train_model import CheckerBench, by_cycle, levels_of, runs_from, runs_strategy
+from tests.train_model import lift
 from tier import examples
 
 
@@ -41,13 +42,16 @@ def run_both(levels, pulse_width=8, **overrides):
             bench.step(ctx, levels, t)
             for k in range(n):
                 ctx.set(front.rx[k], levels[k][t])
+            # The engine's times are local (low bits); lifted here, as a consumer would.
             k = ctx.get(engine.event_channel)
             if ctx.get(engine.ended):
-                got[k].append(("ended", ctx.get(engine.ended_at), ctx.get(engine.pulses), ctx.get(engine.saturated)))
-                assert t - ctx.get(engine.ended_at) <= period + 1 + ENGINE_STAGES
+                ended_at = lift(ctx.get(engine.ended_at), engine.event_width, t)
+                got[k].append(("ended", ended_at, ctx.get(engine.pulses), ctx.get(engine.saturated)))
+                assert t - ended_at <= period + 1 + ENGINE_STAGES
             if ctx.get(engine.accept):
-                got[k].append(("accept", ctx.get(engine.accept_at), ctx.get(engine.arrival)))
-                assert t - ctx.get(engine.accept_at) <= period + 1 + ENGINE_STAGES
+                accept_at = lift(ctx.get(engine.accept_at), engine.event_width, t)
+                got[k].append(("accept", accept_at, lift(ctx.get(engine.arrival), engine.arrival_width, t)))
+                assert t - accept_at <= period + 1 + ENGINE_STAGES
             await ctx.tick()
         overloads.append(ctx.get(front.overloads))
 
