@@ -122,15 +122,22 @@ class TrainEngine(wiring.Component):
         self.lw = lw = period_width + 2     # local times: modulo 2**lw, compared as differences
         self.arrival_width = aw = min(timestamp_width, period_width + pulse_width + 1)
         self.event_width = (period + 1 + ENGINE_STAGES).bit_length()
-        self.word = data.StructLayout({
-            "level": 1, "pulsed": 1, "run_r": aw, "r_p": lw, "aged": 1,
-            "active": 1, "accepted": 1, "count": pulse_width, "saturated": 1, "arrival": aw,
-        })
-        init = {"r_p": timestamp_init % (1 << lw)}
-        # In LUT RAM (RAM16X1D on xc3sa) even for a few channels: its reads are
-        # asynchronous, one at the presentation's channel, one at the write address.
-        self.ram = Memory(shape=self.word, depth=channels, init=[init] * channels,
-                          attrs={"ram_style": "distributed"})
+        # The channels' state, in LUT RAMs (RAM16X1D / RAM16X1S on xc3sa, even for a few
+        # channels) split by when they are written, so that nothing is written back
+        # unchanged through a multiplexer: the flags and count at every presentation, the
+        # latest run's rise at a new run, the previous pulse's rise at a pulse, the arrival
+        # at a train's start. Reads are asynchronous: at the presentation's channel
+        # (stage A) and at the write address (stage C).
+        self.flags = data.StructLayout({"level": 1, "pulsed": 1, "aged": 1, "active": 1, "accepted": 1,
+                                        "count": pulse_width, "saturated": 1})
+        distributed = {"ram_style": "distributed"}
+        self.memories = {
+            "flags":      Memory(shape=self.flags, depth=channels, init=[], attrs=distributed),
+            "run_rise":   Memory(shape=aw, depth=channels, init=[], attrs=distributed),
+            "pulse_rise": Memory(shape=lw, depth=channels, init=[timestamp_init % (1 << lw)] * channels,
+                                 attrs=distributed),
+            "arrival":    Memory(shape=aw, depth=channels, init=[], attrs=distributed),
+        }
         super().__init__({
             "timestamp":  In(timestamp_width),
             "present":    In(1),
@@ -159,10 +166,13 @@ class TrainEngine(wiring.Component):
         lw, aw, w, ew = self.lw, self.arrival_width, self.width, self.event_width
         pw, cw, period = self.period_width, self.pulse_width, self.period
         top = (1 << cw) - 1
-        m.submodules.ram = ram = self.ram
-        read_a = ram.read_port(domain="comb")
-        read_c = ram.read_port(domain="comb")
-        write = ram.write_port()
+        for name, memory in self.memories.items():
+            m.submodules[name] = memory
+        flags, run_rise, pulse_rise, arrivals = self.memories.values()
+        flags_a, flags_c, flags_w = flags.read_port(domain="comb"), flags.read_port(domain="comb"), flags.write_port()
+        run_a, run_c, run_w = run_rise.read_port(domain="comb"), run_rise.read_port(domain="comb"), run_rise.write_port()
+        pulse_a, pulse_w = pulse_rise.read_port(domain="comb"), pulse_rise.write_port()
+        arrival_c, arrival_w = arrivals.read_port(domain="comb"), arrivals.write_port()
         ts = self.timestamp
 
         # The settings, registered (0 acts as 1 for min_high and pulses_required), with the
@@ -176,19 +186,19 @@ class TrainEngine(wiring.Component):
                      pmax.eq(s.period_max), window.eq(s.period_max + 1 - s.period_min)]
 
         # --- Stage A: the channel's word; the wide differences with now (= c) -------------
-        st = read_a.data
-        m.d.comb += read_a.addr.eq(self.channel)
+        st = flags_a.data
+        m.d.comb += [port.addr.eq(self.channel) for port in (flags_a, run_a, pulse_a)]
         # The edges as offsets from e = c - 2 (in [0, period - 1]), and the rise's from c.
         rise_c = (ts[:w] - self.rise)[:w]
         # The pending run's pulse p_a = run_r + mh - 1 as an offset from e:
         # e - p_a = (c - run_r) - mh - 1 = (c - run_r) + ~mh (lw bits; c - run_r is at
         # most mh + period + 1 while the run is pending).
-        since_run = (ts[:lw] - st.run_r[:lw])[:lw]
+        since_run = (ts[:lw] - run_a.data[:lw])[:lw]
         pa = _minus_one_more(since_run, mh, lw)
         # The silence candidate x0 = r_p + period_max + 1 (S - 1) as an offset from c:
         # c - x0 = (c - r_p) + ~period_max. Valid (lw bits) until the previous pulse is
         # older than 2**pw + period_max: then `aged` (sticky) says x0 is long past.
-        x0_c = _minus_one_more((ts[:lw] - st.r_p)[:lw], pmax, lw)
+        x0_c = _minus_one_more((ts[:lw] - pulse_a.data)[:lw], pmax, lw)
         a_valid, a_ch = Signal(), Signal.like(self.channel)
         a_level, a_pulsed, a_active = Signal(), Signal(), Signal()
         a_rose, a_fell, a_ff, a_high = Signal(), Signal(), Signal(), Signal()
@@ -252,20 +262,20 @@ class TrainEngine(wiring.Component):
                      b_rose.eq(new_b), b_r_c.eq(a_r_c), b_ok.eq(period_ok)]
 
         # --- Stage C: the train, the events, the word written back ------------------------
-        st = read_c.data
-        m.d.comb += read_c.addr.eq(b_ch)
+        st = flags_c.data
+        m.d.comb += [port.addr.eq(b_ch) for port in (flags_c, run_c, arrival_c, flags_w, run_w, pulse_w, arrival_w)]
         # The rise, lifted: r = c - (c - r), and now = c + 2.
         rise = (ts[:aw] - (b_r_c + 2))[:aw]
-        prise = Mux(b_from_a, st.run_r, rise)               # the pulse's rise
-        active, accepted, count, saturated, arrival = st.active, st.accepted, st.count, st.saturated, st.arrival
+        prise = Mux(b_from_a, run_c.data, rise)               # the pulse's rise
+        active, accepted, count, saturated, arrival = st.active, st.accepted, st.count, st.saturated, arrival_c.data
         ended, end_o = Signal(), Signal(w)              # the end's offset (of T - 1, or of p) from e
         active1 = active & ~b_silence
         with m.If(b_silence & accepted):
             m.d.comb += [ended.eq(1), end_o.eq(b_x)]
         extends = active1 & b_ok
-        n_active, n_accepted, n_count, n_sat, n_arrival = (Signal(), Signal(), Signal(cw), Signal(), Signal(aw))
+        n_active, n_accepted, n_count, n_sat, start = Signal(), Signal(), Signal(cw), Signal(), Signal()
         m.d.comb += [n_active.eq(active1), n_accepted.eq(accepted & active1), n_count.eq(Mux(active1, count, 0)),
-                     n_sat.eq(saturated), n_arrival.eq(arrival)]
+                     n_sat.eq(saturated)]
         accept = Signal()
         with m.If(b_pulse_on):
             with m.If(extends):
@@ -278,16 +288,17 @@ class TrainEngine(wiring.Component):
             with m.Else():
                 with m.If(active1 & accepted):
                     m.d.comb += [ended.eq(1), end_o.eq(b_pulse_o)]
-                m.d.comb += [n_active.eq(1), n_count.eq(1), n_sat.eq(0), n_arrival.eq(prise),
+                m.d.comb += [n_active.eq(1), n_count.eq(1), n_sat.eq(0), start.eq(1),
                              n_accepted.eq(required_m1 == 0), accept.eq(required_m1 == 0)]
 
-        new = Signal(self.word)
-        m.d.comb += [new.level.eq(b_high), new.run_r.eq(Mux(b_rose, rise, st.run_r)),
-                     new.pulsed.eq(Mux(b_rose, b_new, st.pulsed | (b_pulse_on & ~b_new))),
-                     new.r_p.eq(Mux(b_pulse_on, prise[:lw], st.r_p)), new.aged.eq(b_aged & ~b_pulse_on),
-                     new.active.eq(n_active), new.accepted.eq(n_accepted), new.count.eq(n_count),
-                     new.saturated.eq(n_sat), new.arrival.eq(n_arrival)]
-        m.d.comb += [write.addr.eq(b_ch), write.data.eq(new), write.en.eq(b_valid)]
+        new = Signal(self.flags)
+        m.d.comb += [new.level.eq(b_high), new.pulsed.eq(Mux(b_rose, b_new, st.pulsed | (b_pulse_on & ~b_new))),
+                     new.aged.eq(b_aged & ~b_pulse_on), new.active.eq(n_active), new.accepted.eq(n_accepted),
+                     new.count.eq(n_count), new.saturated.eq(n_sat)]
+        m.d.comb += [flags_w.data.eq(new), flags_w.en.eq(b_valid),
+                     run_w.data.eq(rise), run_w.en.eq(b_valid & b_rose),
+                     pulse_w.data.eq(prise[:lw]), pulse_w.en.eq(b_valid & b_pulse_on),
+                     arrival_w.data.eq(prise), arrival_w.en.eq(b_valid & start)]
 
         # The events' cycles: p + 2 and T + 1 = (T - 1) + 2, from offsets o from e = now - 4:
         # e - o + 2 = now - 2 - o.
