@@ -224,9 +224,8 @@ class TrainEngine(wiring.Component):
             return a_due & (~b_due | (a > b))
 
         on_a = a_level & ~a_pulsed                  # a run pending since before the interval
-        fall_a = a_fell & before(1, a_f, a_pa_due, a_pa)
         a_pulse = on_a & a_pa_due & (~a_fell | (a_pa > a_f))         # still high at p_a
-        end_a_due, end_a = a_pa_due | fall_a, Mux(fall_a, a_f, a_pa)
+        fall_a = on_a & a_fell & ~a_pulse                            # it ends, not a pulse
         # A new run from the rise (after the fall if the level was high), ended by a fall
         # after it (only when the level was low before). Its pulse p_b = r + mh - 1:
         # e - p_b = (c - r) + ~mh, due when mh is small enough and that is not negative.
@@ -235,18 +234,25 @@ class TrainEngine(wiring.Component):
         pb = _minus_one_more(a_r_c, mh[:w + 1], w + 2)       # signed
         pb_due = (mh[w + 1:] == 0) & ~_signed(pb)
         pb_o = pb[:w]
-        fall_b = b_falls & before(1, a_f, pb_due, pb_o)
         b_pulse = new_b & pb_due & (~b_falls | (pb_o > a_f))
-        end_b_due, end_b = pb_due | fall_b, Mux(fall_b, a_f, pb_o)
-        # The silence: from x = max(x0, s), the first cycle not pending: deferred to the
-        # end of a pending run that covers it (the pending one, then the new one).
-        defer_a = on_a & before(a_x_due, a_x, end_a_due, end_a)
-        x1_due, x1 = Mux(defer_a, end_a_due, a_x_due), Mux(defer_a, end_a, a_x)
-        defer_b = new_b & ~before(x1_due, x1, 1, a_r) & before(x1_due, x1, end_b_due, end_b)
-        x2_due, x2 = Mux(defer_b, end_b_due, x1_due), Mux(defer_b, end_b, x1)
+        fall_b = b_falls & ~b_pulse
+        # The silence: from x = max(x0, s), the first cycle not pending. At most one run is
+        # pending at x: the pending one if x lies before its end (its pulse or its fall),
+        # or the new one if x lies from its rise to before its end (the pending one ended
+        # before the new one rose). Then the silence comes at that run's fall if it ends
+        # without a pulse (a fall; no pulse can come before it), and not in this interval
+        # if it pulses (the pulse restarts the count) or stays pending. Otherwise it comes
+        # at x, unless a pulse came before x.
+        x_before_pa = before(a_x_due, a_x, a_pa_due, a_pa)
+        x_before_pb = before(a_x_due, a_x, pb_due, pb_o)
+        x_before_f = a_x_due & (a_x > a_f)
+        defer_a = on_a & x_before_pa & (~a_fell | x_before_f)
+        defer_b = new_b & ~(a_x_due & (a_x > a_r)) & x_before_pb & (~b_falls | x_before_f)
         pulse_any = a_pulse | b_pulse
         pulse_o = Mux(a_pulse, a_pa, pb_o)
-        silence = a_active & x2_due & (~pulse_any | (x2 > pulse_o))
+        at_x = a_x_due & (~pulse_any | Mux(a_pulse, x_before_pa, x_before_pb))
+        silence = a_active & Mux(defer_a, fall_a, Mux(defer_b, fall_b, at_x))
+        silence_o = Mux(defer_a | defer_b, a_f, a_x)             # T - 1
         # The period test of the pulse's rise r_q: u = x0 - r_q = (c - r_q) - (c - x0).
         since_rise = Mux(a_pulse, a_since_run, a_r_c)
         u = (since_rise - a_x0_c)[:lw]
@@ -258,7 +264,7 @@ class TrainEngine(wiring.Component):
                                                               Signal(w), Signal())
         m.d.sync += [b_valid.eq(a_valid), b_ch.eq(a_ch),
                      b_pulse_on.eq(pulse_any), b_from_a.eq(a_pulse), b_new.eq(b_pulse), b_pulse_o.eq(pulse_o),
-                     b_silence.eq(silence), b_x.eq(x2), b_aged.eq(a_aged), b_high.eq(a_high),
+                     b_silence.eq(silence), b_x.eq(silence_o), b_aged.eq(a_aged), b_high.eq(a_high),
                      b_rose.eq(new_b), b_r_c.eq(a_r_c), b_ok.eq(period_ok)]
 
         # --- Stage C: the train, the events, the word written back ------------------------
