@@ -1,6 +1,6 @@
 """The event-driven receive path's shared train engine (issue 33): the US checker's train
 logic for every channel, one presentation of :class:`hdl.edge_stamp.EdgeStamps` a cycle,
-each channel's state in a small LUT RAM."""
+on local times (a few low bits of the timestamp), each channel's state in LUT RAM."""
 
 from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import data, wiring
@@ -35,7 +35,7 @@ class TrainEngine(wiring.Component):
     Each presentation (a channel's edges since its last one, :class:`EdgeStamps`) is
     handled in :data:`ENGINE_STAGES` cycles against that channel's state (level and run,
     the previous pulse's rise, the train: active, accepted, count, saturation, arrival),
-    kept in a LUT RAM of one word a channel. The outcomes are the US checker's
+    kept in LUT RAM (:attr:`memories`). The outcomes are the US checker's
     (:class:`hdl.us_checker.USChecker`), at the cycles it would strobe them, computed from
     the times (``tests/train_model.py`` states the formulas; ``tests/test_train_engine.py``
     checks this engine against the checker):
@@ -53,25 +53,37 @@ class TrainEngine(wiring.Component):
     service period): then an interval holds at most one pulse and no silence after one.
 
     *Local times.* Nothing is kept or computed at the timestamp's full width. A
-    presentation's interval (the cycles ``e - period + 1 .. e``, ``e`` two before the
+    presentation's interval (the cycles ``s = e - period + 1 .. e``, ``e`` two before the
     presentation's cycle ``c``) is worked on as offsets from ``e`` of ``width`` bits: the
-    edges', the pending pulse's and the silence candidate's, each with a flag *due* (in
-    the interval) when it may also lie later. The state keeps the previous pulse's and the
-    latest run's rises in ``lw = period_width + 2`` low bits (their differences with ``c``
-    are small while they matter) and the arrival in ``arrival_width`` bits. Events carry
-    the low ``event_width`` bits of the cycles they stand for, and the arrival its low
-    ``arrival_width`` bits: the consumer lifts them (the latest time at or before the
-    output's cycle with those bits, as ``tests/train_model.lift`` does).
+    edges', the pending run's pulse's and the silence candidate's ``max(r_p + period_max
+    + 1, s)``, each of the last two with a flag *due* (at most ``e``; else it lies later).
+    The state keeps the previous pulse's rise in ``lw = period_width + 2`` low bits (its
+    difference with ``c`` is exact until it is older than ``2**period_width +
+    period_max``; from then on a sticky flag says the silence candidate is long past and
+    no period can be in the window), the latest run's rise and the arrival in
+    ``arrival_width`` bits (the rise becomes the arrival of a train its run starts; its
+    difference with ``c`` is taken in ``lw`` bits, exact while the run is pending: at
+    most ``min_high + period + 1`` cycles). Events carry the low ``event_width`` bits of the cycles they stand for,
+    and the arrival its low ``arrival_width`` bits: the consumer lifts them (the latest
+    time at or before the output's cycle with those bits, as ``tests/train_model.lift``
+    does).
 
-    *Schedule.* In the cycle of the presentation (stage A) its channel's word is read and
-    the wide differences with the timestamp are registered (the pending run's pulse and
-    the silence candidate relative to ``e``); in stage B the interval is resolved with
-    compares of ``width`` bits (which run pulses, where the silence lies) and the period
-    test prepared; in stage C the word is read again (at the write address), the train
-    is updated, the word written back and the events registered: they are out
-    :data:`ENGINE_STAGES` cycles after the presentation, at most
-    ``period + 1 + ENGINE_STAGES`` cycles after the cycle they stand for (at most
-    ``period + 2``; ``tests/test_train_engine.py`` checks the bound).
+    *Schedule.* In the cycle of the presentation (stage A) its channel's state is read
+    and the four differences with the timestamp at ``lw`` bits are taken (the pending
+    run's pulse and the silence candidate, each relative to ``c``, two carry chains in
+    series) and registered as offsets; in stage B the interval is resolved with compares
+    of ``width`` bits (which run pulses, where the silence lies) and the period test made
+    (``u = r_p + period_max + 1 - r`` in ``[1, period_max + 1 - period_min]``, one
+    ``lw``-bit difference and one compare); in stage C the state is read again at the
+    write address, the train is updated, the state written back (each RAM only when its
+    field changes) and the events registered. So events are out :data:`ENGINE_STAGES`
+    cycles after the presentation, at most ``period + 1 + ENGINE_STAGES`` cycles after the
+    cycle they stand for (at most ``period + 2`` in fact: the earliest event of an
+    interval stands for ``s + 2``; ``tests/test_train_engine.py`` checks the bound). The
+    service period must be at least :data:`ENGINE_STAGES` (a channel's next presentation
+    reads the state in the cycle after its last write, or later); there is one
+    presentation a cycle when the period equals the channel count, so the datapath is
+    pipelined, not stepped through one subtractor.
 
     Parameters
     ----------
@@ -103,6 +115,11 @@ class TrainEngine(wiring.Component):
 
     Attributes
     ----------
+    memories : dict of str to Memory
+        The channels' state, one word a channel in each: ``flags`` (level, run pulsed,
+        previous pulse aged, train active and accepted, count, saturated), written at
+        every presentation; ``run_rise``, at a new run; ``pulse_rise``, at a pulse;
+        ``arrival``, at a train's start.
     arrival_width : int
         ``min(timestamp_width, period_width + pulse_width + 1)``: an acceptance comes less
         than ``2**(period_width + pulse_width)`` cycles after its train's first rise.
@@ -122,12 +139,10 @@ class TrainEngine(wiring.Component):
         self.lw = lw = period_width + 2     # local times: modulo 2**lw, compared as differences
         self.arrival_width = aw = min(timestamp_width, period_width + pulse_width + 1)
         self.event_width = (period + 1 + ENGINE_STAGES).bit_length()
-        # The channels' state, in LUT RAMs (RAM16X1D / RAM16X1S on xc3sa, even for a few
+        # The channels' state, in LUT RAMs (RAM16X1D, RAM16X1S on xc3sa, even for a few
         # channels) split by when they are written, so that nothing is written back
-        # unchanged through a multiplexer: the flags and count at every presentation, the
-        # latest run's rise at a new run, the previous pulse's rise at a pulse, the arrival
-        # at a train's start. Reads are asynchronous: at the presentation's channel
-        # (stage A) and at the write address (stage C).
+        # unchanged through a multiplexer. Reads are asynchronous: at the presentation's
+        # channel (stage A) and at the write address (stage C: a RAM16X1D's second port).
         self.flags = data.StructLayout({"level": 1, "pulsed": 1, "aged": 1, "active": 1, "accepted": 1,
                                         "count": pulse_width, "saturated": 1})
         distributed = {"ram_style": "distributed"}
@@ -185,7 +200,7 @@ class TrainEngine(wiring.Component):
                      required_m1.eq(Mux(s.pulses_required == 0, 0, s.pulses_required - 1)),
                      pmax.eq(s.period_max), window.eq(s.period_max + 1 - s.period_min)]
 
-        # --- Stage A: the channel's word; the wide differences with now (= c) -------------
+        # --- Stage A: the channel's state; the wide differences with now (= c) ------------
         st = flags_a.data
         m.d.comb += [port.addr.eq(self.channel) for port in (flags_a, run_a, pulse_a)]
         # The edges as offsets from e = c - 2 (in [0, period - 1]), and the rise's from c.
@@ -267,7 +282,7 @@ class TrainEngine(wiring.Component):
                      b_silence.eq(silence), b_x.eq(silence_o), b_aged.eq(a_aged), b_high.eq(a_high),
                      b_rose.eq(new_b), b_r_c.eq(a_r_c), b_ok.eq(period_ok)]
 
-        # --- Stage C: the train, the events, the word written back ------------------------
+        # --- Stage C: the train, the events, the state written back -----------------------
         st = flags_c.data
         m.d.comb += [port.addr.eq(b_ch) for port in (flags_c, run_c, arrival_c, flags_w, run_w, pulse_w, arrival_w)]
         # The rise, lifted: r = c - (c - r), and now = c + 2.
