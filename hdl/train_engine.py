@@ -194,10 +194,11 @@ class TrainEngine(wiring.Component):
         # window of the period test: a period p is in [period_min, period_max] iff
         # u = period_max + 1 - p is in [1, window].
         s = self.settings
-        mh, required_m1 = Signal(pw, init=1), Signal(cw)
+        mh, required_m1, required_is1 = Signal(pw, init=1), Signal(cw), Signal(init=1)
         window, pmax = Signal(pw + 2), Signal(pw)
         m.d.sync += [mh.eq(Mux(s.min_high == 0, 1, s.min_high)),
                      required_m1.eq(Mux(s.pulses_required == 0, 0, s.pulses_required - 1)),
+                     required_is1.eq(s.pulses_required <= 1),
                      pmax.eq(s.period_max), window.eq(s.period_max + 1 - s.period_min)]
 
         # --- Stage A: the channel's state; the wide differences with now (= c) ------------
@@ -289,33 +290,27 @@ class TrainEngine(wiring.Component):
         rise = (ts[:aw] - (b_r_c + 2))[:aw]
         prise = Mux(b_from_a, run_c.data, rise)               # the pulse's rise
         active, accepted, count, saturated, arrival = st.active, st.accepted, st.count, st.saturated, arrival_c.data
-        ended, end_o = Signal(), Signal(w)              # the end's offset (of T - 1, or of p) from e
+        # The train: a silence ends it (and a pulse after it starts one); a pulse extends
+        # it if its period is in the window, else starts one, ending an accepted one.
         active1 = active & ~b_silence
-        with m.If(b_silence & accepted):
-            m.d.comb += [ended.eq(1), end_o.eq(b_x)]
         extends = active1 & b_ok
-        n_active, n_accepted, n_count, n_sat, start = Signal(), Signal(), Signal(cw), Signal(), Signal()
-        m.d.comb += [n_active.eq(active1), n_accepted.eq(accepted & active1), n_count.eq(Mux(active1, count, 0)),
-                     n_sat.eq(saturated)]
-        accept = Signal()
-        with m.If(b_pulse_on):
-            with m.If(extends):
-                with m.If(count == top):
-                    m.d.comb += n_sat.eq(1)
-                with m.Else():
-                    m.d.comb += n_count.eq(count + 1)
-                with m.If(~accepted & (count >= required_m1)):
-                    m.d.comb += [n_accepted.eq(1), accept.eq(1)]
-            with m.Else():
-                with m.If(active1 & accepted):
-                    m.d.comb += [ended.eq(1), end_o.eq(b_pulse_o)]
-                m.d.comb += [n_active.eq(1), n_count.eq(1), n_sat.eq(0), start.eq(1),
-                             n_accepted.eq(required_m1 == 0), accept.eq(required_m1 == 0)]
+        start, grow = b_pulse_on & ~extends, b_pulse_on & extends
+        full = count == top
+        accept_grown = grow & ~accepted & (count >= required_m1)
+        accept = accept_grown | (start & required_is1)
+        ended = (b_silence | (start & active1)) & accepted
+        end_o = Mux(b_silence, b_x, b_pulse_o)              # of T - 1, or of the pulse, from e
+        # The count: kept while the train goes on, one more at a pulse (from 0 at a start)
+        # unless saturated; one masked increment, no multiplexer around it.
+        keep = active1 & ~start
+        n_count = ((count & keep.replicate(cw)) + (b_pulse_on & ~(grow & full)))[:cw]
+        n_saturated = ~start & (saturated | (grow & full))
+        n_accepted = Mux(start, required_is1, (accepted & active1) | accept_grown)
 
         new = Signal(self.flags)
         m.d.comb += [new.level.eq(b_high), new.pulsed.eq(Mux(b_rose, b_new, st.pulsed | (b_pulse_on & ~b_new))),
-                     new.aged.eq(b_aged & ~b_pulse_on), new.active.eq(n_active), new.accepted.eq(n_accepted),
-                     new.count.eq(n_count), new.saturated.eq(n_sat)]
+                     new.aged.eq(b_aged & ~b_pulse_on), new.active.eq(active1 | b_pulse_on),
+                     new.accepted.eq(n_accepted), new.count.eq(n_count), new.saturated.eq(n_saturated)]
         m.d.comb += [flags_w.data.eq(new), flags_w.en.eq(b_valid),
                      run_w.data.eq(rise), run_w.en.eq(b_valid & b_rose),
                      pulse_w.data.eq(prise[:lw]), pulse_w.en.eq(b_valid & b_pulse_on),
