@@ -93,6 +93,13 @@ class TrainEngine(wiring.Component):
         As :class:`hdl.us_checker.USChecker`'s.
     timestamp_init : int
         The timestamp's reset value (a pulse's period before the first counts from reset).
+    lut_ram : bool
+        Ask synthesis for LUT RAM whatever the channel count (``ram_style =
+        "distributed"``; default). Yosys keeps a few channels' state in flip-flops
+        otherwise (on xc3sa, 3 channels: 483 LUTs and 372 flip-flops for the engine against
+        312 and 162). False for a family without LUT RAM (iCE40, where the attribute makes
+        Yosys fail): the state is then in flip-flops behind read multiplexers (the reads
+        are asynchronous, so block RAM cannot hold it).
 
     Members
     -------
@@ -127,7 +134,8 @@ class TrainEngine(wiring.Component):
         Bits of an event's cycle: ``2**event_width > period + 1 + ENGINE_STAGES``.
     """
 
-    def __init__(self, *, channels, period, width, period_width, pulse_width, timestamp_width, timestamp_init=0):
+    def __init__(self, *, channels, period, width, period_width, pulse_width, timestamp_width, timestamp_init=0,
+                 lut_ram=True):
         if period < max(channels, ENGINE_STAGES):
             raise ValueError(f"the engine needs a service period of at least {max(channels, ENGINE_STAGES)} "
                              f"cycles, not {period!r}")
@@ -145,7 +153,7 @@ class TrainEngine(wiring.Component):
         # channel (stage A) and at the write address (stage C: a RAM16X1D's second port).
         self.flags = data.StructLayout({"level": 1, "pulsed": 1, "aged": 1, "active": 1, "accepted": 1,
                                         "count": pulse_width, "saturated": 1})
-        distributed = {"ram_style": "distributed"}
+        distributed = {"ram_style": "distributed"} if lut_ram else {}
         self.memories = {
             "flags":      Memory(shape=self.flags, depth=channels, init=[], attrs=distributed),
             "run_rise":   Memory(shape=aw, depth=channels, init=[], attrs=distributed),

@@ -31,14 +31,14 @@ __all__ = ["front_and_engine", "cost"]
 _PRESENTATION = ("present", "channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged")
 
 
-def front_and_engine(channels, clk_freq=50e6, timestamp_width=32):
+def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, lut_ram=True):
     """A top with the front's comparator inputs, the timestamp and the checker settings
     in, and the engine's events and the front's overload count out."""
     params = ReceiveParams(clk_freq=clk_freq, channels=max(2, channels), timestamp_width=timestamp_width)
     period = max(channels, ENGINE_STAGES)
     front = EdgeStamps(channels, period=period)
     engine = TrainEngine(channels=channels, period=period, width=front.width, period_width=params.period_width,
-                         pulse_width=params.pulse_width, timestamp_width=timestamp_width)
+                         pulse_width=params.pulse_width, timestamp_width=timestamp_width, lut_ram=lut_ram)
     events = {name: Out(member.shape) for name, member in engine.signature.members.items()
               if member.flow == wiring.Out}
 
