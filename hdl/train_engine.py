@@ -1,8 +1,8 @@
 """The event-driven receive path's shared train engine (issue 33): the US checker's train
 logic for every channel, one presentation of :class:`hdl.edge_stamp.EdgeStamps` a cycle,
-each channel's state in a small RAM."""
+on local times (a few low bits of the timestamp), each channel's state in LUT RAM."""
 
-from amaranth import Cat, Module, Mux, Signal, signed
+from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -12,10 +12,21 @@ from .settings import group_layout
 
 __all__ = ["TrainEngine", "ENGINE_STAGES"]
 
-#: Cycles from a presentation to its channel's state written back (and its events out):
-#: the service period must be at least this, so that a channel's next presentation reads
-#: what the last one wrote.
+#: Cycles from a presentation to its events out (and its channel's state written back in
+#: the cycle before): the service period must be at least this, so that a channel's next
+#: presentation reads what the last one wrote.
 ENGINE_STAGES = 3
+
+
+def _signed(value):
+    """The top bit of a modular difference: it is negative (for values within half the
+    range of each other)."""
+    return value[len(value) - 1]
+
+
+def _minus_one_more(a, b, width):
+    """``a - b - 1`` modulo ``2**width``, as ``a + ~b`` (one carry chain, no carry-in)."""
+    return (a + ~Cat(b, Const(0, width - len(b))))[:width]
 
 
 class TrainEngine(wiring.Component):
@@ -24,10 +35,10 @@ class TrainEngine(wiring.Component):
     Each presentation (a channel's edges since its last one, :class:`EdgeStamps`) is
     handled in :data:`ENGINE_STAGES` cycles against that channel's state (level and run,
     the previous pulse's rise, the train: active, accepted, count, saturation, arrival),
-    read from and written back to a RAM of one word a channel. The outcomes are the US
-    checker's (:class:`hdl.us_checker.USChecker`), at the cycles it would strobe them,
-    computed from the times (``tests/train_model.py`` states the formulas;
-    ``tests/test_train_engine.py`` checks this engine against the checker):
+    kept in LUT RAM (:attr:`memories`). The outcomes are the US checker's
+    (:class:`hdl.us_checker.USChecker`), at the cycles it would strobe them, computed from
+    the times (``tests/train_model.py`` states the formulas; ``tests/test_train_engine.py``
+    checks this engine against the checker):
 
     * a run from rise ``r`` is a pulse at ``p = r + mh - 1`` if still high then;
     * a pulse extends the active train if its period (``r`` minus the previous pulse's
@@ -40,9 +51,39 @@ class TrainEngine(wiring.Component):
     It is exact (the same outcomes as the checker) when nothing was merged and
     ``min_high >= period - 1`` and ``period_max >= min_high + period`` (``period`` the
     service period): then an interval holds at most one pulse and no silence after one.
-    Events are presented :data:`ENGINE_STAGES` cycles after their presentation, at most
-    ``period + 1 + ENGINE_STAGES`` cycles after the cycle they stand for, which they carry
-    (``accept_at``, ``ended_at``; ``tests/test_train_engine.py`` checks the bound).
+
+    *Local times.* Nothing is kept or computed at the timestamp's full width. A
+    presentation's interval (the cycles ``s = e - period + 1 .. e``, ``e`` two before the
+    presentation's cycle ``c``) is worked on as offsets from ``e`` of ``width`` bits: the
+    edges', the pending run's pulse's and the silence candidate's ``max(r_p + period_max
+    + 1, s)``, each of the last two with a flag *due* (at most ``e``; else it lies later).
+    The state keeps the previous pulse's rise in ``lw = period_width + 2`` low bits (its
+    difference with ``c`` is exact until it is older than ``2**period_width +
+    period_max``; from then on a sticky flag says the silence candidate is long past and
+    no period can be in the window), the latest run's rise and the arrival in
+    ``arrival_width`` bits (the rise becomes the arrival of a train its run starts; its
+    difference with ``c`` is taken in ``lw`` bits, exact while the run is pending: at
+    most ``min_high + period + 1`` cycles). Events carry the low ``event_width`` bits of the cycles they stand for,
+    and the arrival its low ``arrival_width`` bits: the consumer lifts them (the latest
+    time at or before the output's cycle with those bits, as ``tests/train_model.lift``
+    does).
+
+    *Schedule.* In the cycle of the presentation (stage A) its channel's state is read
+    and the four differences with the timestamp at ``lw`` bits are taken (the pending
+    run's pulse and the silence candidate, each relative to ``c``, two carry chains in
+    series) and registered as offsets; in stage B the interval is resolved with compares
+    of ``width`` bits (which run pulses, where the silence lies) and the period test made
+    (``u = r_p + period_max + 1 - r`` in ``[1, period_max + 1 - period_min]``, one
+    ``lw``-bit difference and one compare); in stage C the state is read again at the
+    write address, the train is updated, the state written back (each RAM only when its
+    field changes) and the events registered. So events are out :data:`ENGINE_STAGES`
+    cycles after the presentation, at most ``period + 1 + ENGINE_STAGES`` cycles after the
+    cycle they stand for (at most ``period + 2`` in fact: the earliest event of an
+    interval stands for ``s + 2``; ``tests/test_train_engine.py`` checks the bound). The
+    service period must be at least :data:`ENGINE_STAGES` (a channel's next presentation
+    reads the state in the cycle after its last write, or later); there is one
+    presentation a cycle when the period equals the channel count, so the datapath is
+    pipelined, not stepped through one subtractor.
 
     Parameters
     ----------
@@ -52,39 +93,74 @@ class TrainEngine(wiring.Component):
         As :class:`hdl.us_checker.USChecker`'s.
     timestamp_init : int
         The timestamp's reset value (a pulse's period before the first counts from reset).
+    lut_ram : bool
+        Ask synthesis for LUT RAM whatever the channel count (``ram_style =
+        "distributed"``; default). Yosys keeps a few channels' state in flip-flops
+        otherwise (on xc3sa, 3 channels: 483 LUTs and 372 flip-flops for the engine against
+        312 and 162). False for a family without LUT RAM (iCE40, where the attribute makes
+        Yosys fail): the state is then in flip-flops behind read multiplexers (the reads
+        are asynchronous, so block RAM cannot hold it).
 
     Members
     -------
     timestamp : In(timestamp_width)
-        The free-running timestamp (whose low bits the front latches).
+        The free-running timestamp (whose low bits the front latches); only its low
+        ``arrival_width`` bits are read.
     present, rose, fell, fall_first, high, merged : In(1)
     channel : In(range(channels))
     rise, fall : In(width)
         The front's presentation.
     settings : In(group_layout("checker", ...))
         ``pulses_required``, ``period_min``, ``period_max``, ``min_high`` (registered here).
-    accept : Out(1), accept_at : Out(timestamp_width), arrival : Out(timestamp_width)
-        A train of ``event_channel`` was accepted in cycle ``accept_at``; its first rise.
-    ended : Out(1), ended_at : Out(timestamp_width), pulses : Out(pulse_width), saturated : Out(1)
-        An accepted train of ``event_channel`` ended in cycle ``ended_at``, with its count.
+    accept : Out(1), accept_at : Out(event_width), arrival : Out(arrival_width)
+        A train of ``event_channel`` was accepted in the cycle whose low bits are
+        ``accept_at``; the low bits of its first rise.
+    ended : Out(1), ended_at : Out(event_width), pulses : Out(pulse_width), saturated : Out(1)
+        An accepted train of ``event_channel`` ended in cycle ``ended_at`` (low bits), with
+        its count.
     event_channel : Out(range(channels))
+
+    Attributes
+    ----------
+    memories : dict of str to Memory
+        The channels' state, one word a channel in each: ``flags`` (level, run pulsed,
+        previous pulse aged, train active and accepted, count, saturated), written at
+        every presentation; ``run_rise``, at a new run; ``pulse_rise``, at a pulse;
+        ``arrival``, at a train's start.
+    arrival_width : int
+        ``min(timestamp_width, period_width + pulse_width + 1)``: an acceptance comes less
+        than ``2**(period_width + pulse_width)`` cycles after its train's first rise.
+    event_width : int
+        Bits of an event's cycle: ``2**event_width > period + 1 + ENGINE_STAGES``.
     """
 
-    def __init__(self, *, channels, period, width, period_width, pulse_width, timestamp_width, timestamp_init=0):
+    def __init__(self, *, channels, period, width, period_width, pulse_width, timestamp_width, timestamp_init=0,
+                 lut_ram=True):
         if period < max(channels, ENGINE_STAGES):
             raise ValueError(f"the engine needs a service period of at least {max(channels, ENGINE_STAGES)} "
                              f"cycles, not {period!r}")
+        if (1 << width) <= period + 1:
+            raise ValueError(f"a service period of {period} cycles needs edge times of more than {width} bits")
         self.channels, self.period, self.width = channels, period, width
         self.period_width, self.pulse_width, self.timestamp_width = period_width, pulse_width, timestamp_width
         self.timestamp_init = timestamp_init
-        lw = period_width + 2               # local times: modulo 2**lw, compared as differences
-        self.lw = lw
-        self.word = data.StructLayout({
-            "level": 1, "pulsed": 1, "run_r": timestamp_width, "r_p": lw, "aged": 1,
-            "active": 1, "accepted": 1, "count": pulse_width, "saturated": 1, "arrival": timestamp_width,
-        })
-        init = {"r_p": timestamp_init % (1 << lw)}
-        self.ram = Memory(shape=self.word, depth=channels, init=[init] * channels)
+        self.lw = lw = period_width + 2     # local times: modulo 2**lw, compared as differences
+        self.arrival_width = aw = min(timestamp_width, period_width + pulse_width + 1)
+        self.event_width = (period + 1 + ENGINE_STAGES).bit_length()
+        # The channels' state, in LUT RAMs (RAM16X1D, RAM16X1S on xc3sa, even for a few
+        # channels) split by when they are written, so that nothing is written back
+        # unchanged through a multiplexer. Reads are asynchronous: at the presentation's
+        # channel (stage A) and at the write address (stage C: a RAM16X1D's second port).
+        self.flags = data.StructLayout({"level": 1, "pulsed": 1, "aged": 1, "active": 1, "accepted": 1,
+                                        "count": pulse_width, "saturated": 1})
+        distributed = {"ram_style": "distributed"} if lut_ram else {}
+        self.memories = {
+            "flags":      Memory(shape=self.flags, depth=channels, init=[], attrs=distributed),
+            "run_rise":   Memory(shape=aw, depth=channels, init=[], attrs=distributed),
+            "pulse_rise": Memory(shape=lw, depth=channels, init=[timestamp_init % (1 << lw)] * channels,
+                                 attrs=distributed),
+            "arrival":    Memory(shape=aw, depth=channels, init=[], attrs=distributed),
+        }
         super().__init__({
             "timestamp":  In(timestamp_width),
             "present":    In(1),
@@ -99,10 +175,10 @@ class TrainEngine(wiring.Component):
             "settings":   In(group_layout("checker", period_width=period_width, pulse_width=pulse_width,
                                           edge_count_width=1)),
             "accept":     Out(1),
-            "accept_at":  Out(timestamp_width),
-            "arrival":    Out(timestamp_width),
+            "accept_at":  Out(self.event_width),
+            "arrival":    Out(aw),
             "ended":      Out(1),
-            "ended_at":   Out(timestamp_width),
+            "ended_at":   Out(self.event_width),
             "pulses":     Out(pulse_width),
             "saturated":  Out(1),
             "event_channel": Out(range(channels)),
@@ -110,125 +186,151 @@ class TrainEngine(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        tw, lw, w, cw, pw = self.timestamp_width, self.lw, self.width, self.pulse_width, self.period_width
+        lw, aw, w, ew = self.lw, self.arrival_width, self.width, self.event_width
+        pw, cw, period = self.period_width, self.pulse_width, self.period
         top = (1 << cw) - 1
-        m.submodules.ram = ram = self.ram
-        rd = ram.read_port(domain="comb")
-        wr = ram.write_port()
+        for name, memory in self.memories.items():
+            m.submodules[name] = memory
+        flags, run_rise, pulse_rise, arrivals = self.memories.values()
+        flags_a, flags_c, flags_w = flags.read_port(domain="comb"), flags.read_port(domain="comb"), flags.write_port()
+        run_a, run_c, run_w = run_rise.read_port(domain="comb"), run_rise.read_port(domain="comb"), run_rise.write_port()
+        pulse_a, pulse_w = pulse_rise.read_port(domain="comb"), pulse_rise.write_port()
+        arrival_c, arrival_w = arrivals.read_port(domain="comb"), arrivals.write_port()
+        ts = self.timestamp
 
-        # The settings, registered, with the values derived from them.
+        # The settings, registered (0 acts as 1 for min_high and pulses_required), with the
+        # window of the period test: a period p is in [period_min, period_max] iff
+        # u = period_max + 1 - p is in [1, window].
         s = self.settings
-        mh, required, pmin, pmax = Signal(pw, init=1), Signal(cw, init=1), Signal(pw), Signal(pw)
+        mh, required_m1, required_is1 = Signal(pw, init=1), Signal(cw), Signal(init=1)
+        window, pmax = Signal(pw + 2), Signal(pw)
         m.d.sync += [mh.eq(Mux(s.min_high == 0, 1, s.min_high)),
-                     required.eq(Mux(s.pulses_required == 0, 1, s.pulses_required)),
-                     pmin.eq(s.period_min), pmax.eq(s.period_max)]
+                     required_m1.eq(Mux(s.pulses_required == 0, 0, s.pulses_required - 1)),
+                     required_is1.eq(s.pulses_required <= 1),
+                     pmax.eq(s.period_max), window.eq(s.period_max + 1 - s.period_min)]
 
-        def local(x):
-            return x[:lw]
-
-        def earlier(a, b):              # a < b, for local times within 2**(lw - 1) of each other
-            return (a - b)[:lw].as_signed() < 0
-
-        # --- Stage A: the presentation, its channel's state, the edges' times lifted ------
-        a_valid, a_ch, a_state = Signal(), Signal.like(self.channel), Signal(self.word)
-        a_r, a_f, a_e = Signal(tw), Signal(lw), Signal(lw)
+        # --- Stage A: the channel's state; the wide differences with now (= c) ------------
+        st = flags_a.data
+        m.d.comb += [port.addr.eq(self.channel) for port in (flags_a, run_a, pulse_a)]
+        # The edges as offsets from e = c - 2 (in [0, period - 1]), and the rise's from c.
+        rise_c = (ts[:w] - self.rise)[:w]
+        # The pending run's pulse p_a = run_r + mh - 1 as an offset from e:
+        # e - p_a = (c - run_r) - mh - 1 = (c - run_r) + ~mh (lw bits; c - run_r is at
+        # most mh + period + 1 while the run is pending).
+        since_run = (ts[:lw] - run_a.data[:lw])[:lw]
+        pa = _minus_one_more(since_run, mh, lw)
+        # The silence candidate x0 = r_p + period_max + 1 (S - 1) as an offset from c:
+        # c - x0 = (c - r_p) + ~period_max. Valid (lw bits) until the previous pulse is
+        # older than 2**pw + period_max: then `aged` (sticky) says x0 is long past.
+        x0_c = _minus_one_more((ts[:lw] - pulse_a.data)[:lw], pmax, lw)
+        a_valid, a_ch = Signal(), Signal.like(self.channel)
+        a_level, a_pulsed, a_active = Signal(), Signal(), Signal()
         a_rose, a_fell, a_ff, a_high = Signal(), Signal(), Signal(), Signal()
-        now = self.timestamp
-        mask = (1 << w) - 1
-
-        def lifted(low):
-            return now - ((now[:w] - low) & mask)
+        a_r, a_r_c, a_f = Signal(w), Signal(w), Signal(w)
+        a_pa_due, a_pa = Signal(), Signal(w)
+        a_x_due, a_x, a_aged = Signal(), Signal(w), Signal()
+        a_since_run, a_x0_c = Signal(lw), Signal(lw)
+        aged = st.aged | (~x0_c[lw - 1] & x0_c[lw - 2])         # c - x0 >= 2**pw
+        passed = aged | (~_signed(x0_c) & (x0_c > period + 1))  # x0 < s = e - period + 1
         m.d.sync += [a_valid.eq(self.present), a_ch.eq(self.channel),
-                     a_r.eq(lifted(self.rise)), a_f.eq(local(lifted(self.fall))), a_e.eq(local(now - 2)),
-                     a_rose.eq(self.rose), a_fell.eq(self.fell), a_ff.eq(self.fall_first), a_high.eq(self.high)]
-        # The state is read in stage B, a cycle after the presentation (no copy carried
-        # through stage A): its channel's last write, at the end of stage C of its last
-        # presentation, was period - 1 >= 2 cycles before, so it is in the RAM.
-        m.d.comb += [rd.addr.eq(a_ch), a_state.eq(rd.data)]
+                     a_level.eq(st.level), a_pulsed.eq(st.pulsed), a_active.eq(st.active),
+                     a_rose.eq(self.rose), a_fell.eq(self.fell), a_ff.eq(self.fall_first), a_high.eq(self.high),
+                     a_r.eq(rise_c - 2), a_r_c.eq(rise_c), a_f.eq(ts[:w] - 2 - self.fall),
+                     a_pa_due.eq(~_signed(pa)), a_pa.eq(pa[:w]),
+                     # max(x0, s), due if at most e
+                     a_x_due.eq(passed | (~_signed(x0_c) & (x0_c >= 2))),
+                     a_x.eq(Mux(passed, period - 1, x0_c[:w] - 2)), a_aged.eq(aged),
+                     a_since_run.eq(since_run), a_x0_c.eq(x0_c)]
 
-        # --- Stage B: the runs of the interval, the pulse and the silence candidates -----
-        st = a_state
-        run_r = local(st.run_r)
-        level0, pulsed0 = st.level, st.pulsed
-        # The ongoing run (high before the interval, not yet a pulse), ended by the fall.
-        on_a = level0 & ~pulsed0
-        p_a = (run_r + mh - 1)[:lw]
-        a_pulse = on_a & ~earlier(a_e, p_a) & (~a_fell | earlier(p_a, a_f))
+        # --- Stage B: the runs of the interval, the pulse and the silence -----------------
+        # Offsets from e: a larger offset is an earlier cycle; "due" is at most e.
+        def before(a_due, a, b_due, b):     # cycle a < cycle b (b not due: later than e)
+            return a_due & (~b_due | (a > b))
+
+        on_a = a_level & ~a_pulsed                  # a run pending since before the interval
+        a_pulse = on_a & a_pa_due & (~a_fell | (a_pa > a_f))         # still high at p_a
+        fall_a = on_a & a_fell & ~a_pulse                            # it ends, not a pulse
         # A new run from the rise (after the fall if the level was high), ended by a fall
-        # after it (only when the level was low before).
-        new_b = a_rose & (~level0 | a_ff)
-        b_falls = ~level0 & a_fell & ~a_ff
-        p_b = (local(a_r) + mh - 1)[:lw]
-        b_pulse = new_b & ~earlier(a_e, p_b) & (~b_falls | earlier(p_b, a_f))
-        # The silence: from S = r_p + period_max + 2 (or the interval's first cycle, s),
-        # the first c - 1 not pending.
-        s_first = (a_e - (self.period - 1))[:lw]
-        age = (a_e - st.r_p)[:lw]
-        aged = st.aged | age[lw - 1]                    # older than 2**(lw - 1): long silent
-        x0 = (st.r_p + pmax + 1)[:lw]                   # S - 1
-        x = Mux(aged | earlier(x0, s_first), s_first, x0)
-        end_a = Mux(a_fell & level0 & earlier(a_f, p_a), a_f, p_a)
-        x1 = Mux(on_a & earlier(x, end_a), end_a, x)
-        end_b = Mux(b_falls & earlier(a_f, p_b), a_f, p_b)
-        x2 = Mux(new_b & ~earlier(x1, local(a_r)) & earlier(x1, end_b), end_b, x1)
-
-        b_valid, b_ch, b_state = Signal(), Signal.like(a_ch), Signal(self.word)
-        b_pulse_on, b_pulse_at, b_prise, b_new = Signal(), Signal(lw), Signal(tw), Signal()
-        b_silence, b_silent_x, b_aged, b_high, b_rose, b_r = Signal(), Signal(lw), Signal(), Signal(), Signal(), Signal(tw)
+        # after it (only when the level was low before). Its pulse p_b = r + mh - 1:
+        # e - p_b = (c - r) + ~mh, due when mh is small enough and that is not negative.
+        new_b = a_rose & (~a_level | a_ff)
+        b_falls = ~a_level & a_fell & ~a_ff
+        pb = _minus_one_more(a_r_c, mh[:w + 1], w + 2)       # signed
+        pb_due = (mh[w + 1:] == 0) & ~_signed(pb)
+        pb_o = pb[:w]
+        b_pulse = new_b & pb_due & (~b_falls | (pb_o > a_f))
+        fall_b = b_falls & ~b_pulse
+        # The silence: from x = max(x0, s), the first cycle not pending. At most one run is
+        # pending at x: the pending one if x lies before its end (its pulse or its fall),
+        # or the new one if x lies from its rise to before its end (the pending one ended
+        # before the new one rose). Then the silence comes at that run's fall if it ends
+        # without a pulse (a fall; no pulse can come before it), and not in this interval
+        # if it pulses (the pulse restarts the count) or stays pending. Otherwise it comes
+        # at x, unless a pulse came before x.
+        x_before_pa = before(a_x_due, a_x, a_pa_due, a_pa)
+        x_before_pb = before(a_x_due, a_x, pb_due, pb_o)
+        x_before_f = a_x_due & (a_x > a_f)
+        defer_a = on_a & x_before_pa & (~a_fell | x_before_f)
+        defer_b = new_b & ~(a_x_due & (a_x > a_r)) & x_before_pb & (~b_falls | x_before_f)
         pulse_any = a_pulse | b_pulse
-        pulse_at = Mux(a_pulse, p_a, p_b)
-        m.d.sync += [b_valid.eq(a_valid), b_ch.eq(a_ch), b_state.eq(a_state),
-                     b_pulse_on.eq(pulse_any), b_pulse_at.eq(pulse_at),
-                     b_prise.eq(Mux(a_pulse, st.run_r, a_r)), b_new.eq(b_pulse),
-                     b_silence.eq(st.active & ~earlier(a_e, x2) & (~pulse_any | earlier(x2, pulse_at))),
-                     b_silent_x.eq(x2), b_aged.eq(aged), b_high.eq(a_high), b_rose.eq(new_b), b_r.eq(a_r)]
+        pulse_o = Mux(a_pulse, a_pa, pb_o)
+        at_x = a_x_due & (~pulse_any | Mux(a_pulse, x_before_pa, x_before_pb))
+        silence = a_active & Mux(defer_a, fall_a, Mux(defer_b, fall_b, at_x))
+        silence_o = Mux(defer_a | defer_b, a_f, a_x)             # T - 1
+        # The period test of the pulse's rise r_q: u = x0 - r_q = (c - r_q) - (c - x0).
+        since_rise = Mux(a_pulse, a_since_run, a_r_c)
+        u = (since_rise - a_x0_c)[:lw]
+        period_ok = ~a_aged & ~_signed(u) & (u != 0) & (u.as_signed() <= window.as_signed())
 
-        # --- Stage C: the train, the events, the state written back ---------------------
-        st = b_state
-        active, accepted, count, saturated, arrival = (Signal(), Signal(), Signal(cw), Signal(), Signal(tw))
-        m.d.comb += [active.eq(st.active), accepted.eq(st.accepted), count.eq(st.count),
-                     saturated.eq(st.saturated), arrival.eq(st.arrival)]
-        ended, ended_at = Signal(), Signal(lw)
-        active1 = Signal()
-        m.d.comb += active1.eq(active & ~b_silence)
-        with m.If(b_silence & accepted):
-            m.d.comb += [ended.eq(1), ended_at.eq(b_silent_x + 2)]        # T + 1 = (c - 1) + 2
-        period = (local(b_prise) - st.r_p)[:lw]
-        ok = ~b_aged & ~period[lw - 1] & (period >= pmin) & (period <= pmax)
-        extends = active1 & ok
-        n_active, n_accepted, n_count, n_sat, n_arrival = (Signal(), Signal(), Signal(cw), Signal(), Signal(tw))
-        m.d.comb += [n_active.eq(active1), n_accepted.eq(accepted & active1), n_count.eq(Mux(active1, count, 0)),
-                     n_sat.eq(saturated), n_arrival.eq(arrival)]
-        accept = Signal()
-        with m.If(b_pulse_on):
-            with m.If(extends):
-                with m.If(count == top):
-                    m.d.comb += n_sat.eq(1)
-                with m.Else():
-                    m.d.comb += n_count.eq(count + 1)
-                with m.If(~accepted & (count >= required - 1)):
-                    m.d.comb += [n_accepted.eq(1), accept.eq(1)]
-            with m.Else():
-                with m.If(active1 & accepted):
-                    m.d.comb += [ended.eq(1), ended_at.eq(b_pulse_at + 2)]
-                m.d.comb += [n_active.eq(1), n_count.eq(1), n_sat.eq(0), n_arrival.eq(b_prise),
-                             n_accepted.eq(required == 1), accept.eq(required == 1)]
+        b_valid, b_ch = Signal(), Signal.like(a_ch)
+        b_pulse_on, b_from_a, b_new, b_pulse_o = Signal(), Signal(), Signal(), Signal(w)
+        b_silence, b_x, b_aged, b_high, b_rose, b_r_c, b_ok = (Signal(), Signal(w), Signal(), Signal(), Signal(),
+                                                              Signal(w), Signal())
+        m.d.sync += [b_valid.eq(a_valid), b_ch.eq(a_ch),
+                     b_pulse_on.eq(pulse_any), b_from_a.eq(a_pulse), b_new.eq(b_pulse), b_pulse_o.eq(pulse_o),
+                     b_silence.eq(silence), b_x.eq(silence_o), b_aged.eq(a_aged), b_high.eq(a_high),
+                     b_rose.eq(new_b), b_r_c.eq(a_r_c), b_ok.eq(period_ok)]
 
-        new = Signal(self.word)
-        m.d.comb += [new.level.eq(b_high), new.run_r.eq(Mux(b_rose, b_r, st.run_r)),
-                     new.pulsed.eq(Mux(b_rose, b_new, st.pulsed | (b_pulse_on & ~b_new))),
-                     new.r_p.eq(Mux(b_pulse_on, local(b_prise), st.r_p)), new.aged.eq(b_aged & ~b_pulse_on),
-                     new.active.eq(n_active), new.accepted.eq(n_accepted), new.count.eq(n_count),
-                     new.saturated.eq(n_sat), new.arrival.eq(n_arrival)]
-        m.d.comb += [wr.addr.eq(b_ch), wr.data.eq(new), wr.en.eq(b_valid)]
+        # --- Stage C: the train, the events, the state written back -----------------------
+        st = flags_c.data
+        m.d.comb += [port.addr.eq(b_ch) for port in (flags_c, run_c, arrival_c, flags_w, run_w, pulse_w, arrival_w)]
+        # The rise, lifted: r = c - (c - r), and now = c + 2.
+        rise = (ts[:aw] - (b_r_c + 2))[:aw]
+        prise = Mux(b_from_a, run_c.data, rise)               # the pulse's rise
+        active, accepted, count, saturated, arrival = st.active, st.accepted, st.count, st.saturated, arrival_c.data
+        # The train: a silence ends it (and a pulse after it starts one); a pulse extends
+        # it if its period is in the window, else starts one, ending an accepted one.
+        active1 = active & ~b_silence
+        extends = active1 & b_ok
+        start, grow = b_pulse_on & ~extends, b_pulse_on & extends
+        full = count == top
+        accept_grown = grow & ~accepted & (count >= required_m1)
+        accept = accept_grown | (start & required_is1)
+        ended = (b_silence | (start & active1)) & accepted
+        end_o = Mux(b_silence, b_x, b_pulse_o)              # of T - 1, or of the pulse, from e
+        # The count: kept while the train goes on, one more at a pulse (from 0 at a start)
+        # unless saturated; one masked increment, no multiplexer around it.
+        keep = active1 & ~start
+        n_count = ((count & keep.replicate(cw)) + (b_pulse_on & ~(grow & full)))[:cw]
+        n_saturated = ~start & (saturated | (grow & full))
+        n_accepted = Mux(start, required_is1, (accepted & active1) | accept_grown)
 
-        # The events, with the cycles they stand for (lifted from the local times: they
-        # lie within a period of the presentation, before it).
-        def full(t):
-            return self.timestamp - ((self.timestamp[:lw] - t)[:lw])
+        new = Signal(self.flags)
+        m.d.comb += [new.level.eq(b_high), new.pulsed.eq(Mux(b_rose, b_new, st.pulsed | (b_pulse_on & ~b_new))),
+                     new.aged.eq(b_aged & ~b_pulse_on), new.active.eq(active1 | b_pulse_on),
+                     new.accepted.eq(n_accepted), new.count.eq(n_count), new.saturated.eq(n_saturated)]
+        m.d.comb += [flags_w.data.eq(new), flags_w.en.eq(b_valid),
+                     run_w.data.eq(rise), run_w.en.eq(b_valid & b_rose),
+                     pulse_w.data.eq(prise[:lw]), pulse_w.en.eq(b_valid & b_pulse_on),
+                     arrival_w.data.eq(prise), arrival_w.en.eq(b_valid & start)]
+
+        # The events' cycles: p + 2 and T + 1 = (T - 1) + 2, from offsets o from e = now - 4:
+        # e - o + 2 = now - 2 - o.
+        def event_time(o):
+            return (ts[:ew] - 2 - o)[:ew]
         m.d.sync += [self.event_channel.eq(b_ch),
-                     self.accept.eq(b_valid & accept), self.accept_at.eq(full((b_pulse_at + 2)[:lw])),
-                     self.arrival.eq(Mux(extends, arrival, b_prise)),
-                     self.ended.eq(b_valid & ended), self.ended_at.eq(full(ended_at)),
+                     self.accept.eq(b_valid & accept), self.accept_at.eq(event_time(b_pulse_o)),
+                     self.arrival.eq(Mux(extends, arrival, prise)),
+                     self.ended.eq(b_valid & ended), self.ended_at.eq(event_time(end_o)),
                      self.pulses.eq(count), self.saturated.eq(saturated)]
         return m
