@@ -16,9 +16,9 @@ The path, one function per step:
 3. :func:`track`: the fixes. Whole carrier periods are chosen from the data
    (:class:`PeriodTracker`) with the tracker's own previous fix as the only prior; a
    measure no choice explains is reported as such, never dropped. With no track yet, the
-   first fix is acquired from two measures together (:meth:`PeriodTracker.acquire`): it is
-   known one measure later, and both get their fixes then; a jump away from the track is
-   taken once the next measure confirms it.
+   first fix is acquired from consecutive measures together (:meth:`PeriodTracker.acquire`,
+   up to :data:`ACQUIRE_MEASURES`): it is known a measure or more later, and they all get
+   their fixes then; a jump away from the track is taken once the next measure confirms it.
 
 Every fix carries a status: ``"acquired"`` (a first fix, no prior), ``"tracked"``, and,
 without a position, ``"incomplete"`` (a burst missing or flagged), ``"unresolved"`` (no
@@ -317,8 +317,8 @@ class PeriodTracker:
     then that measure is unresolved): one difference torn by noise can make the four fit
     a pose decimetres away as well as the right one (the demo at ``--noise 0.03``: fixes
     1-2 m off with 23 µm of misfit). With ``acquire_pairs``, a first fix (no track) is
-    chosen from two measures together (:meth:`acquire`), for the same reason: alone, the
-    first measure's best choice there was 107 cm off, and the pair's is right.
+    chosen from consecutive measures together (:meth:`acquire`), for the same reason:
+    alone, the first measure's best choice there was 107 cm off, and the pair's is right.
     """
     fit_sigma_m: float = 20e-6
     slip_chi2: float = 0.0
@@ -351,24 +351,32 @@ class PeriodTracker:
             score = score + self.slip_chi2 * moved
         return np.where((status == "ok") & np.isfinite(score), score, np.inf)
 
-    def acquire(self, first, second, elapsed_s):
-        """A first fix from two measures ``elapsed_s`` apart, each ``(cand_xy, cand_h,
-        chi2)`` (:meth:`fit_chi2`): the pair of choices ``(i, j)`` that explains both
-        with the likeliest move between them, or None. Kept if its score is within twice
-        ``gate`` and every pair whose fixes lie more than ``separation_m`` from the
-        best's (in either measure) scores at least ``margin`` more."""
-        (xy1, h1, s1), (xy2, h2, s2) = first, second
-        motion = np.array([self.motion_chi2(xy2, h2, np.r_[p, q], elapsed_s) for p, q in zip(xy1, h1)])
-        total = s1[:, None] + s2[None] + motion
-        total = np.where(np.isfinite(total), total, np.inf)   # (no solution: NaN pose)
-        i, j = np.unravel_index(int(np.argmin(total)), total.shape)
-        if not total[i, j] <= 2 * self.gate:
+    def acquire(self, chain):
+        """A first fix from consecutive measures, each ``(cand_xy, cand_h, chi2, time_s)``
+        (``chi2`` from :meth:`fit_chi2`): the choice in each measure, a list of indices,
+        along the likeliest path (each measure's chi-square plus the move between them,
+        :meth:`motion_chi2`), or None. Kept if its score is within ``gate`` a measure and
+        every path ending more than ``separation_m`` from the best's end scores at least
+        ``margin`` more."""
+        xy, h, cost, t = chain[0]
+        back = []
+        for cur_xy, cur_h, cur_chi2, cur_t in chain[1:]:
+            motion = np.array([self.motion_chi2(cur_xy, cur_h, np.r_[p, q], cur_t - t) for p, q in zip(xy, h)])
+            total = np.where(np.isfinite(motion), motion, np.inf) + cost[:, None] + cur_chi2[None]
+            best_from = np.argmin(total, axis=0)
+            back.append(best_from)
+            cost = total[best_from, np.arange(total.shape[1])]
+            xy, h, t = cur_xy, cur_h, cur_t
+        end = int(np.argmin(cost))
+        if not cost[end] <= self.gate * len(chain):
             return None
-        far = (np.linalg.norm(xy1 - xy1[i], axis=1) > self.separation_m)[:, None] | \
-            (np.linalg.norm(xy2 - xy2[j], axis=1) > self.separation_m)[None]
-        if np.min(np.where(far, total, np.inf)) - total[i, j] < self.margin:
+        far = np.linalg.norm(xy - xy[end], axis=1) > self.separation_m
+        if np.min(np.where(far, cost, np.inf)) - cost[end] < self.margin:
             return None
-        return int(i), int(j)
+        path = [end]
+        for best_from in reversed(back):
+            path.append(int(best_from[path[-1]]))
+        return path[::-1]
 
     def choose(self, cand_xy, cand_h, chi2, previous, elapsed_s):
         """From one measure's choices and their :meth:`fit_chi2`: the index of the choice
@@ -390,6 +398,10 @@ class PeriodTracker:
             return None, False
         return best, previous is None or not near[best]
 
+
+#: The most measures a first fix is chosen from (:meth:`PeriodTracker.acquire`); an older
+#: one that did not help it stand out is left unresolved.
+ACQUIRE_MEASURES = 4
 
 #: Each estimator's default tracker. The walk-free arrivals' right periods fit within
 #: micrometres of path RMS (the demo's records: 1-30 µm calibrated, a few tens more with the
@@ -455,7 +467,7 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
 
     fixes, previous, last_time = [], None, None
     pending = None          # a jump away from the track, waiting for the next measure to confirm it
-    held = None             # with no track: a first measure, waiting for the next to acquire with it
+    held = []               # with no track: the measures since, waiting for a first fix to stand out
     for index, time_s, dt, seqs, chi2, cov, _ in measures(records, installation, estimator, noise=noise):
         base = dict(measure=index, time_s=time_s, seqs=seqs)
         if dt is None:
@@ -476,17 +488,18 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
             fixes.append(Fix(status="no-solution", **base))
             continue
         if previous is None and tracker.acquire_pairs:
-            # No track: a first fix from this measure and the next together (one measure
-            # later), the choices that explain both with the likeliest move between them.
+            # No track: a first fix from this measure and those before it since (up to
+            # ACQUIRE_MEASURES), the likeliest path of choices through them; until one
+            # stands out they are unresolved, and then all get their fixes.
             fixes.append(Fix(status="unresolved", **base))
-            pair = None if held is None else tracker.acquire(
-                (held["xy"], held["h"], held["chi2"]), (xy, h, this["chi2"]), time_s - held["time_s"])
-            if pair is None:
-                held = this
+            held = (held + [this])[-ACQUIRE_MEASURES:]
+            path = tracker.acquire([(m["xy"], m["h"], m["chi2"], m["time_s"]) for m in held]) \
+                if len(held) > 1 else None
+            if path is None:
                 continue
-            fixes[held["position"]] = fixed(held, pair[0], "acquired")
-            fixes[-1] = fixed(this, pair[1], "tracked")
-            held = None
+            for n, (m, k) in enumerate(zip(held, path)):
+                fixes[m["position"]] = fixed(m, k, "tracked" if n else "acquired")
+            held = []
             previous, last_time = np.array([fixes[-1].x_m, fixes[-1].y_m, fixes[-1].heading_rad]), time_s
             continue
         elapsed = 0.0 if last_time is None else time_s - last_time
@@ -507,9 +520,9 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
         pending = None
         fixes.append(fixed(this, best, "acquired" if acquired else "tracked"))
         previous, last_time = np.array([fixes[-1].x_m, fixes[-1].y_m, fixes[-1].heading_rad]), time_s
-    if held is not None:
+    if len(held) == 1:
         # The records ended before a second measure: the first fix from that one alone.
-        best, _ = tracker.choose(held["xy"], held["h"], held["chi2"], None, 0.0)
+        best, _ = tracker.choose(held[0]["xy"], held[0]["h"], held[0]["chi2"], None, 0.0)
         if best is not None:
-            fixes[held["position"]] = fixed(held, best, "acquired")
+            fixes[held[0]["position"]] = fixed(held[0], best, "acquired")
     return fixes

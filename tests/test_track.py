@@ -108,20 +108,28 @@ def test_a_first_fix_two_period_choices_explain_alike_is_unresolved():
     assert tracker.choose(xy, h, chi2(misfit), np.array([2.0, 1.02, 0.0]), 0.1) == (0, True)
 
 
-def test_a_first_fix_is_acquired_from_two_measures_that_agree():
+def test_a_first_fix_is_acquired_from_measures_that_agree():
     """The demo at --noise 0.03, seed 1, pose (1.6, 2.0) at 90°, its first two measures'
     scores: alone, the first measure's best choice (chi-square 3.9) is 107 cm off and the
     right one scores 29; the second's best (4.8) is right, a rival 3.5 m away scores 8.8.
-    Together only the right pair explains both with a plausible move."""
+    Together only the right pair explains both with a plausible move. And 2 °C warm, seed
+    1, pose (1.6, 2.0) at 270°: a pose 1.9 m away fits as well as the right one, the ring-up
+    tells them apart by 16.6, -8.6, 1.2 in three measures: the three together are not
+    enough (a margin of 9), the fourth (4.3) makes the right path stand out."""
     tracker = PeriodTracker()
     right, wrong, far = [1.6, 2.0], [2.6, 1.6], [-1.5, 0.5]
-    first = (np.array([wrong, right]), np.array([1.2, 1.57]), np.array([3.9, 29.1]))
-    second = (np.array([right, far]), np.array([1.57, 0.3]), np.array([4.8, 8.8]))
-    assert tracker.choose(*first, None, 0.0) == (0, True)             # alone: the wrong one
-    assert tracker.acquire(first, second, 0.1) == (1, 0)
+    first = (np.array([wrong, right]), np.array([1.2, 1.57]), np.array([3.9, 29.1]), 0.0)
+    second = (np.array([right, far]), np.array([1.57, 0.3]), np.array([4.8, 8.8]), 0.1)
+    assert tracker.choose(*first[:3], None, 0.0) == (0, True)          # alone: the wrong one
+    assert tracker.acquire([first, second]) == [1, 0]
     # Two measures that do not agree on any pose give no first fix.
-    elsewhere = (np.array([far, [0.2, 0.2]]), np.array([0.3, 0.0]), np.array([1.0, 2.0]))
-    assert tracker.acquire((first[0][:1], first[1][:1], first[2][:1]), elsewhere, 0.1) is None
+    elsewhere = (np.array([far, [0.2, 0.2]]), np.array([0.3, 0.0]), np.array([1.0, 2.0]), 0.1)
+    assert tracker.acquire([(first[0][:1], first[1][:1], first[2][:1], 0.0), elsewhere]) is None
+    here, there = np.array([right, [1.0, 3.5]]), np.array([4.71, 4.0])
+    chain = [(here, there, np.array(c), 0.1 * n) for n, c in enumerate([[2.8, 19.4], [16.7, 8.1], [1.5, 0.3],
+                                                                        [5.7, 10.0]])]
+    assert tracker.acquire(chain[:3]) is None
+    assert tracker.acquire(chain) == [0, 0, 0, 0]
 
 
 def test_a_jump_away_from_the_track_is_taken_only_when_the_next_measure_confirms_it():
