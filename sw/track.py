@@ -316,7 +316,7 @@ class PeriodTracker:
     is taken only when the next measure's fix lands near it too (:func:`track`; until
     then that measure is unresolved): one difference torn by noise can make the four fit
     a pose decimetres away as well as the right one (the demo at ``--noise 0.03``: fixes
-    1-2 m off with 23 µm of misfit). With ``acquire_pairs``, a first fix (no track) is
+    1-2 m off with 23 µm of misfit). With ``acquire_jointly``, a first fix (no track) is
     chosen from consecutive measures together (:meth:`acquire`), for the same reason:
     alone, the first measure's best choice there was 107 cm off, and the pair's is right.
     """
@@ -332,7 +332,7 @@ class PeriodTracker:
     separation_m: float = 0.03
     max_periods: int = 1
     confirm_jumps: bool = True
-    acquire_pairs: bool = True
+    acquire_jointly: bool = True
 
     def motion_chi2(self, cand_xy, cand_h, previous, elapsed_s):
         """How unlikely a move from ``previous`` (x, y, heading) to each candidate is in
@@ -487,7 +487,7 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
         if not np.any(st == "ok"):
             fixes.append(Fix(status="no-solution", **base))
             continue
-        if previous is None and tracker.acquire_pairs:
+        if previous is None and tracker.acquire_jointly:
             # No track: a first fix from this measure and those before it since (up to
             # ACQUIRE_MEASURES), the likeliest path of choices through them; until one
             # stands out they are unresolved, and then all get their fixes.
