@@ -223,6 +223,11 @@ class Capture(wiring.Component):
     *Guard*: acceptances are ignored until ``guard`` cycles after the close. A channel also
     stays *disarmed* after the guard until its checker has been quiet once: a channel still
     ringing (or hearing an echo) when the guard ends cannot start a half measure.
+    *A lone train* (a DTOA measure that closed with its opening channel alone, flagged
+    ``timeout``: a noise train, or a burst the other receivers missed) is published but
+    runs no guard time: there is no burst of several receivers whose echoes the guard
+    would keep out, and a guard after a noise train would swallow the next real burst.
+    Its channels stay disarmed until quiet once, as after any close.
 
     *Edges* (with ``edge_pulses``): from idle until the drain ends, an :class:`EdgeStore`
     takes the pairs of edges the checkers offer (``rx[k].edge``) into a block RAM; after
@@ -411,8 +416,16 @@ class Capture(wiring.Component):
                     fsm.next(following)
         with fsm.state("PUBLISH"):
             fsm.next("GUARD")
+        # A lone train (see the class docstring): set as it is published, so an abandoned
+        # measure keeps its guard time.
+        lone = Signal()
+        registered = book.registered
+        with m.If(fsm.ongoing("PUBLISH")):
+            m.d.sync += lone.eq((mode == Mode.DTOA) & ((registered & (registered - 1)) == 0))
+        with m.Elif(fsm.ongoing("IDLE") | abort):
+            m.d.sync += lone.eq(0)
         with fsm.state("GUARD"):
-            with m.If(~abort & guard.reached & (self.measure.ready if self.edge_pulses else 1)):
+            with m.If(~abort & (guard.reached | lone) & (self.measure.ready if self.edge_pulses else 1)):
                 fsm.next("IDLE")
         idle, opened, draining = fsm.ongoing("IDLE"), fsm.ongoing("OPEN"), fsm.ongoing("DRAIN")
 
@@ -476,7 +489,7 @@ class Capture(wiring.Component):
         if self.fast_forward:
             guarding = fsm.ongoing("GUARD")
             m.d.comb += [guard.skip.eq(self.skip),
-                         self.settled.eq(idle | guarding & ~guard.near),
+                         self.settled.eq(idle | guarding & ~guard.near & ~lone),
                          self.span.eq(Mux(guarding, guard.span, ~0))]
         return m
 

@@ -101,7 +101,7 @@ SETTINGS = (
             1, lambda p: 0),
     Setting("window", "capture", "cycles", "measurement window after the opening acceptance (TOA: the trigger), cycles",
             "window_width", lambda p: p.default_window_cyc),
-    Setting("guard", "capture", "cycles", "guard time after each measure, cycles",
+    Setting("guard", "capture", "cycles", "guard time after each measure (none after a DTOA record of one channel), cycles",
             "window_width", lambda p: p.default_guard_cyc),
 )
 

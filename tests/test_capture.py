@@ -77,6 +77,23 @@ def test_echo_inside_the_guard_is_ignored_and_after_it_measured():
     assert measures[1]["t_first"] == echo_after + 2
 
 
+def test_a_lone_train_runs_no_guard_time():
+    # A short noise train on channel 1 opens a measure no other channel joins; the burst
+    # 1000 cycles later (inside what would be its 1500-cycle guard) is measured in full.
+    bursts = {0: [burst(1100)], 1: [burst(100, pulses=4), burst(1110)], 2: [burst(1120)]}
+    lone, real = run(bursts)
+    assert lone["valid"] == 0b010 and lone["timeout"] and lone["pulses"] == [0, 4, 0]
+    assert real["valid"] == 0b111 and real["delay"] == [0, 10, 20] and real["t_first"] == 1100 + 2
+
+
+def test_a_measure_of_two_channels_keeps_its_guard_time():
+    # The same with the noise train heard on two channels: the guard time runs, and the
+    # burst inside it is not measured.
+    bursts = {0: [burst(1100)], 1: [burst(100, pulses=4), burst(1110)], 2: [burst(105, pulses=4), burst(1120)]}
+    [m] = run(bursts)
+    assert m["valid"] == 0b110 and m["timeout"] and m["delay"] == [0, 0, 5]
+
+
 def test_burst_length_tells_transmitters_apart():
     measures = run({k: [burst(100, pulses=5), burst(100 + 3000, pulses=12)] for k in range(3)},
                    settings={**TEST_SETTINGS, "guard": 2000})

@@ -41,7 +41,8 @@ class CaptureSpec(Elaboratable):
        [0, window] after the trigger; in DTOA mode every arrival lies within the window of
        the opening one, so differences are within twice the window.
     4. A measure opens more than ``guard`` cycles after the last close (or abandon): the
-       rebounds of one burst never make a second measure.
+       rebounds of one burst never make a second measure. Exempt: the close of a lone
+       train (a DTOA record with one valid channel), which runs no guard time.
     5. Exactly one of the capture unit's phase flags is set (its one-hot state machine).
 
     ``mutant`` feeds the unit something the properties do not allow for (see
@@ -104,12 +105,19 @@ class CaptureSpec(Elaboratable):
             m.d.sync += [seen_close.eq(1), since_close.eq(0)]
         with m.Elif(since_close != 255):
             m.d.sync += since_close.eq(since_close + 1)
+        # The last close published a lone train (its record: DTOA, one valid channel).
+        valid = dut.measure.valid
+        lone = Signal()
+        with m.If(~go | (dut.guarding & ~was_guarding)):
+            m.d.sync += lone.eq(0)
+        with m.Elif(dut.measure.done):
+            m.d.sync += lone.eq((dut.measure.mode == Mode.DTOA) & ((valid & (valid - 1)) == 0))
 
         # 1. Opening.
         with m.If(dut.open & ~was_open):
             m.d.comb += Assert(had_cause, "a measure opened without an acceptance or trigger")
             # 4. Guard time.
-            with m.If(seen_close):
+            with m.If(seen_close & ~lone):
                 m.d.comb += Assert(since_close > guard, "a measure opened within the guard time")
 
         measure = dut.measure
