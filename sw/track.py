@@ -318,7 +318,8 @@ class PeriodTracker:
     a pose decimetres away as well as the right one (the demo at ``--noise 0.03``: fixes
     1-2 m off with 23 µm of misfit). With ``acquire_jointly``, a first fix (no track) is
     chosen from consecutive measures together (:meth:`acquire`), for the same reason:
-    alone, the first measure's best choice there was 107 cm off, and the pair's is right.
+    alone, the first measure's best choice there was 107 cm off, and the pair's is right;
+    a measure no choice explains is left out of it (an outlier), not let spoil the rest.
     """
     fit_sigma_m: float = 20e-6
     slip_chi2: float = 0.0
@@ -353,30 +354,37 @@ class PeriodTracker:
 
     def acquire(self, chain):
         """A first fix from consecutive measures, each ``(cand_xy, cand_h, chi2, time_s)``
-        (``chi2`` from :meth:`fit_chi2`): the choice in each measure, a list of indices,
-        along the likeliest path (each measure's chi-square plus the move between them,
-        :meth:`motion_chi2`), or None. Kept if its score is within ``gate`` a measure and
-        every path ending more than ``separation_m`` from the best's end scores at least
-        ``margin`` more."""
-        xy, h, cost, t = chain[0]
-        back = []
-        for cur_xy, cur_h, cur_chi2, cur_t in chain[1:]:
-            motion = np.array([self.motion_chi2(cur_xy, cur_h, np.r_[p, q], cur_t - t) for p, q in zip(xy, h)])
+        (``chi2`` from :meth:`fit_chi2`): the choice in each measure, a list of indices
+        (None: the measure left out), along the likeliest path (each measure's chi-square
+        plus the move between them, :meth:`motion_chi2`), or None. A measure may be left
+        out at the cost of ``gate`` (an outlier: a record torn by noise, whose every choice
+        is far off or fits badly), but a path must fix two at least. Kept if its score is
+        within ``gate`` a measure and every path ending more than ``separation_m`` from the
+        best's end scores at least ``margin`` more."""
+        # The paths' states: the last choice's pose and time (NaN: none yet), the score,
+        # and the path itself. Each measure either extends every state by one of its
+        # choices (from the state that reaches it best) or is left out of it.
+        xy, h, t = np.full((1, 2), np.nan), np.full(1, np.nan), np.full(1, np.nan)
+        cost, paths = np.zeros(1), [()]
+        for cur_xy, cur_h, cur_chi2, cur_t in chain:
+            motion = np.array([self.motion_chi2(cur_xy, cur_h, np.r_[p, q], cur_t - s) if np.isfinite(s)
+                               else np.zeros(len(cur_xy)) for p, q, s in zip(xy, h, t)])
             total = np.where(np.isfinite(motion), motion, np.inf) + cost[:, None] + cur_chi2[None]
             best_from = np.argmin(total, axis=0)
-            back.append(best_from)
-            cost = total[best_from, np.arange(total.shape[1])]
-            xy, h, t = cur_xy, cur_h, cur_t
+            xy, h = np.concatenate([cur_xy, xy]), np.concatenate([cur_h, h])
+            t = np.concatenate([np.full(len(cur_xy), cur_t), t])
+            cost = np.concatenate([total[best_from, np.arange(len(cur_xy))], cost + self.gate])
+            paths = [paths[b] + (k,) for k, b in enumerate(best_from)] + [p + (None,) for p in paths]
+        # The hypotheses: paths that fix two measures at least.
+        cost = np.where([sum(k is not None for k in p) >= 2 for p in paths], cost, np.inf)
         end = int(np.argmin(cost))
         if not cost[end] <= self.gate * len(chain):
             return None
-        far = np.linalg.norm(xy - xy[end], axis=1) > self.separation_m
+        with np.errstate(invalid="ignore"):
+            far = np.linalg.norm(xy - xy[end], axis=1) > self.separation_m
         if np.min(np.where(far, cost, np.inf)) - cost[end] < self.margin:
             return None
-        path = [end]
-        for best_from in reversed(back):
-            path.append(int(best_from[path[-1]]))
-        return path[::-1]
+        return list(paths[end])
 
     def choose(self, cand_xy, cand_h, chi2, previous, elapsed_s):
         """From one measure's choices and their :meth:`fit_chi2`: the index of the choice
@@ -404,12 +412,17 @@ class PeriodTracker:
 ACQUIRE_MEASURES = 4
 
 #: Each estimator's default tracker. The walk-free arrivals' right periods fit within
-#: micrometres of path RMS (the demo's records: 1-30 µm calibrated, a few tens more with the
-#: systematic budget uncalibrated), a wrong period leaves 0.15-0.35 mm: weighed at 20 µm. The
+#: micrometres of path, a wrong period leaves 0.15-0.35 mm. With a calibration the misfit is
+#: weighed at 20 µm, the right choices' RMS (the demo's records, seeds 1-3: 17-19 µm); without
+#: one at 40 µm, their median there (34-46 µm, RMS 50: the installation's systematic budget;
+#: at 50 the nearest wrong period, chi-square 9, would leave a lone measure no margin).
+#: Weighed at 20 µm uncalibrated, right choices scored chi-squares of 30 and more, and a wrong
+#: pose 1.9 m away (`--noise 0.03`, seed 1) stood out against them. The
 #: first edges walk by up to a quarter period, 2 mm of path, so their misfit is weighed at 1
 #: mm and has no margin of its own: a choice is kept as the fewest late periods that fit
 #: (seed 002 §5's rule), a slip a rare event (chi-square 9, about 1 %).
-TRACKERS = {"walkfree": PeriodTracker(), "paper": PeriodTracker(fit_sigma_m=1e-3, slip_chi2=9.0, margin=0.0),
+TRACKERS = {"walkfree": PeriodTracker(), "walkfree-uncalibrated": PeriodTracker(fit_sigma_m=40e-6),
+            "paper": PeriodTracker(fit_sigma_m=1e-3, slip_chi2=9.0, margin=0.0),
             "exact": PeriodTracker(fit_sigma_m=1e-3, slip_chi2=9.0, margin=0.0)}
 
 
@@ -433,8 +446,9 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
         The comparators' input noise, RMS in threshold units, as believed (the ring-up fit's
         weights; a record whose edges scatter more has its period chi-square scaled down).
     tracker : PeriodTracker or None
-        Default: :data:`TRACKERS` of the estimator (the first edges walk by microseconds,
-        millimetres of path, which their misfit allows for).
+        Default: :data:`TRACKERS` of the estimator (``walkfree-uncalibrated`` without a
+        calibration): their misfits' weights differ (the first edges walk by microseconds,
+        millimetres of path; uncalibrated, the systematic budget adds tens of micrometres).
 
     Returns
     -------
@@ -447,7 +461,8 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
     else:
         tx, spacing, c = installation.transmitters_m, installation.spacing_m, installation.speed_m_s
     solve = (lambda d: closed_form(d, tx, spacing, c)) if estimator == "paper" else (lambda d: exact(d, tx, spacing, c))
-    tracker = TRACKERS[estimator] if tracker is None else tracker
+    if tracker is None:
+        tracker = TRACKERS["walkfree-uncalibrated" if estimator == "walkfree" and calibration is None else estimator]
     offsets, _ = _slip_patterns(len(tx), tracker.max_periods)
     moved = np.abs(offsets).sum(axis=(1, 2))
 
@@ -497,10 +512,12 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
                 if len(held) > 1 else None
             if path is None:
                 continue
-            for n, (m, k) in enumerate(zip(held, path)):
+            kept = [(m, k) for m, k in zip(held, path) if k is not None]     # (outliers stay unresolved)
+            for n, (m, k) in enumerate(kept):
                 fixes[m["position"]] = fixed(m, k, "tracked" if n else "acquired")
             held = []
-            previous, last_time = np.array([fixes[-1].x_m, fixes[-1].y_m, fixes[-1].heading_rad]), time_s
+            last = fixes[kept[-1][0]["position"]]
+            previous, last_time = np.array([last.x_m, last.y_m, last.heading_rad]), last.time_s
             continue
         elapsed = 0.0 if last_time is None else time_s - last_time
         best, acquired = tracker.choose(xy, h, this["chi2"], previous, elapsed)

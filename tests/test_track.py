@@ -132,6 +132,22 @@ def test_a_first_fix_is_acquired_from_measures_that_agree():
     assert tracker.acquire(chain) == [0, 0, 0, 0]
 
 
+def test_a_first_fix_leaves_out_a_measure_no_choice_explains():
+    """The demo at --noise 0.03 (the lone-train rule on), seed 1, pose (1.0, 1.0) at 90°:
+    the second measure's every choice misfits (chi-square 243 and more: a record torn by
+    noise) and the third's best (22) is 2.1 m off. Every chain through them scored beyond
+    the gate, and the whole row stayed unresolved; left out, the others fix the pose."""
+    tracker = PeriodTracker()
+    right, wrong, far = [1.0, 1.0], [0.2, 2.3], [2.6, 0.2]
+    cand, heading = np.array([right, wrong, far]), np.array([1.57, 0.4, 3.0])
+    scores = [[5.2, 16.1, 41.1], [250.0, 243.1, 262.5], [236.4, 357.5, 22.0], [7.3, 18.4, 56.8], [1.2, 196.1, 211.6]]
+    chain = [(cand, heading, np.array(c), 0.1 * n) for n, c in enumerate(scores)]
+    assert tracker.acquire(chain[:4]) == [0, None, None, 0]
+    assert tracker.acquire(chain[1:]) == [None, None, 0, 0]
+    # Never from one measure: the others all left out, no first fix.
+    assert tracker.acquire(chain[:3]) is None
+
+
 def test_a_jump_away_from_the_track_is_taken_only_when_the_next_measure_confirms_it():
     """Four differences can fit a wrong pose well (one of them torn by noise): a measure
     whose fix jumps far from the track is unresolved until the next one lands near it
