@@ -19,15 +19,24 @@ SETTINGS = dict(period_min=21, period_max=29, min_high=2, pulses_required=3)
 
 class CheckerBench:
     """One US checker per channel of a testbench's levels, beside the design under test:
-    their acceptances and train ends, by channel, are the events it must match."""
+    their acceptances and train ends, by channel, are the events it must match.
 
-    def __init__(self, m, channels, pulse_width):
-        self.checkers = []
+    With ``edge_pulses``, the checkers time the edges too, and each pair is taken in the
+    cycle it is offered (as the capture unit's edge store does while it runs, one channel
+    a cycle, when ``min_high >= channels - 1``): the event ``("edge", cycle, index, rise,
+    fall, centre)`` has the offsets the edge store's read port gives (``rise - arrival``,
+    the stored fall ``- arrival - 1``) and the centre word it would write from the pairs
+    it holds, ``sum | count << 24`` over the first ``count = index + 1`` words of the
+    channel (the checker's ``centre_count`` once the pair is taken)."""
+
+    def __init__(self, m, channels, pulse_width, edge_pulses=0):
+        self.checkers, self.edge_pulses = [], edge_pulses
         for k in range(channels):
             m.submodules[f"checker{k}"] = checker = USChecker(period_width=8, timestamp_width=16,
-                                                              pulse_width=pulse_width)
+                                                              pulse_width=pulse_width, edge_pulses=edge_pulses)
             self.checkers.append(checker)
         self.events = [[] for _ in range(channels)]
+        self.store = [[(0, 0)] * edge_pulses for _ in range(channels)]     # the edge store's words
 
     def configure(self, ctx, settings):
         for checker in self.checkers:
@@ -43,22 +52,38 @@ class CheckerBench:
                 self.events[k].append(("ended", t, ctx.get(checker.train.pulses), ctx.get(checker.train.saturated)))
             if ctx.get(checker.train.accept):
                 self.events[k].append(("accept", t, ctx.get(checker.train.arrival)))
+            if self.edge_pulses:
+                offered = ctx.get(checker.train.edge)
+                ctx.set(checker.train.edge_taken, offered)
+                if offered:
+                    i, base = ctx.get(checker.train.edge_index), ctx.get(checker.train.arrival)
+                    assert ctx.get(checker.train.centre_count) == i     # the train's pairs in order
+                    pair = ((ctx.get(checker.train.edge_rise) - base) % (1 << 16),
+                            (ctx.get(checker.train.edge_fall) - base - 1) % (1 << 16))
+                    self.store[k][i] = pair
+                    centre = sum(map(sum, self.store[k][:i + 1])) % (1 << 24)
+                    self.events[k].append(("edge", t, i, *pair, centre | (i + 1) << 24))
+
+
+_ORDER = {"ended": 0, "accept": 1, "edge": 2}
 
 
 def by_cycle(events, horizon):
     """Each channel's events of cycles up to ``horizon`` (those the design under test could
-    know of by the end), in cycle order, an end before an acceptance of the same cycle."""
-    return [sorted((e for e in ev if e[1] <= horizon), key=lambda e: (e[1], e[0] != "ended")) for ev in events]
+    know of by the end), in cycle order, an end before an acceptance before a pair of the
+    same cycle."""
+    return [sorted((e for e in ev if e[1] <= horizon), key=lambda e: (e[1], _ORDER[e[0]])) for ev in events]
 
 
-def run_both(levels, pulse_width=8, **overrides):
-    """The checkers' events, the model's, and the front's overload count."""
-    s = {**SETTINGS, **overrides}
+def run_both(levels, pulse_width=8, edge_pulses=8, **overrides):
+    """The checkers' events, the model's, and the front's overload count (with
+    ``edge_pulses``, the pairs too; ``centre_pulses`` defaults to it)."""
+    s = {**SETTINGS, **({"centre_pulses": edge_pulses} if edge_pulses else {}), **overrides}
     n, cycles = len(levels), len(levels[0])
     m = Module()
     m.submodules.front = front = EdgeStamps(n, synchronize=False)
-    bench = CheckerBench(m, n, pulse_width)
-    model = TrainEngineModel(n, front.width, pulse_width=pulse_width, **s)
+    bench = CheckerBench(m, n, pulse_width, edge_pulses)
+    model = TrainEngineModel(n, front.width, pulse_width=pulse_width, edge_pulses=edge_pulses, **s)
     overloads = []
 
     async def testbench(ctx):
@@ -106,6 +131,9 @@ def test_a_burst_is_accepted_and_ends_at_the_checkers_cycles():
     want, got, overloads = run_both(levels_of(bursts, 250))
     assert overloads == 0 and want == got
     assert ("accept", 10 + 50 + 2 + 1, 10) in got[0] and ("ended", 10 + 125 + 29 + 3, 6, 0) in got[0]
+    # Pulse 1 of channel 0 rose at 35 and fell at 43 (its first low cycle): offsets 25 and
+    # 33, the centre word of two pairs 0 + 8 + 25 + 33; seen two cycles after the fall.
+    assert ("edge", 43 + 2, 1, 25, 33, 66 | 2 << 24) in got[0] and len([e for e in got[1] if e[0] == "edge"]) == 4
 
 
 # Gaps mostly near the period window (19..31 around 21..29), sometimes anything; high times
@@ -115,12 +143,14 @@ runs_strategy = st.lists(st.tuples(gap, st.integers(1, 12)), min_size=1, max_siz
 
 
 @settings(max_examples=examples(120), deadline=None)
-@example([[(25, 8)] * 10, [(25, 1), (25, 8)] * 4, [(30, 2)] * 6], 2, 3)
-@given(st.lists(runs_strategy, min_size=2, max_size=4), st.sampled_from([1, 2, 3, 5]), st.sampled_from([1, 3, 4]))
-def test_the_model_from_the_stamps_matches_the_checker(gaps_per_channel, min_high, required):
+@example([[(25, 8)] * 10, [(25, 1), (25, 8)] * 4, [(30, 2)] * 6], 2, 3, 8)
+@given(st.lists(runs_strategy, min_size=2, max_size=4), st.sampled_from([1, 2, 3, 5]), st.sampled_from([1, 3, 4]),
+       st.sampled_from([8, 8, 3, 1, 0]))
+def test_the_model_from_the_stamps_matches_the_checker(gaps_per_channel, min_high, required, centre):
+    """The acceptances, ends and (K = 8, centre_pulses as drawn; 0 acts as 1) pairs."""
     runs, ends = zip(*(runs_from(g, 6 + 3 * k) for k, g in enumerate(gaps_per_channel)))
     levels = levels_of(runs, max(ends) + 50)
-    want, got, overloads = run_both(levels, min_high=min_high, pulses_required=required)
+    want, got, overloads = run_both(levels, min_high=min_high, pulses_required=required, centre_pulses=centre)
     assume(overloads == 0)
     assert want == got
 
@@ -130,5 +160,21 @@ def test_the_model_from_the_stamps_matches_the_checker(gaps_per_channel, min_hig
 def test_saturating_counts_match(gaps, pulse_width):
     runs, end = runs_from([(25, 8)] * 9 + gaps, 6)
     want, got, overloads = run_both(levels_of([runs, []], end + 50), pulse_width=pulse_width, pulses_required=2)
+    assume(overloads == 0)
+    assert want == got
+
+
+# High times up to beyond period_max + 2 (a pulse that falls after its train's silence has
+# no pair), with gaps that leave them room.
+long_runs = st.lists(st.tuples(st.integers(19, 70), st.one_of(st.integers(1, 12), st.integers(26, 45))),
+                     min_size=1, max_size=10)
+
+
+@settings(max_examples=examples(30), deadline=None)
+@example([[(25, 8)] * 3 + [(60, 30), (25, 8)], [(25, 8)] * 3 + [(60, 31), (25, 8)]], 3)
+@given(st.lists(long_runs, min_size=2, max_size=3), st.sampled_from([1, 3]))
+def test_long_pulses_match(gaps_per_channel, required):
+    runs, ends = zip(*(runs_from(g, 6 + 3 * k) for k, g in enumerate(gaps_per_channel)))
+    want, got, overloads = run_both(levels_of(runs, max(ends) + 50), pulses_required=required)
     assume(overloads == 0)
     assert want == got

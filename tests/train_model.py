@@ -21,6 +21,18 @@ the event times below are the checker's, written as formulas of edge times:
 * *Silence*: from ``S = r_p + period_max + 2``, the first cycle ``T >= S`` whose previous
   cycle is not pending ends an active train (``ended`` at ``T + 1``, with the count and
   saturation so far). A run pending at ``S - 1`` defers it to the cycle after its fall.
+* *Edges* (with ``edge_pulses``, the checker's ``_edges`` with every pair taken at once): a
+  pulse that falls at ``F`` (its first low cycle) while its train is still active (before
+  the silence: ``F < S`` of its own rise, ``F <= r + period_max + 1``) and is among the
+  first ``centre_pulses`` pulses of that train (0 acts as 1, at most ``edge_pulses``) has
+  its pair at ``F + 2`` (the cycle the checker offers it): its index in the train, the
+  offsets ``r - arrival`` and ``F - arrival`` (what the edge store's read port gives: its
+  stored fall is ``F + 1``, read less one), and the train's *centre word* through it,
+  ``sum | count << 24``: the sum of the rising and falling offsets of its ``count = index
+  + 1`` pairs (the edge store's centre word if the train's edges stopped there). A train
+  that starts anew (a restart or after a silence) starts its pairs from index 0; a train
+  never accepted has its pairs too (the checker offers them; the capture unit keeps those
+  of the trains it registers).
 
 (Exact while ``period_max >= min_high``; the checker's settings take two cycles after a
 reset to apply, so the inputs start later.)
@@ -41,18 +53,23 @@ class _Channel:
         self.level, self.run_r, self.pulsed = 0, 0, False
         self.r_p = 0                    # the previous pulse's rise (the reset cycle before any)
         self.active, self.accepted, self.count, self.saturated, self.arrival = False, False, 0, False, 0
+        self.pairs, self.centre = 0, 0  # the train's pairs so far, and their sum
         self.done = -1                  # the last cycle whose level is accounted for
 
 
 class TrainEngineModel:
     """Feed it the presentations of :class:`hdl.edge_stamp.EdgeStamps` in order
-    (:meth:`present`); it returns the events, ``("accept", cycle, arrival)`` and
-    ``("ended", cycle, pulses, saturated)`` per channel, at the US checker's cycles."""
+    (:meth:`present`); it returns the events, ``("accept", cycle, arrival)``,
+    ``("ended", cycle, pulses, saturated)`` and, with ``edge_pulses``, ``("edge", cycle,
+    index, rise, fall, centre)`` per channel, at the US checker's cycles."""
 
-    def __init__(self, channels, width, *, period_min, period_max, min_high, pulses_required, pulse_width=8):
+    def __init__(self, channels, width, *, period_min, period_max, min_high, pulses_required, pulse_width=8,
+                 edge_pulses=0, centre_pulses=None):
         self.width = width
         self.pmin, self.pmax = period_min, period_max
         self.mh, self.required = max(1, min_high), max(1, pulses_required)
+        cp = edge_pulses if centre_pulses is None else centre_pulses
+        self.centre_pulses = min(max(1, cp), edge_pulses)      # 0 if no edges
         self.top = (1 << pulse_width) - 1
         self.channels = [_Channel() for _ in range(channels)]
         self.events = [[] for _ in range(channels)]
@@ -76,6 +93,12 @@ class TrainEngineModel:
             if value == ch.level:       # merged away (its run lay inside the interval)
                 continue
             self._segment(k, ch, t - 1)
+            if not value and ch.pulsed and ch.active and ch.pairs < self.centre_pulses:
+                # A pulse of the train fell at t (a silence at t or before ended the train).
+                pair = (ch.run_r - ch.arrival, t - ch.arrival)
+                ch.centre = (ch.centre if ch.pairs else 0) + sum(pair)
+                ch.pairs += 1
+                self.events[k].append(("edge", t + 2, ch.pairs - 1, *pair, ch.centre | ch.pairs << 24))
             ch.level = value
             if value:
                 ch.run_r, ch.pulsed = t, False
@@ -124,7 +147,7 @@ class TrainEngineModel:
         else:
             if ch.active and ch.accepted:
                 self.events[k].append(("ended", p + 2, ch.count, int(ch.saturated)))
-            ch.active, ch.count, ch.saturated, ch.arrival = True, 1, False, ch.run_r
+            ch.active, ch.count, ch.saturated, ch.arrival, ch.pairs = True, 1, False, ch.run_r, 0
             ch.accepted = self.required == 1
             if ch.accepted:
                 self.events[k].append(("accept", p + 2, ch.arrival))
