@@ -1,12 +1,14 @@
 """The event-driven receive path's shared train engine (issue 33): the US checker's train
-logic for every channel, one presentation of :class:`hdl.edge_stamp.EdgeStamps` a cycle,
-on local times (a few low bits of the timestamp), each channel's state in LUT RAM."""
+logic for every channel, and the edges of each train's first pulses with their centre sum,
+one presentation of :class:`hdl.edge_stamp.EdgeStamps` a cycle, on local times (a few low
+bits of the timestamp), each channel's state in LUT RAM."""
 
 from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
+from .params import ReceiveParams
 from .settings import group_layout
 
 
@@ -16,6 +18,9 @@ __all__ = ["TrainEngine", "ENGINE_STAGES"]
 #: the cycle before): the service period must be at least this, so that a channel's next
 #: presentation reads what the last one wrote.
 ENGINE_STAGES = 3
+
+#: Width of an edge offset in the edge store, bits.
+EDGE_WIDTH = ReceiveParams.EDGE_WIDTH
 
 
 def _signed(value):
@@ -46,11 +51,39 @@ class TrainEngine(wiring.Component):
       ending the old one if accepted; acceptance and such an end are at ``p + 2``;
     * silence ends an active train at ``T + 1``, ``T`` the first cycle from
       ``r_p + period_max + 2`` whose previous cycle is not pending (high in a run not yet a
-      pulse).
+      pulse);
+    * (with ``edge_pulses``) a pulse of rise ``r`` that falls at ``F`` (its first low cycle)
+      while its train is active (``F <= r + period_max + 1``: before the silence) and is
+      among the first ``centre_pulses`` of its train has its pair at ``F + 2``, the cycle the
+      checker offers it (:meth:`hdl.us_checker.USChecker._edges`).
+
+    *Edges* (``edge_pulses = K``, default 8; 0: none). Each such pulse is an *edge event*
+    (``edge``): ``edge_index`` (its place in the train, from 0), ``edge_rise = r - arrival``
+    and ``edge_fall = F - arrival`` (offsets from its train's first rise, exactly the pair
+    the edge store's read port gives today: :class:`hdl.edge_store.EdgeStore` stores the
+    checker's fall, ``F + 1``, and reads it less one), and ``centre_sum``, the sum of the
+    rising and falling offsets of the train's pairs through this one, so that
+    ``centre_sum | (edge_index + 1) << 24`` is the centre word the edge store makes from
+    the train's first ``edge_index + 1`` pairs. A train's pairs are indexed from 0 in
+    order whatever ends it (a restart or a silence starts the next train's from 0, a train
+    never accepted has its pairs too), and a pulse that falls after its train's silence
+    has none, as the checker's. The engine keeps only the running sum, in the channel's
+    word of a RAM (``centre``, written at each pair); the pair index is the train's count
+    (so ``edge_pulses <= 2**pulse_width - 2``). What a consumer does with the events (the
+    plan for the capture unit, not built here): write each pair into the edge store's
+    block RAM at ``channel * edge_block + edge_index`` as ``edge_rise | edge_fall << 16``
+    (offsets, so the store's read-port subtraction goes) and the centre word at
+    ``centres + channel``, unless the channel is held (its registered train's pairs are
+    kept, as the checker's ``hold`` does today); the record's centre word is then the one
+    of its train's last pair before the drain's end, and no ``edge_taken`` handshake is
+    needed (an event is never refused). The pair and the centre word are two writes of
+    one event: a dual-port block RAM (xc3sa) takes both in its cycle; a single write port
+    (iCE40) needs them apart (e.g. the centre words in a small RAM of their own).
 
     It is exact (the same outcomes as the checker) when nothing was merged and
     ``min_high >= period - 1`` and ``period_max >= min_high + period`` (``period`` the
-    service period): then an interval holds at most one pulse and no silence after one.
+    service period): then an interval holds at most one pulse, no silence after one, and
+    at most one pulse's fall.
 
     *Local times.* Nothing is kept or computed at the timestamp's full width. A
     presentation's interval (the cycles ``s = e - period + 1 .. e``, ``e`` two before the
@@ -74,9 +107,15 @@ class TrainEngine(wiring.Component):
     series) and registered as offsets; in stage B the interval is resolved with compares
     of ``width`` bits (which run pulses, where the silence lies) and the period test made
     (``u = r_p + period_max + 1 - r`` in ``[1, period_max + 1 - period_min]``, one
-    ``lw``-bit difference and one compare); in stage C the state is read again at the
+    ``lw``-bit difference and one compare), and, for the edges, the pair found (which run
+    falls after its pulse, whether its train is still active then, whether it is its
+    train's first pulse) with its high time ``F - r`` (one ``period_width + 1``-bit
+    difference); in stage C the state is read again at the
     write address, the train is updated, the state written back (each RAM only when its
-    field changes) and the events registered. So events are out :data:`ENGINE_STAGES`
+    field changes) and the events registered; the pair's offsets are made there, the rise's
+    against the arrival read (``offset_width`` bits, 0 for a train's first pulse) and the
+    fall's as the rise's plus the high time, and the centre sum read, added to and written
+    back (three more carry chains of ``offset_width`` bits and one of ``sum_width``). So events are out :data:`ENGINE_STAGES`
     cycles after the presentation, at most ``period + 1 + ENGINE_STAGES`` cycles after the
     cycle they stand for (at most ``period + 2`` in fact: the earliest event of an
     interval stands for ``s + 2``; ``tests/test_train_engine.py`` checks the bound). The
@@ -93,6 +132,10 @@ class TrainEngine(wiring.Component):
         As :class:`hdl.us_checker.USChecker`'s.
     timestamp_init : int
         The timestamp's reset value (a pulse's period before the first counts from reset).
+    edge_pulses : int
+        K, the pulses of a train whose edges are timed (at most, with ``centre_pulses``);
+        0 for none (no edge members, no ``centre`` RAM). At most ``2**pulse_width - 2``, and
+        ``K << period_width <= 2**16``.
     lut_ram : bool
         Ask synthesis for LUT RAM whatever the channel count (``ram_style =
         "distributed"``; default). Yosys keeps a few channels' state in flip-flops
@@ -111,7 +154,8 @@ class TrainEngine(wiring.Component):
     rise, fall : In(width)
         The front's presentation.
     settings : In(group_layout("checker", ...))
-        ``pulses_required``, ``period_min``, ``period_max``, ``min_high`` (registered here).
+        ``pulses_required``, ``period_min``, ``period_max``, ``min_high`` and (with
+        ``edge_pulses``) ``centre_pulses`` (0 acts as 1, at most K) (registered here).
     accept : Out(1), accept_at : Out(event_width), arrival : Out(arrival_width)
         A train of ``event_channel`` was accepted in the cycle whose low bits are
         ``accept_at``; the low bits of its first rise.
@@ -119,6 +163,11 @@ class TrainEngine(wiring.Component):
         An accepted train of ``event_channel`` ended in cycle ``ended_at`` (low bits), with
         its count.
     event_channel : Out(range(channels))
+        The channel of every event of the cycle.
+    edge : Out(1), edge_at : Out(event_width), edge_index : Out(range(edge_pulses))
+    edge_rise, edge_fall : Out(offset_width), centre_sum : Out(sum_width)
+        (With ``edge_pulses``.) A pair of ``event_channel`` (above), at the cycle whose low
+        bits are ``edge_at`` (``F + 2``).
 
     Attributes
     ----------
@@ -126,16 +175,20 @@ class TrainEngine(wiring.Component):
         The channels' state, one word a channel in each: ``flags`` (level, run pulsed,
         previous pulse aged, train active and accepted, count, saturated), written at
         every presentation; ``run_rise``, at a new run; ``pulse_rise``, at a pulse;
-        ``arrival``, at a train's start.
+        ``arrival``, at a train's start; with ``edge_pulses``, ``centre`` (the train's
+        centre sum so far), at a pair.
     arrival_width : int
         ``min(timestamp_width, period_width + pulse_width + 1)``: an acceptance comes less
         than ``2**(period_width + pulse_width)`` cycles after its train's first rise.
+    offset_width, sum_width : int
+        Bits of a pair's offsets (at most ``K * period_max + 1``) and of the centre sum (at
+        most ``K**2 * period_max + K``), for ``period_max < 2**period_width``.
     event_width : int
         Bits of an event's cycle: ``2**event_width > period + 1 + ENGINE_STAGES``.
     """
 
     def __init__(self, *, channels, period, width, period_width, pulse_width, timestamp_width, timestamp_init=0,
-                 lut_ram=True):
+                 edge_pulses=8, lut_ram=True):
         if period < max(channels, ENGINE_STAGES):
             raise ValueError(f"the engine needs a service period of at least {max(channels, ENGINE_STAGES)} "
                              f"cycles, not {period!r}")
@@ -144,8 +197,23 @@ class TrainEngine(wiring.Component):
         self.channels, self.period, self.width = channels, period, width
         self.period_width, self.pulse_width, self.timestamp_width = period_width, pulse_width, timestamp_width
         self.timestamp_init = timestamp_init
+        if edge_pulses < 0 or edge_pulses > (1 << pulse_width) - 2:
+            raise ValueError(f"the engine times the edges of at most 2**pulse_width - 2 = {(1 << pulse_width) - 2} "
+                             f"pulses (it takes a pair's index from the train's count, which saturates at "
+                             f"2**pulse_width - 1), not {edge_pulses!r}")
+        if edge_pulses << period_width > 1 << EDGE_WIDTH:
+            raise ValueError(f"{edge_pulses} pulses of up to 2**{period_width} cycles do not fit "
+                             f"{EDGE_WIDTH}-bit edge offsets")
+        self.edge_pulses = K = edge_pulses
         self.lw = lw = period_width + 2     # local times: modulo 2**lw, compared as differences
-        self.arrival_width = aw = min(timestamp_width, period_width + pulse_width + 1)
+        # A pair's offsets from its train's arrival are at most K * period_max + 1, their
+        # sum over a train's pairs at most K**2 * period_max + K.
+        pmax_top = (1 << period_width) - 1
+        self.offset_width = ow = (K * pmax_top + 1).bit_length() if K else 0
+        self.sum_width = (K * K * pmax_top + K).bit_length() if K else 0
+        if ow > timestamp_width:
+            raise ValueError(f"edge offsets of {ow} bits need a timestamp of as many, not {timestamp_width}")
+        self.arrival_width = aw = min(timestamp_width, max(period_width + pulse_width + 1, ow))
         self.event_width = (period + 1 + ENGINE_STAGES).bit_length()
         # The channels' state, in LUT RAMs (RAM16X1D, RAM16X1S on xc3sa, even for a few
         # channels) split by when they are written, so that nothing is written back
@@ -161,6 +229,18 @@ class TrainEngine(wiring.Component):
                                  attrs=distributed),
             "arrival":    Memory(shape=aw, depth=channels, init=[], attrs=distributed),
         }
+        if K:
+            self.memories["centre"] = Memory(shape=self.sum_width, depth=channels, init=[], attrs=distributed)
+        edges = {}
+        if K:
+            edges = {
+                "edge":        Out(1),
+                "edge_at":     Out(self.event_width),
+                "edge_index":  Out(range(K)),
+                "edge_rise":   Out(ow),
+                "edge_fall":   Out(ow),
+                "centre_sum":  Out(self.sum_width),
+            }
         super().__init__({
             "timestamp":  In(timestamp_width),
             "present":    In(1),
@@ -173,7 +253,7 @@ class TrainEngine(wiring.Component):
             "high":       In(1),
             "merged":     In(1),
             "settings":   In(group_layout("checker", period_width=period_width, pulse_width=pulse_width,
-                                          edge_count_width=1)),
+                                          edge_count_width=max(1, K.bit_length()))),
             "accept":     Out(1),
             "accept_at":  Out(self.event_width),
             "arrival":    Out(aw),
@@ -182,6 +262,7 @@ class TrainEngine(wiring.Component):
             "pulses":     Out(pulse_width),
             "saturated":  Out(1),
             "event_channel": Out(range(channels)),
+            **edges,
         })
 
     def elaborate(self, platform):
@@ -191,7 +272,8 @@ class TrainEngine(wiring.Component):
         top = (1 << cw) - 1
         for name, memory in self.memories.items():
             m.submodules[name] = memory
-        flags, run_rise, pulse_rise, arrivals = self.memories.values()
+        flags, run_rise, pulse_rise, arrivals = (self.memories[name] for name in
+                                                 ("flags", "run_rise", "pulse_rise", "arrival"))
         flags_a, flags_c, flags_w = flags.read_port(domain="comb"), flags.read_port(domain="comb"), flags.write_port()
         run_a, run_c, run_w = run_rise.read_port(domain="comb"), run_rise.read_port(domain="comb"), run_rise.write_port()
         pulse_a, pulse_w = pulse_rise.read_port(domain="comb"), pulse_rise.write_port()
@@ -241,6 +323,10 @@ class TrainEngine(wiring.Component):
                      a_x_due.eq(passed | (~_signed(x0_c) & (x0_c >= 2))),
                      a_x.eq(Mux(passed, period - 1, x0_c[:w] - 2)), a_aged.eq(aged),
                      a_since_run.eq(since_run), a_x0_c.eq(x0_c)]
+        # For the edges: the train's count is 1; the fall's offset from c.
+        a_count1, a_f_c = Signal(), Signal(w)
+        if self.edge_pulses:
+            m.d.sync += [a_count1.eq(st.count == 1), a_f_c.eq(ts[:w] - self.fall)]
 
         # --- Stage B: the runs of the interval, the pulse and the silence -----------------
         # Offsets from e: a larger offset is an earlier cycle; "due" is at most e.
@@ -282,6 +368,12 @@ class TrainEngine(wiring.Component):
         u = (since_rise - a_x0_c)[:lw]
         period_ok = ~a_aged & ~_signed(u) & (u != 0) & (u.as_signed() <= window.as_signed())
 
+        # A pulse falls in the interval (at a_f): the pending run's after its pulse here, the
+        # new run's after its pulse, or a run that pulsed before, whose train is still active
+        # at its fall (the silence, at x + 1, comes after it). At most one a presentation.
+        pair_new = (on_a & a_pulse & a_fell) | (b_pulse & b_falls)
+        pair_old = a_level & a_pulsed & a_fell & a_active & ~x_before_f
+
         b_valid, b_ch = Signal(), Signal.like(a_ch)
         b_pulse_on, b_from_a, b_new, b_pulse_o = Signal(), Signal(), Signal(), Signal(w)
         b_silence, b_x, b_aged, b_high, b_rose, b_r_c, b_ok = (Signal(), Signal(w), Signal(), Signal(), Signal(),
@@ -290,6 +382,18 @@ class TrainEngine(wiring.Component):
                      b_pulse_on.eq(pulse_any), b_from_a.eq(a_pulse), b_new.eq(b_pulse), b_pulse_o.eq(pulse_o),
                      b_silence.eq(silence), b_x.eq(silence_o), b_aged.eq(a_aged), b_high.eq(a_high),
                      b_rose.eq(new_b), b_r_c.eq(a_r_c), b_ok.eq(period_ok)]
+        # For the pair, from flip-flops: whether this interval's pulse extends the train (as
+        # stage C's `extends`), and whether the pair's pulse is its train's first.
+        # The pair's high time F - r (at most period_max + 1), from the offsets from c of its
+        # rise (the new run's, or the run's before the interval) and of its fall.
+        b_pair, b_pair_old, b_pair_b, b_f, b_first = Signal(), Signal(), Signal(), Signal(w), Signal()
+        b_high_time = Signal(pw + 1)
+        if self.edge_pulses:
+            pair_b = b_pulse & b_falls
+            extends_b = a_active & ~silence & period_ok
+            m.d.sync += [b_pair.eq(pair_new | pair_old), b_pair_old.eq(pair_old), b_pair_b.eq(pair_b), b_f.eq(a_f),
+                         b_first.eq(Mux(pair_old, a_count1, ~extends_b)),
+                         b_high_time.eq(Mux(pair_b, a_r_c, a_since_run) - a_f_c)]
 
         # --- Stage C: the train, the events, the state written back -----------------------
         st = flags_c.data
@@ -333,4 +437,39 @@ class TrainEngine(wiring.Component):
                      self.arrival.eq(Mux(extends, arrival, prise)),
                      self.ended.eq(b_valid & ended), self.ended_at.eq(event_time(end_o)),
                      self.pulses.eq(count), self.saturated.eq(saturated)]
+        if self.edge_pulses:
+            self._edges(m, ch=b_ch, valid=b_valid, pair=b_pair, pair_old=b_pair_old, pair_b=b_pair_b, f=b_f,
+                        first=b_first, high_time=b_high_time, count=count, arrival=arrival, rise=rise,
+                        run_rise=run_c.data, event_time=event_time)
         return m
+
+    def _edges(self, m, *, ch, valid, pair, pair_old, pair_b, f, first, high_time, count, arrival, rise, run_rise,
+               event_time):
+        """Stage C of a pair: its offsets from its train's arrival, the train's centre sum."""
+        K, ow, sw = self.edge_pulses, self.offset_width, self.sum_width
+        s = self.settings
+        cp = Signal(range(K + 1), init=K)          # centre_pulses: 0 acts as 1, at most K
+        m.d.sync += cp.eq(Mux(s.centre_pulses == 0, 1, Mux(s.centre_pulses > K, K, s.centre_pulses)))
+        sum_rw, sum_w = self.memories["centre"].read_port(domain="comb"), self.memories["centre"].write_port()
+        m.d.comb += [sum_rw.addr.eq(ch), sum_w.addr.eq(ch)]
+        # The pair's index: 0 for its train's first pulse, else the train's count before it:
+        # the count read less one if that pulse came in an earlier presentation, the count
+        # read if in this one. (A count saturated at 2**pulse_width - 1 is beyond K.)
+        kb = len(cp)
+        cp_m1 = Signal(kb)
+        m.d.sync += cp_m1.eq(Mux(s.centre_pulses <= 1, 0, Mux(s.centre_pulses > K, K - 1, s.centre_pulses - 1)))
+        index = Signal(range(K))
+        m.d.comb += index.eq(Mux(first, 0, count[:len(index)] - pair_old))
+        # index < cp: count - pair_old <= cp - 1, or count <= cp - 1 + pair_old.
+        within = (count[kb:] == 0) & (count[:kb] <= Mux(pair_old, cp, cp_m1))
+        taken = valid & pair & (first | within)
+        # Offsets: the first pulse's rise is the arrival; a later pulse's train goes on, so
+        # its arrival is the one kept. The fall's is the rise's plus the high time.
+        rise_o, fall_o, pair_sum = Signal(ow), Signal(ow), Signal(ow + 1)
+        m.d.comb += [rise_o.eq((Mux(pair_b, rise, run_rise) - arrival) & (~first).replicate(ow)),
+                     fall_o.eq(rise_o + high_time), pair_sum.eq((rise_o << 1) + high_time)]
+        centre = Signal(sw)
+        m.d.comb += centre.eq((sum_rw.data & (~first).replicate(sw)) + pair_sum)
+        m.d.comb += [sum_w.data.eq(centre), sum_w.en.eq(taken)]
+        m.d.sync += [self.edge.eq(taken), self.edge_at.eq(event_time(f)), self.edge_index.eq(index),
+                     self.edge_rise.eq(rise_o), self.edge_fall.eq(fall_o), self.centre_sum.eq(centre)]

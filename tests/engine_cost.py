@@ -1,10 +1,11 @@
 """The area of the event-driven front and train engine (issue 33), synthesized alone:
 :class:`hdl.edge_stamp.EdgeStamps` + :class:`hdl.train_engine.TrainEngine` at the
 receiver's parameters for a clock (default 50 MHz: 12-bit periods, 8-bit counts, 32-bit
-timestamps), the service period the least the engine takes, through Yosys
+timestamps, the edges of the first 8 pulses), the service period the least the engine takes, through Yosys
 ``synth_xilinx -flatten -family xc3sa`` (YoWASP), counted as a map report counts cells.
 
-Run from the project's root: ``python -m tests.engine_cost 3 16`` (channel counts).
+Run from the project's root: ``python -m tests.engine_cost 3 16`` (channel counts; each
+with the edges of K = 8 pulses and without, K = 0; ``--edges 8`` or ``--edges 0`` for one).
 Not a test: it only prints the figures the design notes quote
 (``docs/gateware-redesign.md``).
 """
@@ -31,14 +32,15 @@ __all__ = ["front_and_engine", "cost"]
 _PRESENTATION = ("present", "channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged")
 
 
-def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, lut_ram=True):
+def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, lut_ram=True, edge_pulses=8):
     """A top with the front's comparator inputs, the timestamp and the checker settings
     in, and the engine's events and the front's overload count out."""
     params = ReceiveParams(clk_freq=clk_freq, channels=max(2, channels), timestamp_width=timestamp_width)
     period = max(channels, ENGINE_STAGES)
     front = EdgeStamps(channels, period=period)
     engine = TrainEngine(channels=channels, period=period, width=front.width, period_width=params.period_width,
-                         pulse_width=params.pulse_width, timestamp_width=timestamp_width, lut_ram=lut_ram)
+                         pulse_width=params.pulse_width, timestamp_width=timestamp_width, lut_ram=lut_ram,
+                         edge_pulses=edge_pulses)
     events = {name: Out(member.shape) for name, member in engine.signature.members.items()
               if member.flow == wiring.Out}
 
@@ -46,7 +48,8 @@ def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, lut_ram=True):
         def __init__(self):
             super().__init__({"rx": In(channels), "timestamp": In(timestamp_width),
                               "settings": In(group_layout("checker", period_width=params.period_width,
-                                                          pulse_width=params.pulse_width, edge_count_width=1)),
+                                                          pulse_width=params.pulse_width,
+                                                          edge_count_width=max(1, edge_pulses.bit_length()))),
                               **events, "overloads": Out(16)})
 
         def elaborate(self, platform):
@@ -92,8 +95,16 @@ def cost(channels, **kwargs):
 
 
 if __name__ == "__main__":
-    for n in map(int, sys.argv[1:] or ["3", "16"]):
-        period, figures = cost(n)
-        cells = figures.pop("cells")
-        print(f"{n} channels, service period {period}: " + ", ".join(f"{k} {v}" for k, v in figures.items()))
-        print("    " + ", ".join(f"{k} {v}" for k, v in cells.items() if not k.startswith("$")))
+    # Channel counts; "--edges K" (default 8, both K and 0 with "--edges both").
+    args, edges = sys.argv[1:], ["8", "0"]
+    if "--edges" in args:
+        at = args.index("--edges")
+        edges = ["8", "0"] if args[at + 1] == "both" else [args[at + 1]]
+        del args[at:at + 2]
+    for n in map(int, args or ["3", "16"]):
+        for k in map(int, edges):
+            period, figures = cost(n, edge_pulses=k)
+            cells = figures.pop("cells")
+            print(f"{n} channels, edges K = {k}, service period {period}: "
+                  + ", ".join(f"{name} {v}" for name, v in figures.items()))
+            print("    " + ", ".join(f"{name} {v}" for name, v in cells.items() if not name.startswith("$")))

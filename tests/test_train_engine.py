@@ -10,7 +10,7 @@ from amaranth.sim import Simulator
 
 from hdl.edge_stamp import EdgeStamps
 from hdl.train_engine import ENGINE_STAGES, TrainEngine
-from tests.test_train_model import CheckerBench, by_cycle, levels_of, runs_from, runs_strategy
+from tests.test_train_model import CheckerBench, by_cycle, levels_of, long_runs, runs_from, runs_strategy
 from tests.train_model import lift
 from tier import examples
 
@@ -18,18 +18,19 @@ from tier import examples
 SETTINGS = dict(period_min=21, period_max=29, min_high=2, pulses_required=3)
 
 
-def run_both(levels, pulse_width=8, **overrides):
-    """The checkers' events, the engine's, and the front's overload count."""
-    s = {**SETTINGS, **overrides}
+def run_both(levels, pulse_width=8, edge_pulses=8, **overrides):
+    """The checkers' events, the engine's, and the front's overload count (with
+    ``edge_pulses``, the pairs too; ``centre_pulses`` defaults to it)."""
+    s = {**SETTINGS, **({"centre_pulses": edge_pulses} if edge_pulses else {}), **overrides}
     n, cycles = len(levels), len(levels[0])
     period = max(n, ENGINE_STAGES)
     m = Module()
     m.submodules.front = front = EdgeStamps(n, period=period, synchronize=False)
     m.submodules.engine = engine = TrainEngine(channels=n, period=period, width=front.width, period_width=8,
-                                               pulse_width=pulse_width, timestamp_width=16)
+                                               pulse_width=pulse_width, timestamp_width=16, edge_pulses=edge_pulses)
     for name in ("channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged", "present"):
         m.d.comb += getattr(engine, name).eq(getattr(front, name))
-    bench = CheckerBench(m, n, pulse_width)
+    bench = CheckerBench(m, n, pulse_width, edge_pulses)
     got, overloads = [[] for _ in range(n)], []
 
     async def testbench(ctx):
@@ -52,6 +53,11 @@ def run_both(levels, pulse_width=8, **overrides):
                 accept_at = lift(ctx.get(engine.accept_at), engine.event_width, t)
                 got[k].append(("accept", accept_at, lift(ctx.get(engine.arrival), engine.arrival_width, t)))
                 assert t - accept_at <= period + 1 + ENGINE_STAGES
+            if edge_pulses and ctx.get(engine.edge):
+                edge_at, i = lift(ctx.get(engine.edge_at), engine.event_width, t), ctx.get(engine.edge_index)
+                got[k].append(("edge", edge_at, i, ctx.get(engine.edge_rise), ctx.get(engine.edge_fall),
+                               ctx.get(engine.centre_sum) | (i + 1) << 24))
+                assert t - edge_at <= period + 1 + ENGINE_STAGES
             await ctx.tick()
         overloads.append(ctx.get(front.overloads))
 
@@ -68,15 +74,18 @@ def test_a_burst_is_accepted_and_ends_at_the_checkers_cycles():
     want, got, overloads = run_both(levels_of(bursts, 250))
     assert overloads == 0 and want == got
     assert ("accept", 10 + 50 + 2 + 1, 10) in got[0] and ("ended", 10 + 125 + 29 + 3, 6, 0) in got[0]
+    assert ("edge", 43 + 2, 1, 25, 33, 66 | 2 << 24) in got[0] and len([e for e in got[1] if e[0] == "edge"]) == 4
 
 
 @settings(max_examples=examples(100), deadline=None)
-@example([[(25, 8)] * 10, [(25, 1), (25, 8)] * 4, [(30, 2)] * 6], 3, 3)
-@given(st.lists(runs_strategy, min_size=2, max_size=4), st.sampled_from([3, 4, 6]), st.sampled_from([1, 3, 4]))
-def test_the_engine_matches_the_checker(gaps_per_channel, min_high, required):
+@example([[(25, 8)] * 10, [(25, 1), (25, 8)] * 4, [(30, 2)] * 6], 3, 3, 8)
+@given(st.lists(runs_strategy, min_size=2, max_size=4), st.sampled_from([3, 4, 6]), st.sampled_from([1, 3, 4]),
+       st.sampled_from([8, 8, 3, 1, 0]))
+def test_the_engine_matches_the_checker(gaps_per_channel, min_high, required, centre):
+    """The acceptances, ends and (K = 8, centre_pulses as drawn; 0 acts as 1) pairs."""
     runs, ends = zip(*(runs_from(g, 6 + 3 * k) for k, g in enumerate(gaps_per_channel)))
     levels = levels_of(runs, max(ends) + 60)
-    want, got, overloads = run_both(levels, min_high=min_high, pulses_required=required)
+    want, got, overloads = run_both(levels, min_high=min_high, pulses_required=required, centre_pulses=centre)
     assume(overloads == 0)
     assert want == got
 
@@ -85,8 +94,9 @@ def test_the_engine_matches_the_checker(gaps_per_channel, min_high, required):
 @given(runs_strategy, st.sampled_from([2, 3]))
 def test_saturating_counts_match(gaps, pulse_width):
     runs, end = runs_from([(25, 8)] * 9 + gaps, 6)
+    # (The engine times the edges of at most 2**pulse_width - 2 pulses.)
     want, got, overloads = run_both(levels_of([runs, []], end + 60), pulse_width=pulse_width, pulses_required=2,
-                                    min_high=3)
+                                    min_high=3, edge_pulses=(1 << pulse_width) - 2)
     assume(overloads == 0)
     assert want == got
 
@@ -109,3 +119,22 @@ def test_sixteen_channels_at_a_service_period_of_sixteen(trains):
     want, got, overloads = run_both(levels, period_min=85, period_max=115, min_high=16, pulses_required=3)
     assume(overloads == 0)
     assert want == got and all(want)
+
+
+@settings(max_examples=examples(30), deadline=None)
+@example([[(25, 8)] * 3 + [(60, 30), (25, 8)], [(25, 8)] * 3 + [(60, 31), (25, 8)]], 3, 3)
+@given(st.lists(long_runs, min_size=2, max_size=3), st.sampled_from([3, 6]), st.sampled_from([1, 3]))
+def test_long_pulses_match(gaps_per_channel, min_high, required):
+    """High times beyond period_max + 2 too: a pulse that falls after its train's silence
+    has no pair."""
+    runs, ends = zip(*(runs_from(g, 6 + 3 * k) for k, g in enumerate(gaps_per_channel)))
+    want, got, overloads = run_both(levels_of(runs, max(ends) + 60), min_high=min_high, pulses_required=required)
+    assume(overloads == 0)
+    assert want == got
+
+
+def test_without_edges():
+    """edge_pulses = 0: no edge ports, the same trains."""
+    bursts = [[(10 + 25 * i, 8) for i in range(6)], [(17 + 25 * i, 8) for i in range(4)], []]
+    want, got, overloads = run_both(levels_of(bursts, 250), edge_pulses=0)
+    assert overloads == 0 and want == got and not any(e[0] == "edge" for ev in got for e in ev)
