@@ -9,6 +9,7 @@ from amaranth import Module
 from amaranth.sim import Simulator
 
 from hdl.edge_stamp import EdgeStamps
+from hdl.edge_store import EdgeStore
 from hdl.train_engine import ENGINE_STAGES, TrainEngine
 from tests.test_train_model import CheckerBench, by_cycle, levels_of, long_runs, runs_from, runs_strategy
 from tests.train_model import lift
@@ -138,3 +139,74 @@ def test_without_edges():
     bursts = [[(10 + 25 * i, 8) for i in range(6)], [(17 + 25 * i, 8) for i in range(4)], []]
     want, got, overloads = run_both(levels_of(bursts, 250), edge_pulses=0)
     assert overloads == 0 and want == got and not any(e[0] == "edge" for ev in got for e in ev)
+
+
+def test_the_edge_store_holds_what_the_edge_events_say():
+    """Today's path itself: three checkers with edges into an EdgeStore (taking one channel
+    a cycle, min_high >= channels - 1), its centre words summed and every word read back
+    through its read port, against the store image the engine's edge events make: per
+    channel, the pairs of its last train (from its last index-0 event), at or beyond their
+    count 0, and the centre word of that train's last pair."""
+    K, n = 8, 3
+    trains = [[(10 + 25 * i, 8) for i in range(11)],                      # more pulses than K
+              [(17 + 25 * i, 6) for i in range(5)] + [(17 + 25 * 4 + 40 + 25 * i, 9) for i in range(3)],
+              [(12 + 23 * i, 4) for i in range(6)]]                      # a restart on channel 1
+    levels = levels_of(trains, 420)
+    s = {**SETTINGS, "centre_pulses": K}
+    m = Module()
+    m.submodules.front = front = EdgeStamps(n, period=n, synchronize=False)
+    m.submodules.engine = engine = TrainEngine(channels=n, period=n, width=front.width, period_width=8,
+                                               pulse_width=8, timestamp_width=16, edge_pulses=K)
+    for name in ("channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged", "present"):
+        m.d.comb += getattr(engine, name).eq(getattr(front, name))
+    bench = CheckerBench(m, n, 8, K, take=False)
+    m.submodules.store = store = EdgeStore(channels=n, edge_pulses=K, edge_width=16)
+    for k, checker in enumerate(bench.checkers):
+        t = checker.train
+        m.d.comb += [store.edge[k].eq(t.edge), store.index[k].eq(t.edge_index), store.rise[k].eq(t.edge_rise),
+                     store.fall[k].eq(t.edge_fall), t.edge_taken.eq(store.taken[k]),
+                     store.count[k].eq(t.centre_count), store.arrival[k].eq(t.arrival)]
+    events = [[] for _ in range(n)]
+    words = {}
+
+    async def testbench(ctx):
+        bench.configure(ctx, s)
+        for name, value in s.items():
+            ctx.set(engine.settings[name], value)
+        ctx.set(store.run, 1)
+        for t in range(len(levels[0])):
+            ctx.set(front.timestamp, t % (1 << front.width))
+            ctx.set(engine.timestamp, t)
+            bench.step(ctx, levels, t)
+            for k in range(n):
+                ctx.set(front.rx[k], levels[k][t])
+            if ctx.get(engine.edge):
+                events[ctx.get(engine.event_channel)].append(
+                    (ctx.get(engine.edge_index), ctx.get(engine.edge_rise), ctx.get(engine.edge_fall),
+                     ctx.get(engine.centre_sum)))
+            await ctx.tick()
+        ctx.set(store.run, 0)
+        ctx.set(store.sum, 1)
+        while not ctx.get(store.summed):
+            await ctx.tick()
+        ctx.set(store.sum, 0)
+        for addr in range(store.size + 1):          # two cycles of latency: set, tick, tick, read
+            if addr < store.size:
+                ctx.set(store.read_addr, addr)
+            await ctx.tick()
+            if addr >= 1:
+                words[addr - 1] = ctx.get(store.read_data)
+
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    want = {}
+    for k, ev in enumerate(events):
+        last = max(i for i, e in enumerate(ev) if e[0] == 0)
+        train = ev[last:]
+        assert [e[0] for e in train] == list(range(len(train)))
+        for i in range(store.block):
+            want[k * store.block + i] = train[i][1] | train[i][2] << 16 if i < len(train) else 0
+        want[store.centres + k] = train[-1][3] | len(train) << 24
+    assert [len(ev) for ev in events] == [8, 5 + 3, 6] and words == want

@@ -27,10 +27,11 @@ class CheckerBench:
     fall, centre)`` has the offsets the edge store's read port gives (``rise - arrival``,
     the stored fall ``- arrival - 1``) and the centre word it would write from the pairs
     it holds, ``sum | count << 24`` over the first ``count = index + 1`` words of the
-    channel (the checker's ``centre_count`` once the pair is taken)."""
+    channel (the checker's ``centre_count`` once the pair is taken). With ``take`` False
+    the pairs are left to the caller (an edge store of its own)."""
 
-    def __init__(self, m, channels, pulse_width, edge_pulses=0):
-        self.checkers, self.edge_pulses = [], edge_pulses
+    def __init__(self, m, channels, pulse_width, edge_pulses=0, take=True):
+        self.checkers, self.edge_pulses, self.take = [], edge_pulses, take
         for k in range(channels):
             m.submodules[f"checker{k}"] = checker = USChecker(period_width=8, timestamp_width=16,
                                                               pulse_width=pulse_width, edge_pulses=edge_pulses)
@@ -52,7 +53,7 @@ class CheckerBench:
                 self.events[k].append(("ended", t, ctx.get(checker.train.pulses), ctx.get(checker.train.saturated)))
             if ctx.get(checker.train.accept):
                 self.events[k].append(("accept", t, ctx.get(checker.train.arrival)))
-            if self.edge_pulses:
+            if self.edge_pulses and self.take:
                 offered = ctx.get(checker.train.edge)
                 ctx.set(checker.train.edge_taken, offered)
                 if offered:
