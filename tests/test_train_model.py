@@ -28,10 +28,13 @@ class CheckerBench:
     the stored fall ``- arrival - 1``) and the centre word it would write from the pairs
     it holds, ``sum | count << 24`` over the first ``count = index + 1`` words of the
     channel (the checker's ``centre_count`` once the pair is taken). With ``take`` False
-    the pairs are left to the caller (an edge store of its own)."""
+    the pairs are left to the caller (an edge store of its own). With ``quiet``, the
+    changes of ``train.quiet``: ``("quiet_start", t)``, ``("quiet_end", t)`` at the first
+    cycle of the new level."""
 
-    def __init__(self, m, channels, pulse_width, edge_pulses=0, take=True):
-        self.checkers, self.edge_pulses, self.take = [], edge_pulses, take
+    def __init__(self, m, channels, pulse_width, edge_pulses=0, take=True, quiet=False):
+        self.checkers, self.edge_pulses, self.take, self.quiet = [], edge_pulses, take, quiet
+        self.was_quiet = [0] * channels
         for k in range(channels):
             m.submodules[f"checker{k}"] = checker = USChecker(period_width=8, timestamp_width=16,
                                                               pulse_width=pulse_width, edge_pulses=edge_pulses)
@@ -53,6 +56,11 @@ class CheckerBench:
                 self.events[k].append(("ended", t, ctx.get(checker.train.pulses), ctx.get(checker.train.saturated)))
             if ctx.get(checker.train.accept):
                 self.events[k].append(("accept", t, ctx.get(checker.train.arrival)))
+            if self.quiet:
+                quiet = ctx.get(checker.train.quiet)
+                if quiet != self.was_quiet[k]:
+                    self.events[k].append(("quiet_start" if quiet else "quiet_end", t))
+                    self.was_quiet[k] = quiet
             if self.edge_pulses and self.take:
                 offered = ctx.get(checker.train.edge)
                 ctx.set(checker.train.edge_taken, offered)
@@ -66,7 +74,7 @@ class CheckerBench:
                     self.events[k].append(("edge", t, i, *pair, centre | (i + 1) << 24))
 
 
-_ORDER = {"ended": 0, "accept": 1, "edge": 2}
+_ORDER = {"ended": 0, "accept": 1, "edge": 2, "quiet_end": 3, "quiet_start": 4}
 
 
 def by_cycle(events, horizon):
@@ -76,15 +84,15 @@ def by_cycle(events, horizon):
     return [sorted((e for e in ev if e[1] <= horizon), key=lambda e: (e[1], _ORDER[e[0]])) for ev in events]
 
 
-def run_both(levels, pulse_width=8, edge_pulses=8, **overrides):
+def run_both(levels, pulse_width=8, edge_pulses=8, quiet=True, **overrides):
     """The checkers' events, the model's, and the front's overload count (with
     ``edge_pulses``, the pairs too; ``centre_pulses`` defaults to it)."""
     s = {**SETTINGS, **({"centre_pulses": edge_pulses} if edge_pulses else {}), **overrides}
     n, cycles = len(levels), len(levels[0])
     m = Module()
     m.submodules.front = front = EdgeStamps(n, synchronize=False)
-    bench = CheckerBench(m, n, pulse_width, edge_pulses)
-    model = TrainEngineModel(n, front.width, pulse_width=pulse_width, edge_pulses=edge_pulses, **s)
+    bench = CheckerBench(m, n, pulse_width, edge_pulses, quiet=quiet)
+    model = TrainEngineModel(n, front.width, pulse_width=pulse_width, edge_pulses=edge_pulses, quiet=quiet, **s)
     overloads = []
 
     async def testbench(ctx):
@@ -135,6 +143,9 @@ def test_a_burst_is_accepted_and_ends_at_the_checkers_cycles():
     # Pulse 1 of channel 0 rose at 35 and fell at 43 (its first low cycle): offsets 25 and
     # 33, the centre word of two pairs 0 + 8 + 25 + 33; seen two cycles after the fall.
     assert ("edge", 43 + 2, 1, 25, 33, 66 | 2 << 24) in got[0] and len([e for e in got[1] if e[0] == "edge"]) == 4
+    # Quiet from reset's S = 0 + 29 + 2 on the silent channel 2; on channel 0 (its first rise
+    # before that) from its last pulse's S, the cycle of its train's silence.
+    assert got[2] == [("quiet_start", 31)] and ("quiet_start", 135 + 31) in got[0]
 
 
 # Gaps mostly near the period window (19..31 around 21..29), sometimes anything; high times

@@ -34,6 +34,14 @@ the event times below are the checker's, written as formulas of edge times:
   never accepted has its pairs too (the checker offers them; the capture unit keeps those
   of the trains it registers).
 
+* *Quiet* (the checker's ``train.quiet``, a level, whether a train is active or not): cycle
+  ``t`` is quiet if ``t >= S`` (``S`` of the latest pulse whose pulse cycle is before ``t``,
+  or of reset) and ``t - 1`` is not pending (nor a pulse's cycle). So a quiet stretch
+  *starts* at ``S`` (unless ``S - 1`` is pending) or at the cycle after a pending run's
+  fall (a glitch's, once ``S`` has passed), and *ends* at ``r + 1`` for a rise ``r`` in it;
+  events ``("quiet_start", t)`` and ``("quiet_end", t)``, ``t`` the first cycle of the
+  new level. (The capture unit arms a channel when it sees it quiet.)
+
 (Exact while ``period_max >= min_high``; the checker's settings take two cycles after a
 reset to apply, so the inputs start later.)
 """
@@ -54,18 +62,20 @@ class _Channel:
         self.r_p = 0                    # the previous pulse's rise (the reset cycle before any)
         self.active, self.accepted, self.count, self.saturated, self.arrival = False, False, 0, False, 0
         self.pairs, self.centre = 0, 0  # the train's pairs so far, and their sum
+        self.quiet = False              # quiet in the cycle after `done`
         self.done = -1                  # the last cycle whose level is accounted for
 
 
 class TrainEngineModel:
     """Feed it the presentations of :class:`hdl.edge_stamp.EdgeStamps` in order
     (:meth:`present`); it returns the events, ``("accept", cycle, arrival)``,
-    ``("ended", cycle, pulses, saturated)`` and, with ``edge_pulses``, ``("edge", cycle,
-    index, rise, fall, centre)`` per channel, at the US checker's cycles."""
+    ``("ended", cycle, pulses, saturated)``, with ``edge_pulses`` ``("edge", cycle,
+    index, rise, fall, centre)``, and with ``quiet`` ``("quiet_start", cycle)`` and
+    ``("quiet_end", cycle)`` per channel, at the US checker's cycles."""
 
     def __init__(self, channels, width, *, period_min, period_max, min_high, pulses_required, pulse_width=8,
-                 edge_pulses=0, centre_pulses=None):
-        self.width = width
+                 edge_pulses=0, centre_pulses=None, quiet=False):
+        self.width, self.quiet = width, quiet
         self.pmin, self.pmax = period_min, period_max
         self.mh, self.required = max(1, min_high), max(1, pulses_required)
         cp = edge_pulses if centre_pulses is None else centre_pulses
@@ -113,6 +123,8 @@ class TrainEngineModel:
         a = ch.done + 1
         if b < a:
             return
+        if self.quiet:
+            self._quiet(k, ch, a, b)
         while True:
             pulse = ch.run_r + self.mh - 1 if ch.level and not ch.pulsed else None
             silence = None
@@ -131,6 +143,23 @@ class TrainEngineModel:
                 continue
             break
         ch.done = b
+
+    def _quiet(self, k, ch, a, b):
+        """The quiet changes of cycles ``a + 1 .. b + 1`` (those ``a .. b`` decide)."""
+        x0 = ch.r_p + self.pmax + 1                 # S - 1
+        if ch.level and not ch.pulsed:
+            # Pending (the pulse's own cycle too) from the run's rise until its pulse.
+            p = ch.run_r + self.mh - 1
+            if ch.quiet:                            # a is the rise
+                self.events[k].append(("quiet_end", a + 1))
+                ch.quiet = False
+            if p > b:
+                return
+            a, x0 = p + 1, ch.run_r + self.pmax + 1
+        u = max(a, x0)
+        if not ch.quiet and u <= b:
+            self.events[k].append(("quiet_start", u + 1))
+            ch.quiet = True
 
     def _pulse(self, k, ch, p):
         period = ch.run_r - ch.r_p
