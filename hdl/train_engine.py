@@ -1,7 +1,8 @@
 """The event-driven receive path's shared train engine (issue 33): the US checker's train
-logic for every channel, and the edges of each train's first pulses with their centre sum,
-one presentation of :class:`hdl.edge_stamp.EdgeStamps` a cycle, on local times (a few low
-bits of the timestamp), each channel's state in LUT RAM."""
+logic for every channel, the edges of each train's first pulses with their centre sum, and
+the channels' quiet (the capture unit's arming), as events, one presentation of
+:class:`hdl.edge_stamp.EdgeStamps` a cycle, on local times (a few low bits of the
+timestamp), each channel's state in LUT RAM."""
 
 from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import data, wiring
@@ -80,6 +81,20 @@ class TrainEngine(wiring.Component):
     one event: a dual-port block RAM (xc3sa) takes both in its cycle; a single write port
     (iCE40) needs them apart (e.g. the centre words in a small RAM of their own).
 
+    *Quiet* (``quiet``, default on): the checker's ``train.quiet``, the level the capture
+    unit arms a channel by, as events at the first cycle of each new level, for an
+    inactive channel as for an active one. Cycle ``t`` is quiet if ``t >= S`` (``S =
+    r_p + period_max + 2`` of the latest pulse whose pulse cycle is before ``t``, or of
+    reset) and ``t - 1`` is not pending (nor a pulse's cycle): so a quiet stretch starts at
+    ``S`` (the active train's silence ``T``; deferred by a run pending at ``S - 1``) or at
+    the cycle after a glitch's fall once ``S`` has passed, and ends at ``r + 1`` for a rise
+    ``r``. A presentation has at most three changes, in this order: ``quiet_start`` (a
+    start before the interval's rise, if any), ``quiet_end`` (at that rise), and
+    ``quiet_restart`` (a start after it: the new run was a glitch), each with the low bits
+    of its cycle (``..._at``). The level at the interval's end is a flag of the channel's
+    word (a don't-care while a run is pending). A consumer that keeps each channel's last
+    change and its level has today's ``quiet`` at every cycle, delayed.
+
     It is exact (the same outcomes as the checker) when nothing was merged and
     ``min_high >= period - 1`` and ``period_max >= min_high + period`` (``period`` the
     service period): then an interval holds at most one pulse, no silence after one, and
@@ -115,10 +130,13 @@ class TrainEngine(wiring.Component):
     field changes) and the events registered; the pair's offsets are made there, the rise's
     against the arrival read (``offset_width`` bits, 0 for a train's first pulse) and the
     fall's as the rise's plus the high time, and the centre sum read, added to and written
-    back (three more carry chains of ``offset_width`` bits and one of ``sum_width``). So events are out :data:`ENGINE_STAGES`
+    back (three more carry chains of ``offset_width`` bits and one of ``sum_width``). The
+    quiet changes are found in stage B too (compares of ``width`` bits, beside the
+    silence's) and their cycles made in stage C. So events are out :data:`ENGINE_STAGES`
     cycles after the presentation, at most ``period + 1 + ENGINE_STAGES`` cycles after the
-    cycle they stand for (at most ``period + 2`` in fact: the earliest event of an
-    interval stands for ``s + 2``; ``tests/test_train_engine.py`` checks the bound). The
+    cycle they stand for (at most ``period + 2`` in fact for acceptances, ends and pairs:
+    the earliest of an interval stands for ``s + 2``; ``period + 3`` for a quiet change,
+    which can stand for ``s + 1``; ``tests/test_train_engine.py`` checks the bound). The
     service period must be at least :data:`ENGINE_STAGES` (a channel's next presentation
     reads the state in the cycle after its last write, or later); there is one
     presentation a cycle when the period equals the channel count, so the datapath is
@@ -132,6 +150,8 @@ class TrainEngine(wiring.Component):
         As :class:`hdl.us_checker.USChecker`'s.
     timestamp_init : int
         The timestamp's reset value (a pulse's period before the first counts from reset).
+    quiet : bool
+        Make the quiet events (default).
     edge_pulses : int
         K, the pulses of a train whose edges are timed (at most, with ``centre_pulses``);
         0 for none (no edge members, no ``centre`` RAM). At most ``2**pulse_width - 2``, and
@@ -168,6 +188,10 @@ class TrainEngine(wiring.Component):
     edge_rise, edge_fall : Out(offset_width), centre_sum : Out(sum_width)
         (With ``edge_pulses``.) A pair of ``event_channel`` (above), at the cycle whose low
         bits are ``edge_at`` (``F + 2``).
+    quiet_start, quiet_end, quiet_restart : Out(1)
+    quiet_start_at, quiet_end_at, quiet_restart_at : Out(event_width)
+        (With ``quiet``.) The changes of ``event_channel``'s quiet level (above), each at
+        the cycle whose low bits it gives, the first of the new level.
 
     Attributes
     ----------
@@ -188,7 +212,7 @@ class TrainEngine(wiring.Component):
     """
 
     def __init__(self, *, channels, period, width, period_width, pulse_width, timestamp_width, timestamp_init=0,
-                 edge_pulses=8, lut_ram=True):
+                 edge_pulses=8, quiet=True, lut_ram=True):
         if period < max(channels, ENGINE_STAGES):
             raise ValueError(f"the engine needs a service period of at least {max(channels, ENGINE_STAGES)} "
                              f"cycles, not {period!r}")
@@ -219,8 +243,9 @@ class TrainEngine(wiring.Component):
         # channels) split by when they are written, so that nothing is written back
         # unchanged through a multiplexer. Reads are asynchronous: at the presentation's
         # channel (stage A) and at the write address (stage C: a RAM16X1D's second port).
+        self.quiet = quiet
         self.flags = data.StructLayout({"level": 1, "pulsed": 1, "aged": 1, "active": 1, "accepted": 1,
-                                        "count": pulse_width, "saturated": 1})
+                                        "count": pulse_width, "saturated": 1, **({"quiet": 1} if quiet else {})})
         distributed = {"ram_style": "distributed"} if lut_ram else {}
         self.memories = {
             "flags":      Memory(shape=self.flags, depth=channels, init=[], attrs=distributed),
@@ -263,6 +288,9 @@ class TrainEngine(wiring.Component):
             "saturated":  Out(1),
             "event_channel": Out(range(channels)),
             **edges,
+            **({"quiet_start": Out(1), "quiet_start_at": Out(self.event_width),
+                "quiet_end": Out(1), "quiet_end_at": Out(self.event_width),
+                "quiet_restart": Out(1), "quiet_restart_at": Out(self.event_width)} if quiet else {}),
         })
 
     def elaborate(self, platform):
@@ -306,7 +334,7 @@ class TrainEngine(wiring.Component):
         # older than 2**pw + period_max: then `aged` (sticky) says x0 is long past.
         x0_c = _minus_one_more((ts[:lw] - pulse_a.data)[:lw], pmax, lw)
         a_valid, a_ch = Signal(), Signal.like(self.channel)
-        a_level, a_pulsed, a_active = Signal(), Signal(), Signal()
+        a_level, a_pulsed, a_active, a_quiet = Signal(), Signal(), Signal(), Signal()
         a_rose, a_fell, a_ff, a_high = Signal(), Signal(), Signal(), Signal()
         a_r, a_r_c, a_f = Signal(w), Signal(w), Signal(w)
         a_pa_due, a_pa = Signal(), Signal(w)
@@ -316,6 +344,7 @@ class TrainEngine(wiring.Component):
         passed = aged | (~_signed(x0_c) & (x0_c > period + 1))  # x0 < s = e - period + 1
         m.d.sync += [a_valid.eq(self.present), a_ch.eq(self.channel),
                      a_level.eq(st.level), a_pulsed.eq(st.pulsed), a_active.eq(st.active),
+                     a_quiet.eq(st.quiet if self.quiet else 0),
                      a_rose.eq(self.rose), a_fell.eq(self.fell), a_ff.eq(self.fall_first), a_high.eq(self.high),
                      a_r.eq(rise_c - 2), a_r_c.eq(rise_c), a_f.eq(ts[:w] - 2 - self.fall),
                      a_pa_due.eq(~_signed(pa)), a_pa.eq(pa[:w]),
@@ -383,9 +412,9 @@ class TrainEngine(wiring.Component):
                      b_silence.eq(silence), b_x.eq(silence_o), b_aged.eq(a_aged), b_high.eq(a_high),
                      b_rose.eq(new_b), b_r_c.eq(a_r_c), b_ok.eq(period_ok)]
         # For the pair, from flip-flops: whether this interval's pulse extends the train (as
-        # stage C's `extends`), and whether the pair's pulse is its train's first.
-        # The pair's high time F - r (at most period_max + 1), from the offsets from c of its
-        # rise (the new run's, or the run's before the interval) and of its fall.
+        # stage C's `extends`), whether the pair's pulse is its train's first, and its high
+        # time F - r (at most period_max + 1), from the offsets from c of its rise (the new
+        # run's, or the run's before the interval) and of its fall.
         b_pair, b_pair_old, b_pair_b, b_f, b_first = Signal(), Signal(), Signal(), Signal(w), Signal()
         b_high_time = Signal(pw + 1)
         if self.edge_pulses:
@@ -394,6 +423,28 @@ class TrainEngine(wiring.Component):
             m.d.sync += [b_pair.eq(pair_new | pair_old), b_pair_old.eq(pair_old), b_pair_b.eq(pair_b), b_f.eq(a_f),
                          b_first.eq(Mux(pair_old, a_count1, ~extends_b)),
                          b_high_time.eq(Mux(pair_b, a_r_c, a_since_run) - a_f_c)]
+
+        # Quiet (the checker's train.quiet): cycle u + 1 is quiet if u >= x0 and u is not
+        # pending (nor a pulse's cycle); `quiet` in the state is that of cycle s (if no run
+        # is pending at s). In an
+        # interval (at most one rise and one fall) it can start at x (not pending there,
+        # before any run of the interval; q0 not quiet), end at the rise's r + 1 (if quiet
+        # before it), and start at a pending run's fall (a glitch; at max(f, x0), if due):
+        # before the rise if that run is the one pending at s (then it ends after), else
+        # (the new run's) after the end, a *restart*.
+        b_q_start, b_q_end, b_q_restart, b_q_new = Signal(), Signal(), Signal(), Signal()
+        b_q_start_o, b_q_restart_o = Signal(w), Signal(w)
+        if self.quiet:
+            c1 = ~a_quiet & a_x_due & ~on_a & (~new_b | (a_x > a_r))
+            c2_o = Mux(a_x < a_f, a_x, a_f)                      # max(f, x0): from f on not pending
+            c2a = fall_a & a_x_due & (~new_b | (c2_o > a_r))
+            c2b = fall_b & a_x_due
+            end = new_b & Mux(on_a, c2a, a_quiet | c1)
+            # (While a run is pending at e the new flag is a don't-care: it is read only when
+            # no run is pending at s.)
+            n_quiet = ~pulse_any & Mux(fall_a | fall_b, a_x_due, a_quiet | c1)
+            m.d.sync += [b_q_start.eq(c1 | c2a), b_q_start_o.eq(Mux(c1, a_x, c2_o)), b_q_end.eq(end),
+                         b_q_restart.eq(c2b), b_q_restart_o.eq(c2_o), b_q_new.eq(n_quiet)]
 
         # --- Stage C: the train, the events, the state written back -----------------------
         st = flags_c.data
@@ -423,6 +474,8 @@ class TrainEngine(wiring.Component):
         m.d.comb += [new.level.eq(b_high), new.pulsed.eq(Mux(b_rose, b_new, st.pulsed | (b_pulse_on & ~b_new))),
                      new.aged.eq(b_aged & ~b_pulse_on), new.active.eq(active1 | b_pulse_on),
                      new.accepted.eq(n_accepted), new.count.eq(n_count), new.saturated.eq(n_saturated)]
+        if self.quiet:
+            m.d.comb += new.quiet.eq(b_q_new)
         m.d.comb += [flags_w.data.eq(new), flags_w.en.eq(b_valid),
                      run_w.data.eq(rise), run_w.en.eq(b_valid & b_rose),
                      pulse_w.data.eq(prise[:lw]), pulse_w.en.eq(b_valid & b_pulse_on),
@@ -437,6 +490,14 @@ class TrainEngine(wiring.Component):
                      self.arrival.eq(Mux(extends, arrival, prise)),
                      self.ended.eq(b_valid & ended), self.ended_at.eq(event_time(end_o)),
                      self.pulses.eq(count), self.saturated.eq(saturated)]
+        if self.quiet:
+            # The first cycle of the new level: e - o + 1 = now - 3 - o; a rise's end r + 1.
+            def quiet_time(o):
+                return (ts[:ew] - 3 - o)[:ew]
+            m.d.sync += [self.quiet_start.eq(b_valid & b_q_start), self.quiet_start_at.eq(quiet_time(b_q_start_o)),
+                         self.quiet_end.eq(b_valid & b_q_end), self.quiet_end_at.eq((ts[:ew] - 1 - b_r_c)[:ew]),
+                         self.quiet_restart.eq(b_valid & b_q_restart),
+                         self.quiet_restart_at.eq(quiet_time(b_q_restart_o))]
         if self.edge_pulses:
             self._edges(m, ch=b_ch, valid=b_valid, pair=b_pair, pair_old=b_pair_old, pair_b=b_pair_b, f=b_f,
                         first=b_first, high_time=b_high_time, count=count, arrival=arrival, rise=rise,

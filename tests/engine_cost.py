@@ -5,7 +5,8 @@ timestamps, the edges of the first 8 pulses), the service period the least the e
 ``synth_xilinx -flatten -family xc3sa`` (YoWASP), counted as a map report counts cells.
 
 Run from the project's root: ``python -m tests.engine_cost 3 16`` (channel counts; each
-with the edges of K = 8 pulses and without, K = 0; ``--edges 8`` or ``--edges 0`` for one).
+with the edges of K = 8 pulses and without, K = 0, and with the quiet events and without;
+``--edges K``, ``--quiet``, ``--no-quiet`` for one of each).
 Not a test: it only prints the figures the design notes quote
 (``docs/gateware-redesign.md``).
 """
@@ -32,7 +33,7 @@ __all__ = ["front_and_engine", "cost"]
 _PRESENTATION = ("present", "channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged")
 
 
-def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, lut_ram=True, edge_pulses=8):
+def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, lut_ram=True, edge_pulses=8, quiet=True):
     """A top with the front's comparator inputs, the timestamp and the checker settings
     in, and the engine's events and the front's overload count out."""
     params = ReceiveParams(clk_freq=clk_freq, channels=max(2, channels), timestamp_width=timestamp_width)
@@ -40,7 +41,7 @@ def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, lut_ram=True, 
     front = EdgeStamps(channels, period=period)
     engine = TrainEngine(channels=channels, period=period, width=front.width, period_width=params.period_width,
                          pulse_width=params.pulse_width, timestamp_width=timestamp_width, lut_ram=lut_ram,
-                         edge_pulses=edge_pulses)
+                         edge_pulses=edge_pulses, quiet=quiet)
     events = {name: Out(member.shape) for name, member in engine.signature.members.items()
               if member.flow == wiring.Out}
 
@@ -95,16 +96,22 @@ def cost(channels, **kwargs):
 
 
 if __name__ == "__main__":
-    # Channel counts; "--edges K" (default 8, both K and 0 with "--edges both").
-    args, edges = sys.argv[1:], ["8", "0"]
+    # Channel counts; "--edges K" (one K instead of 8 and 0), "--quiet" or "--no-quiet" (one
+    # instead of both).
+    args, edges, quiets = sys.argv[1:], [8, 0], [True, False]
     if "--edges" in args:
         at = args.index("--edges")
-        edges = ["8", "0"] if args[at + 1] == "both" else [args[at + 1]]
+        edges = [int(args[at + 1])]
         del args[at:at + 2]
+    for flag, value in (("--quiet", True), ("--no-quiet", False)):
+        if flag in args:
+            args.remove(flag)
+            quiets = [value]
     for n in map(int, args or ["3", "16"]):
-        for k in map(int, edges):
-            period, figures = cost(n, edge_pulses=k)
-            cells = figures.pop("cells")
-            print(f"{n} channels, edges K = {k}, service period {period}: "
-                  + ", ".join(f"{name} {v}" for name, v in figures.items()))
-            print("    " + ", ".join(f"{name} {v}" for name, v in cells.items() if not name.startswith("$")))
+        for q in quiets:
+            for k in edges:
+                period, figures = cost(n, edge_pulses=k, quiet=q)
+                cells = figures.pop("cells")
+                print(f"{n} channels, edges K = {k}, quiet {'on' if q else 'off'}, service period {period}: "
+                      + ", ".join(f"{name} {v}" for name, v in figures.items()))
+                print("    " + ", ".join(f"{name} {v}" for name, v in cells.items() if not name.startswith("$")))

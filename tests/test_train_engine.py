@@ -19,7 +19,7 @@ from tier import examples
 SETTINGS = dict(period_min=21, period_max=29, min_high=2, pulses_required=3)
 
 
-def run_both(levels, pulse_width=8, edge_pulses=8, **overrides):
+def run_both(levels, pulse_width=8, edge_pulses=8, quiet=True, **overrides):
     """The checkers' events, the engine's, and the front's overload count (with
     ``edge_pulses``, the pairs too; ``centre_pulses`` defaults to it)."""
     s = {**SETTINGS, **({"centre_pulses": edge_pulses} if edge_pulses else {}), **overrides}
@@ -28,10 +28,11 @@ def run_both(levels, pulse_width=8, edge_pulses=8, **overrides):
     m = Module()
     m.submodules.front = front = EdgeStamps(n, period=period, synchronize=False)
     m.submodules.engine = engine = TrainEngine(channels=n, period=period, width=front.width, period_width=8,
-                                               pulse_width=pulse_width, timestamp_width=16, edge_pulses=edge_pulses)
+                                               pulse_width=pulse_width, timestamp_width=16, edge_pulses=edge_pulses,
+                                               quiet=quiet)
     for name in ("channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged", "present"):
         m.d.comb += getattr(engine, name).eq(getattr(front, name))
-    bench = CheckerBench(m, n, pulse_width, edge_pulses)
+    bench = CheckerBench(m, n, pulse_width, edge_pulses, quiet=quiet)
     got, overloads = [[] for _ in range(n)], []
 
     async def testbench(ctx):
@@ -59,6 +60,13 @@ def run_both(levels, pulse_width=8, edge_pulses=8, **overrides):
                 got[k].append(("edge", edge_at, i, ctx.get(engine.edge_rise), ctx.get(engine.edge_fall),
                                ctx.get(engine.centre_sum) | (i + 1) << 24))
                 assert t - edge_at <= period + 1 + ENGINE_STAGES
+            # Quiet: at most a start, an end and a restart a presentation, in that order.
+            for name, kind in (("quiet_start", "quiet_start"), ("quiet_end", "quiet_end"),
+                               ("quiet_restart", "quiet_start")):
+                if quiet and ctx.get(getattr(engine, name)):
+                    at = lift(ctx.get(getattr(engine, name + "_at")), engine.event_width, t)
+                    got[k].append((kind, at))
+                    assert t - at <= period + 1 + ENGINE_STAGES
             await ctx.tick()
         overloads.append(ctx.get(front.overloads))
 
@@ -76,6 +84,7 @@ def test_a_burst_is_accepted_and_ends_at_the_checkers_cycles():
     assert overloads == 0 and want == got
     assert ("accept", 10 + 50 + 2 + 1, 10) in got[0] and ("ended", 10 + 125 + 29 + 3, 6, 0) in got[0]
     assert ("edge", 43 + 2, 1, 25, 33, 66 | 2 << 24) in got[0] and len([e for e in got[1] if e[0] == "edge"]) == 4
+    assert got[2] == [("quiet_start", 31)] and ("quiet_start", 135 + 31) in got[0]
 
 
 @settings(max_examples=examples(100), deadline=None)
@@ -135,9 +144,9 @@ def test_long_pulses_match(gaps_per_channel, min_high, required):
 
 
 def test_without_edges():
-    """edge_pulses = 0: no edge ports, the same trains."""
+    """edge_pulses = 0 and no quiet: no such ports, the same trains."""
     bursts = [[(10 + 25 * i, 8) for i in range(6)], [(17 + 25 * i, 8) for i in range(4)], []]
-    want, got, overloads = run_both(levels_of(bursts, 250), edge_pulses=0)
+    want, got, overloads = run_both(levels_of(bursts, 250), edge_pulses=0, quiet=False)
     assert overloads == 0 and want == got and not any(e[0] == "edge" for ev in got for e in ev)
 
 
