@@ -411,18 +411,15 @@ class TrainEngine(wiring.Component):
                      b_pulse_on.eq(pulse_any), b_from_a.eq(a_pulse), b_new.eq(b_pulse), b_pulse_o.eq(pulse_o),
                      b_silence.eq(silence), b_x.eq(silence_o), b_aged.eq(a_aged), b_high.eq(a_high),
                      b_rose.eq(new_b), b_r_c.eq(a_r_c), b_ok.eq(period_ok)]
-        # For the pair, from flip-flops: whether this interval's pulse extends the train (as
-        # stage C's `extends`), whether the pair's pulse is its train's first, and its high
-        # time F - r (at most period_max + 1), from the offsets from c of its rise (the new
-        # run's, or the run's before the interval) and of its fall.
-        b_pair, b_pair_old, b_pair_b, b_f, b_first = Signal(), Signal(), Signal(), Signal(w), Signal()
+        # For the pair, from flip-flops: which it is, whether the train's count is 1, and its
+        # high time F - r (at most period_max + 1), from the offsets from c of its rise (the
+        # new run's, or the run's before the interval) and of its fall.
+        b_pair, b_pair_old, b_pair_b, b_f, b_count1 = Signal(), Signal(), Signal(), Signal(w), Signal()
         b_high_time = Signal(pw + 1)
         if self.edge_pulses:
             pair_b = b_pulse & b_falls
-            extends_b = a_active & ~silence & period_ok
             m.d.sync += [b_pair.eq(pair_new | pair_old), b_pair_old.eq(pair_old), b_pair_b.eq(pair_b), b_f.eq(a_f),
-                         b_first.eq(Mux(pair_old, a_count1, ~extends_b)),
-                         b_high_time.eq(Mux(pair_b, a_r_c, a_since_run) - a_f_c)]
+                         b_count1.eq(a_count1), b_high_time.eq(Mux(pair_b, a_r_c, a_since_run) - a_f_c)]
 
         # Quiet (the checker's train.quiet): cycle u + 1 is quiet if u >= x0 and u is not
         # pending (nor a pulse's cycle); `quiet` in the state is that of cycle s (if no run
@@ -499,8 +496,16 @@ class TrainEngine(wiring.Component):
                          self.quiet_restart.eq(b_valid & b_q_restart),
                          self.quiet_restart_at.eq(quiet_time(b_q_restart_o))]
         if self.edge_pulses:
+            # The pair's pulse is its train's first: the count is 1 (a pulse of an earlier
+            # presentation), or it does not extend the train: one LUT of flip-flops and the
+            # RAM (not the count's update, which ABC would copy into every bit of the sum).
+            # (A silence before the pulse needs no term: the pulse's run then rose after
+            # x0 = r_p + period_max + 1, else it would have deferred the silence, so its
+            # period is out of the window.)
+            first = Signal()
+            m.d.comb += first.eq(Mux(b_pair_old, b_count1, ~(active & b_ok)))
             self._edges(m, ch=b_ch, valid=b_valid, pair=b_pair, pair_old=b_pair_old, pair_b=b_pair_b, f=b_f,
-                        first=b_first, high_time=b_high_time, count=count, arrival=arrival, rise=rise,
+                        first=first, high_time=b_high_time, count=count, arrival=arrival, rise=rise,
                         run_rise=run_c.data, event_time=event_time)
         return m
 
