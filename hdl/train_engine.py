@@ -423,12 +423,11 @@ class TrainEngine(wiring.Component):
 
         # Quiet (the checker's train.quiet): cycle u + 1 is quiet if u >= x0 and u is not
         # pending (nor a pulse's cycle); `quiet` in the state is that of cycle s (if no run
-        # is pending at s). In an
-        # interval (at most one rise and one fall) it can start at x (not pending there,
-        # before any run of the interval; q0 not quiet), end at the rise's r + 1 (if quiet
-        # before it), and start at a pending run's fall (a glitch; at max(f, x0), if due):
-        # before the rise if that run is the one pending at s (then it ends after), else
-        # (the new run's) after the end, a *restart*.
+        # is pending at s). In an interval (at most one rise and one fall) it can start at x
+        # (not pending there, before any run of the interval; not quiet at s), end at the
+        # rise's r + 1 (if quiet before it), and start at a pending run's fall (a glitch; at
+        # max(f, x0), if due): before the rise if that run is the one pending at s (then it
+        # ends after), else (the new run's) after the end, a *restart*.
         b_q_start, b_q_end, b_q_restart, b_q_new = Signal(), Signal(), Signal(), Signal()
         b_q_start_o, b_q_restart_o = Signal(w), Signal(w)
         if self.quiet:
