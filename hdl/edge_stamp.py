@@ -73,6 +73,9 @@ class EdgeStamps(wiring.Component):
     rise, fall : Out(width)
     rose, fell, fall_first, high, merged : Out(1)
         The presentation (above), valid while ``present``.
+    next_channel : Out(range(channels))
+        The channel of the next cycle's presentation (from the turn, combinational), for a
+        block RAM's registered read a cycle ahead (``TrainEngine(ram="block")``).
     overloads : Out(16)
 
     Attributes
@@ -102,6 +105,7 @@ class EdgeStamps(wiring.Component):
             "rx_sync":    Out(channels),
             "present":    Out(1),
             "channel":    Out(range(channels)),
+            "next_channel": Out(range(channels)),
             "rise":       Out(width),
             "fall":       Out(width),
             "rose":       Out(1),
@@ -170,6 +174,7 @@ class EdgeStamps(wiring.Component):
             index = index | Mux(turn[k], k, 0)
         out = Cat(self.rise, self.fall, self.rose, self.fell, self.fall_first, self.high, self.merged)
         m.d.sync += [self.present.eq(turn[:n].any()), out.eq(chosen), self.channel.eq(index)]
+        m.d.comb += self.next_channel.eq(index)
         with m.If(self.present & self.merged & ~self.overloads.all()):
             m.d.sync += self.overloads.eq(self.overloads + 1)
         return m

@@ -2,7 +2,7 @@
 logic for every channel, the edges of each train's first pulses with their centre sum, and
 the channels' quiet (the capture unit's arming), as events, one presentation of
 :class:`hdl.edge_stamp.EdgeStamps` a cycle, on local times (a few low bits of the
-timestamp), each channel's state in LUT RAM."""
+timestamp), each channel's state in LUT RAM (xc3sa) or block RAM (iCE40)."""
 
 from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import data, wiring
@@ -41,7 +41,7 @@ class TrainEngine(wiring.Component):
     Each presentation (a channel's edges since its last one, :class:`EdgeStamps`) is
     handled in :data:`ENGINE_STAGES` cycles against that channel's state (level and run,
     the previous pulse's rise, the train: active, accepted, count, saturation, arrival),
-    kept in LUT RAM (:attr:`memories`). The outcomes are the US checker's
+    kept in LUT RAM or block RAM (:attr:`memories`, ``ram``). The outcomes are the US checker's
     (:class:`hdl.us_checker.USChecker`), at the cycles it would strobe them, computed from
     the times (``tests/train_model.py`` states the formulas; ``tests/test_train_engine.py``
     checks this engine against the checker):
@@ -156,13 +156,17 @@ class TrainEngine(wiring.Component):
         K, the pulses of a train whose edges are timed (at most, with ``centre_pulses``);
         0 for none (no edge members, no ``centre`` RAM). At most ``2**pulse_width - 2``, and
         ``K << period_width <= 2**16``.
-    lut_ram : bool
-        Ask synthesis for LUT RAM whatever the channel count (``ram_style =
-        "distributed"``; default). Yosys keeps a few channels' state in flip-flops
-        otherwise (on xc3sa, 3 channels: 483 LUTs and 372 flip-flops for the engine against
-        312 and 162). False for a family without LUT RAM (iCE40, where the attribute makes
-        Yosys fail): the state is then in flip-flops behind read multiplexers (the reads
-        are asynchronous, so block RAM cannot hold it).
+    ram : "lut", "block" or "ff"
+        Where the state is kept. ``"lut"`` (default): LUT RAM whatever the channel count
+        (``ram_style = "distributed"``), read asynchronously (xc3sa). ``"block"``: block RAM
+        (``ram_style = "block"``; iCE40's SB_RAM40_4K: one synchronous read port and one
+        write port), read through registered ports a cycle early: stage A's at
+        ``next_channel`` (the front's next presentation), transparent for stage C's write,
+        stage C's at stage B's channel; a memory read in both stages has two read ports
+        (Yosys gives it a second block RAM). The outcomes are the same, cycle for cycle.
+        ``"ff"``: no attribute, asynchronous reads (Yosys keeps a few channels' state in
+        flip-flops behind read multiplexers; on xc3sa, 3 channels: 483 LUTs and 372
+        flip-flops for the engine against 312 and 162).
 
     Members
     -------
@@ -171,6 +175,8 @@ class TrainEngine(wiring.Component):
         ``arrival_width`` bits are read.
     present, rose, fell, fall_first, high, merged : In(1)
     channel : In(range(channels))
+    next_channel : In(range(channels))
+        (With ``ram = "block"``.) The channel the front presents in the next cycle.
     rise, fall : In(width)
         The front's presentation.
     settings : In(group_layout("checker", ...))
@@ -212,7 +218,7 @@ class TrainEngine(wiring.Component):
     """
 
     def __init__(self, *, channels, period, width, period_width, pulse_width, timestamp_width, timestamp_init=0,
-                 edge_pulses=8, quiet=True, lut_ram=True):
+                 edge_pulses=8, quiet=True, ram="lut"):
         if period < max(channels, ENGINE_STAGES):
             raise ValueError(f"the engine needs a service period of at least {max(channels, ENGINE_STAGES)} "
                              f"cycles, not {period!r}")
@@ -241,21 +247,25 @@ class TrainEngine(wiring.Component):
         self.event_width = (period + 1 + ENGINE_STAGES).bit_length()
         # The channels' state, in LUT RAMs (RAM16X1D, RAM16X1S on xc3sa, even for a few
         # channels) split by when they are written, so that nothing is written back
-        # unchanged through a multiplexer. Reads are asynchronous: at the presentation's
-        # channel (stage A) and at the write address (stage C: a RAM16X1D's second port).
+        # unchanged through a multiplexer. Reads are at the presentation's channel (stage A)
+        # and at the write address (stage C: a RAM16X1D's second port), asynchronous, or
+        # (block RAM) registered, issued a cycle early.
         self.quiet = quiet
         self.flags = data.StructLayout({"level": 1, "pulsed": 1, "aged": 1, "active": 1, "accepted": 1,
                                         "count": pulse_width, "saturated": 1, **({"quiet": 1} if quiet else {})})
-        distributed = {"ram_style": "distributed"} if lut_ram else {}
+        if ram not in ("lut", "block", "ff"):
+            raise ValueError(f"the engine keeps its state in \"lut\", \"block\" or \"ff\" RAM, not {ram!r}")
+        self.ram = ram
+        style = {"lut": {"ram_style": "distributed"}, "block": {"ram_style": "block"}, "ff": {}}[ram]
         self.memories = {
-            "flags":      Memory(shape=self.flags, depth=channels, init=[], attrs=distributed),
-            "run_rise":   Memory(shape=aw, depth=channels, init=[], attrs=distributed),
+            "flags":      Memory(shape=self.flags, depth=channels, init=[], attrs=style),
+            "run_rise":   Memory(shape=aw, depth=channels, init=[], attrs=style),
             "pulse_rise": Memory(shape=lw, depth=channels, init=[timestamp_init % (1 << lw)] * channels,
-                                 attrs=distributed),
-            "arrival":    Memory(shape=aw, depth=channels, init=[], attrs=distributed),
+                                 attrs=style),
+            "arrival":    Memory(shape=aw, depth=channels, init=[], attrs=style),
         }
         if K:
-            self.memories["centre"] = Memory(shape=self.sum_width, depth=channels, init=[], attrs=distributed)
+            self.memories["centre"] = Memory(shape=self.sum_width, depth=channels, init=[], attrs=style)
         edges = {}
         if K:
             edges = {
@@ -270,6 +280,7 @@ class TrainEngine(wiring.Component):
             "timestamp":  In(timestamp_width),
             "present":    In(1),
             "channel":    In(range(channels)),
+            **({"next_channel": In(range(channels))} if ram == "block" else {}),
             "rise":       In(width),
             "fall":       In(width),
             "rose":       In(1),
@@ -302,10 +313,11 @@ class TrainEngine(wiring.Component):
             m.submodules[name] = memory
         flags, run_rise, pulse_rise, arrivals = (self.memories[name] for name in
                                                  ("flags", "run_rise", "pulse_rise", "arrival"))
-        flags_a, flags_c, flags_w = flags.read_port(domain="comb"), flags.read_port(domain="comb"), flags.write_port()
-        run_a, run_c, run_w = run_rise.read_port(domain="comb"), run_rise.read_port(domain="comb"), run_rise.write_port()
-        pulse_a, pulse_w = pulse_rise.read_port(domain="comb"), pulse_rise.write_port()
-        arrival_c, arrival_w = arrivals.read_port(domain="comb"), arrivals.write_port()
+        flags_w, run_w, pulse_w, arrival_w = (memory.write_port()
+                                              for memory in (flags, run_rise, pulse_rise, arrivals))
+        flags_a, run_a = self._read_a(flags, flags_w), self._read_a(run_rise, run_w)
+        pulse_a = self._read_a(pulse_rise, pulse_w)
+        flags_c, run_c, arrival_c = self._read_c(flags), self._read_c(run_rise), self._read_c(arrivals)
         ts = self.timestamp
 
         # The settings, registered (0 acts as 1 for min_high and pulses_required), with the
@@ -321,7 +333,8 @@ class TrainEngine(wiring.Component):
 
         # --- Stage A: the channel's state; the wide differences with now (= c) ------------
         st = flags_a.data
-        m.d.comb += [port.addr.eq(self.channel) for port in (flags_a, run_a, pulse_a)]
+        m.d.comb += [port.addr.eq(self.next_channel if self.ram == "block" else self.channel)
+                     for port in (flags_a, run_a, pulse_a)]
         # The edges as offsets from e = c - 2 (in [0, period - 1]), and the rise's from c.
         rise_c = (ts[:w] - self.rise)[:w]
         # The pending run's pulse p_a = run_r + mh - 1 as an offset from e:
@@ -444,7 +457,8 @@ class TrainEngine(wiring.Component):
 
         # --- Stage C: the train, the events, the state written back -----------------------
         st = flags_c.data
-        m.d.comb += [port.addr.eq(b_ch) for port in (flags_c, run_c, arrival_c, flags_w, run_w, pulse_w, arrival_w)]
+        m.d.comb += [port.addr.eq(b_ch) for port in (flags_w, run_w, pulse_w, arrival_w)]
+        m.d.comb += [port.addr.eq(a_ch if self.ram == "block" else b_ch) for port in (flags_c, run_c, arrival_c)]
         # The rise, lifted: r = c - (c - r), and now = c + 2.
         rise = (ts[:aw] - (b_r_c + 2))[:aw]
         prise = Mux(b_from_a, run_c.data, rise)               # the pulse's rise
@@ -503,20 +517,39 @@ class TrainEngine(wiring.Component):
             # period is out of the window.)
             first = Signal()
             m.d.comb += first.eq(Mux(b_pair_old, b_count1, ~(active & b_ok)))
-            self._edges(m, ch=b_ch, valid=b_valid, pair=b_pair, pair_old=b_pair_old, pair_b=b_pair_b, f=b_f,
+            self._edges(m, ch=b_ch, read_ch=a_ch if self.ram == "block" else b_ch, valid=b_valid, pair=b_pair,
+                        pair_old=b_pair_old, pair_b=b_pair_b, f=b_f,
                         first=first, high_time=b_high_time, count=count, arrival=arrival, rise=rise,
                         run_rise=run_c.data, event_time=event_time)
         return m
 
-    def _edges(self, m, *, ch, valid, pair, pair_old, pair_b, f, first, high_time, count, arrival, rise, run_rise,
+    def _read_a(self, memory, write_port):
+        """Stage A's read port: asynchronous at the presentation's channel, or (block RAM)
+        synchronous at the next presentation's, a cycle ahead, transparent for stage C's
+        write (with a service period of :data:`ENGINE_STAGES` the channel's last
+        presentation writes its state in the cycle its next one's read is issued)."""
+        if self.ram == "block":
+            return memory.read_port(domain="sync", transparent_for=(write_port,))
+        return memory.read_port(domain="comb")
+
+    def _read_c(self, memory):
+        """Stage C's read port, at the write address: asynchronous, or (block RAM)
+        synchronous at stage B's channel, a cycle ahead (no write to it is under way: the
+        channel's last write was a service period earlier)."""
+        if self.ram == "block":
+            return memory.read_port(domain="sync")
+        return memory.read_port(domain="comb")
+
+    def _edges(self, m, *, ch, read_ch, valid, pair, pair_old, pair_b, f, first, high_time, count, arrival, rise, run_rise,
                event_time):
         """Stage C of a pair: its offsets from its train's arrival, the train's centre sum."""
         K, ow, sw = self.edge_pulses, self.offset_width, self.sum_width
         s = self.settings
         cp = Signal(range(K + 1), init=K)          # centre_pulses: 0 acts as 1, at most K
         m.d.sync += cp.eq(Mux(s.centre_pulses == 0, 1, Mux(s.centre_pulses > K, K, s.centre_pulses)))
-        sum_rw, sum_w = self.memories["centre"].read_port(domain="comb"), self.memories["centre"].write_port()
-        m.d.comb += [sum_rw.addr.eq(ch), sum_w.addr.eq(ch)]
+        sum_w = self.memories["centre"].write_port()
+        sum_rw = self._read_c(self.memories["centre"])
+        m.d.comb += [sum_rw.addr.eq(read_ch), sum_w.addr.eq(ch)]
         # The pair's index: 0 for its train's first pulse, else the train's count before it:
         # the count read less one if that pulse came in an earlier presentation, the count
         # read if in this one. (A count saturated at 2**pulse_width - 1 is beyond K.)

@@ -30,17 +30,17 @@ from hdl.train_engine import ENGINE_STAGES, TrainEngine
 
 __all__ = ["front_and_engine", "cost"]
 
-_PRESENTATION = ("present", "channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged")
+_PRESENTATION = ("present", "channel", "next_channel", "rise", "fall", "rose", "fell", "fall_first", "high", "merged")
 
 
-def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, lut_ram=True, edge_pulses=8, quiet=True):
+def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, ram="lut", edge_pulses=8, quiet=True):
     """A top with the front's comparator inputs, the timestamp and the checker settings
     in, and the engine's events and the front's overload count out."""
     params = ReceiveParams(clk_freq=clk_freq, channels=max(2, channels), timestamp_width=timestamp_width)
     period = max(channels, ENGINE_STAGES)
     front = EdgeStamps(channels, period=period)
     engine = TrainEngine(channels=channels, period=period, width=front.width, period_width=params.period_width,
-                         pulse_width=params.pulse_width, timestamp_width=timestamp_width, lut_ram=lut_ram,
+                         pulse_width=params.pulse_width, timestamp_width=timestamp_width, ram=ram,
                          edge_pulses=edge_pulses, quiet=quiet)
     events = {name: Out(member.shape) for name, member in engine.signature.members.items()
               if member.flow == wiring.Out}
@@ -59,7 +59,8 @@ def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, lut_ram=True, 
             m.d.comb += [front.rx.eq(self.rx), front.timestamp.eq(self.timestamp[:front.width]),
                          engine.timestamp.eq(self.timestamp), engine.settings.eq(self.settings),
                          self.overloads.eq(front.overloads)]
-            m.d.comb += [getattr(engine, name).eq(getattr(front, name)) for name in _PRESENTATION]
+            m.d.comb += [getattr(engine, name).eq(getattr(front, name)) for name in _PRESENTATION
+                         if name in engine.signature.members]
             m.d.comb += [getattr(self, name).eq(getattr(engine, name)) for name in events]
             return m
 
