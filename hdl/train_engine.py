@@ -256,7 +256,11 @@ class TrainEngine(wiring.Component):
         if ram not in ("lut", "block", "ff"):
             raise ValueError(f"the engine keeps its state in \"lut\", \"block\" or \"ff\" RAM, not {ram!r}")
         self.ram = ram
-        style = {"lut": {"ram_style": "distributed"}, "block": {"ram_style": "block"}, "ff": {}}[ram]
+        # (Block RAM: `no_rw_check`, as nothing reads what a collision gives: stage A's
+        # ports are transparent by a bypass of their own, stage C's never collide. Without
+        # it Yosys emulates iCE40's undefined collisions with a bypass on every port.)
+        style = {"lut": {"ram_style": "distributed"}, "block": {"ram_style": "block", "no_rw_check": 1},
+                 "ff": {}}[ram]
         self.memories = {
             "flags":      Memory(shape=self.flags, depth=channels, init=[], attrs=style),
             "run_rise":   Memory(shape=aw, depth=channels, init=[], attrs=style),
@@ -525,11 +529,13 @@ class TrainEngine(wiring.Component):
 
     def _read_a(self, memory, write_port):
         """Stage A's read port: asynchronous at the presentation's channel, or (block RAM)
-        synchronous at the next presentation's, a cycle ahead, transparent for stage C's
-        write (with a service period of :data:`ENGINE_STAGES` the channel's last
-        presentation writes its state in the cycle its next one's read is issued)."""
+        synchronous at the next presentation's, a cycle ahead; with a service period of
+        :data:`ENGINE_STAGES` transparent for stage C's write (the channel's last
+        presentation writes its state in the cycle its next one's read is issued: a bypass
+        register and multiplexer), else it never collides with its channel's write."""
         if self.ram == "block":
-            return memory.read_port(domain="sync", transparent_for=(write_port,))
+            collides = self.period == ENGINE_STAGES
+            return memory.read_port(domain="sync", transparent_for=(write_port,) if collides else ())
         return memory.read_port(domain="comb")
 
     def _read_c(self, memory):
