@@ -6,6 +6,7 @@ from functools import reduce
 
 from amaranth import Cat, Const, Module, Mux, Signal
 from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.arith import difference_parts, sign_of_sum
@@ -120,6 +121,7 @@ class RegisterFile(wiring.Component):
         a_hit = Signal(len(regs))
         a_read_hit = Signal(len(regs))    # a_hit of a read: the read multiplexer's selects
         a_ring = Signal()
+        a_shadow_read = Signal()          # a read of a register the shadow holds
         b_rdata = Signal(32)
         # The range checks of the written value, one flip-flop per check.
         checks = [self._write_checks(reg, bus.dat_w) for reg in regs]
@@ -150,7 +152,30 @@ class RegisterFile(wiring.Component):
         m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
 
         m.d.comb += ring.read_addr.eq(a_adr - ring_base)
-        readable = [Mux(a_read_hit[i], self._read_value(reg, live, store), 0) for i, reg in enumerate(regs)]
+        # The read values: the registers of live fields (hardware state, sticky bits) from
+        # a multiplexer of them; every other one from a shadow in block RAM read in stage A
+        # (so the multiplexer is narrow): the constants from its initial contents, the
+        # settings and ACK from what the bus wrote, once it wrote them (a flip-flop each,
+        # cleared by a reset as the settings are; until then, their reset values). It is
+        # written in stage C, when no access is requested: a read never meets a write
+        # (`no_rw_check`: Yosys need not emulate iCE40's undefined collision).
+        shadowed = [i for i, reg in enumerate(regs) if self._shadowed(reg, live)]
+        written = {i: Signal(name=f"written_{regs[i].name.lower()}") for i in shadowed if regs[i].writable}
+        words = 1 << max(reg.address // 4 for reg in regs).bit_length()
+        init = [0] * words
+        for i in shadowed:
+            init[regs[i].address // 4] = regs[i].reset
+        m.submodules.shadow = shadow = Memory(shape=32, depth=words, init=init,
+                                              attrs={"ram_style": "block", "no_rw_check": 1})
+        shadow_rd, shadow_wr = shadow.read_port(), shadow.write_port()
+        m.d.comb += [shadow_rd.addr.eq(bus.adr), shadow_rd.en.eq(request)]
+        with m.If(request):
+            m.d.sync += a_shadow_read.eq(~bus.we & Cat(
+                (bus.adr == regs[i].address // 4) & written.get(i, 1) for i in shadowed).any())
+        readable = [Mux(a_read_hit[i], self._read_value(reg, live, store), 0)
+                    for i, reg in enumerate(regs) if i not in shadowed]
+        resets = reduce(operator.or_, [Mux(a_read_hit[i], regs[i].reset, 0) for i in written])
+        readable.append(Mux(a_shadow_read, shadow_rd.data, resets))
         hit_fits = [Cat(a_hit[i], *a_checks[i]).all() for i in range(len(regs))]
         index_of = {reg.name: i for i, reg in enumerate(regs)}
         settings = [index_of[reg.name] for reg in regs if reg.writable and reg.name != "ACK"]
@@ -205,6 +230,13 @@ class RegisterFile(wiring.Component):
                      for reg in regs for f in reg.fields if f.access is Access.W]
         with m.If(commit_taken):
             m.d.sync += acked.eq(a_dat)
+        # The shadow follows every write that changes a shadowed register (the next access
+        # is requested two cycles after it at the earliest: it reads the new value).
+        mask = reduce(operator.or_, [Mux(a_hit[i], Const(self._stored_mask(regs[i]), 32), 0) for i in written])
+        m.d.comb += [shadow_wr.addr.eq(a_adr), shadow_wr.data.eq(a_dat & mask),
+                     shadow_wr.en.eq(setting_ok | commit_taken)]
+        with m.If(setting_ok | commit_taken):
+            m.d.sync += [flag.eq(flag | a_hit[i]) for i, flag in written.items()]
         for i in settings:
             with m.If(b_setting & b_ok[i] & held):
                 self._write(m, regs[i], a_dat, store)
@@ -228,6 +260,17 @@ class RegisterFile(wiring.Component):
             ("SEQ", "SEQ"): ring.seq,
             ("TIMESTAMP", "CYC"): self.timestamp[:32],
         }
+
+    @staticmethod
+    def _shadowed(reg, live):
+        """Whether the shadow holds ``reg``'s read value: none of its fields is live or
+        set by the hardware (sticky)."""
+        return not any((reg.name, f.name) in live or f.access is Access.RW1C for f in reg.fields)
+
+    @staticmethod
+    def _stored_mask(reg):
+        """The bits of ``reg`` that a write stores and a read returns."""
+        return sum(f.mask for f in reg.fields if f.access is Access.RW)
 
     @staticmethod
     def _storage(regmap):

@@ -3,6 +3,7 @@
 import random
 
 import pytest
+from amaranth import ResetInserter, Signal
 from amaranth.sim import Simulator
 
 from hdl.params import ReceiveParams
@@ -116,6 +117,37 @@ def test_setting_range_width_and_rejection(reg):
         assert not (await master.read(status)) >> 26 & 1
 
     simulate(body)
+
+
+def test_a_reset_restores_every_setting_as_read():
+    # Settings are read back from a shadow RAM that a reset does not clear: what a read
+    # returns must follow the settings' flip-flops back to their reset values.
+    dut = RegisterFile(REGMAP)
+    rst = Signal()
+    top = ResetInserter(rst)(dut)
+    values = {reg.name: reg.fields[0].minimum if reg.fields[0].reset != reg.fields[0].minimum
+              else reg.fields[0].maximum for reg in SETTINGS}
+
+    async def testbench(ctx):
+        master = WishboneMaster(ctx, dut.bus, dut.irq, clk_freq=REGMAP.params.clk_freq)
+        await master.write(REGMAP.address("CTRL"), 0b110)
+        for name, value in values.items():
+            await master.write(REGMAP.address(name), value)
+            assert await master.read(REGMAP.address(name)) == value
+        ctx.set(rst, 1)
+        await ctx.tick()
+        ctx.set(rst, 0)
+        for reg in REGMAP.registers:
+            if reg.name not in ("STATUS", "TIMESTAMP"):
+                assert await master.read(reg.address) == reg.reset, reg.name
+        for name, value in values.items():          # and the shadow takes new writes again
+            await master.write(REGMAP.address(name), value)
+            assert await master.read(REGMAP.address(name)) == value
+
+    sim = Simulator(top)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
 
 
 def test_ctrl_fields_and_clear_strobe():
