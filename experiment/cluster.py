@@ -126,12 +126,19 @@ def dask_client(scheduler=None, workers=None, *, handshake_s=HANDSHAKE_S, worker
             with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                               silence_logs=logging.CRITICAL + 1, preload=[__name__]) as cluster, \
                     Client(cluster) as client:
-                if main:
-                    main = False
-                    signal.signal(signal.SIGINT, handler)
-                    if interrupted:
-                        raise KeyboardInterrupt
-                yield client
+                try:
+                    if main:
+                        main = False
+                        signal.signal(signal.SIGINT, handler)
+                        if interrupted:
+                            raise KeyboardInterrupt
+                    yield client
+                except KeyboardInterrupt:
+                    # The scheduler's tasks cut short by the close (a scatter in flight)
+                    # end in exceptions nobody retrieves, which asyncio logs, tracebacks
+                    # and all, when they are collected: the process is leaving anyway.
+                    logging.getLogger("asyncio").setLevel(logging.CRITICAL + 1)
+                    raise
         finally:
             if main:
                 signal.signal(signal.SIGINT, handler)
