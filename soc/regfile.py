@@ -24,7 +24,7 @@ class RegisterFile(wiring.Component):
     """Registers and measure ring of the peripheral, behind a Wishbone B4 classic slave.
 
     Bus timing: an access is pipelined through three stages (request and address decode;
-    read value, write checks and commit compares; answer), so it ends on the third cycle
+    write checks and commit compares; answer, with the read value of that cycle), so it ends on the third cycle
     after the one in which ``cyc & stb`` is first seen, with ``ack`` (or ``err``) high for
     exactly one cycle and ``dat_r`` valid with it; a master can start the next access on the
     cycle after ``ack``, so back-to-back accesses take four cycles each. An access whose
@@ -108,8 +108,9 @@ class RegisterFile(wiring.Component):
 
         # --- Bus -----------------------------------------------------------------------------
         # Three stages: A registers the request, its address decode and the range checks of
-        # the written value; B computes the read value, what the access is and the ACK
-        # commit's compares; C answers and writes. The A registers hold until the answer
+        # the written value; B computes what the access is and the ACK commit's compares;
+        # C answers (the read value from the live registers and the RAMs' read ports, which
+        # hold what stage A read) and writes. The A registers hold until the answer
         # (no request is taken before it), so B and C use them too.
         regs = rm.registers
         ring_base = rm.RING_BASE // 4
@@ -122,7 +123,6 @@ class RegisterFile(wiring.Component):
         a_read_hit = Signal(len(regs))    # a_hit of a read: the read multiplexer's selects
         a_ring = Signal()
         a_shadow_read = Signal()          # a read of a register the shadow holds
-        b_rdata = Signal(32)
         # The range checks of the written value, one flip-flop per check.
         checks = [self._write_checks(reg, bus.dat_w) for reg in regs]
         a_checks = [[Signal(name=f"a_check_{reg.name.lower()}_{j}") for j in range(len(checks[i]))]
@@ -198,7 +198,6 @@ class RegisterFile(wiring.Component):
             b_refused.eq(a_live & Mux(a_we, a_ring | ~writable_hit | ~a_whole, ~a_ring & ~a_hit.any())),
             b_setting.eq(a_live & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
             b_commit.eq(a_live & a_we & a_whole & a_hit[index_of["ACK"]]),
-            b_rdata.eq(reduce(operator.or_, readable)),
             b_ok.eq(Cat(*hit_fits)),
             b_fits.eq(Cat(hit_fits[i] for i in settings).any()),
             b_busy.eq(ring.busy),
@@ -225,7 +224,7 @@ class RegisterFile(wiring.Component):
         m.d.sync += [bus.ack.eq(held & b_read | setting_ok | (commit_taken & ~b_gone)),
                      bus.err.eq(held & b_refused | write_error | (commit_taken & b_gone))]
         with m.If(b_valid):
-            m.d.sync += bus.dat_r.eq(Mux(a_ring & ~a_we, ring.read_data, b_rdata))
+            m.d.sync += bus.dat_r.eq(Mux(a_ring & ~a_we, ring.read_data, reduce(operator.or_, readable)))
         m.d.sync += [store[reg.name, f.name].eq(0)                 # strobes last one cycle
                      for reg in regs for f in reg.fields if f.access is Access.W]
         with m.If(commit_taken):
