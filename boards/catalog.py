@@ -77,7 +77,7 @@ BOARDS = {
     # 12 MHz in, 52.5 MHz from the PLL (the paper's MicroBlaze ran at 52 MHz). Without
     # the edge timing by default: with it (edge_pulses=8) the UP5K is 78 % full and
     # nextpnr reaches 46-52.45 MHz only (docs/walk-free-timing.md; they meet a 42 MHz clock,
-    # `board icebreaker --edge-pulses 8 --clk-freq 42e6`); without, 55.89 MHz. The
+    # `board icebreaker --edge-pulses 8 --clk-freq 42e6`); without, 54.22 MHz. The
     # SoC at 35.25 MHz: SERV's own paths reach 37 MHz on the UP5K (README).
     "icebreaker": Board("icebreaker", "icebreaker", "ICEBreakerPlatform", 52.5e6,
                         comparators=_pins(("pmod", 1), 1, 2, 3), trigger=_pins(("pmod", 1), 4)[0],
