@@ -13,12 +13,15 @@ from .params import ReceiveParams
 from .settings import group_layout
 
 
-__all__ = ["TrainEngine", "ENGINE_STAGES"]
+__all__ = ["TrainEngine", "ENGINE_STAGES", "ENGINE_LOOP"]
 
-#: Cycles from a presentation to its events out (and its channel's state written back in
-#: the cycle before): the service period must be at least this, so that a channel's next
-#: presentation reads what the last one wrote.
-ENGINE_STAGES = 3
+#: Pipeline stages: cycles from a presentation to its events out.
+ENGINE_STAGES = 4
+
+#: Stages from a presentation to the write-back (in stage C) of the state its channel's
+#: next presentation reads first, in its stage A: the service period must be at least
+#: this, so that the next presentation reads what the last one wrote.
+ENGINE_LOOP = 3
 
 #: Width of an edge offset in the edge store, bits.
 EDGE_WIDTH = ReceiveParams.EDGE_WIDTH
@@ -39,8 +42,9 @@ class TrainEngine(wiring.Component):
     """The trains of every channel, event by event, from the edges' latched times.
 
     Each presentation (a channel's edges since its last one, :class:`EdgeStamps`) is
-    handled in :data:`ENGINE_STAGES` cycles against that channel's state (level and run,
-    the previous pulse's rise, the train: active, accepted, count, saturation, arrival),
+    handled in :data:`ENGINE_STAGES` pipeline stages against that channel's state (level
+    and run, the previous pulse's rise, the train: active, accepted, count, saturation,
+    arrival),
     kept in LUT RAM or block RAM (:attr:`memories`, ``ram``). The outcomes are the US checker's
     (:class:`hdl.us_checker.USChecker`), at the cycles it would strobe them, computed from
     the times (``tests/train_model.py`` states the formulas; ``tests/test_train_engine.py``
@@ -107,8 +111,10 @@ class TrainEngine(wiring.Component):
     + 1, s)``, each of the last two with a flag *due* (at most ``e``; else it lies later).
     The state keeps the previous pulse's rise in ``lw = period_width + 2`` low bits (its
     difference with ``c`` is exact until it is older than ``2**period_width +
-    period_max``; from then on a sticky flag says the silence candidate is long past and
-    no period can be in the window), the latest run's rise and the arrival in
+    period_max + 3``; from then on a sticky flag, ``aged``, says the silence candidate is
+    long past and no period can be in the window; another, ``passed``, that the candidate
+    lay before the interval: it was due at the channel's last presentation and no pulse
+    came since), the latest run's rise and the arrival in
     ``arrival_width`` bits (the rise becomes the arrival of a train its run starts; its
     difference with ``c`` is taken in ``lw`` bits, exact while the run is pending: at
     most ``min_high + period + 1`` cycles). Events carry the low ``event_width`` bits of the cycles they stand for,
@@ -116,31 +122,43 @@ class TrainEngine(wiring.Component):
     time at or before the output's cycle with those bits, as ``tests/train_model.lift``
     does).
 
-    *Schedule.* In the cycle of the presentation (stage A) its channel's state is read
-    and the four differences with the timestamp at ``lw`` bits are taken (the pending
-    run's pulse and the silence candidate, each relative to ``c``, two carry chains in
-    series) and registered as offsets; in stage B the interval is resolved with compares
-    of ``width`` bits (which run pulses, where the silence lies) and the period test made
-    (``u = r_p + period_max + 1 - r`` in ``[1, period_max + 1 - period_min]``, one
-    ``lw``-bit difference and one compare), and, for the edges, the pair found (which run
-    falls after its pulse, whether its train is still active then, whether it is its
-    train's first pulse) with its high time ``F - r`` (one ``period_width + 1``-bit
-    difference); in stage C the state is read again at the
-    write address, the train is updated, the state written back (each RAM only when its
-    field changes) and the events registered; the pair's offsets are made there, the rise's
-    against the arrival read (``offset_width`` bits, 0 for a train's first pulse) and the
-    fall's as the rise's plus the high time, and the centre sum read, added to and written
-    back (three more carry chains of ``offset_width`` bits and one of ``sum_width``). The
-    quiet changes are found in stage B too (compares of ``width`` bits, beside the
-    silence's) and their cycles made in stage C. So events are out :data:`ENGINE_STAGES`
-    cycles after the presentation, at most ``period + 1 + ENGINE_STAGES`` cycles after the
-    cycle they stand for (at most ``period + 2`` in fact for acceptances, ends and pairs:
-    the earliest of an interval stands for ``s + 2``; ``period + 3`` for a quiet change,
-    which can stand for ``s + 1``; ``tests/test_train_engine.py`` checks the bound). The
-    service period must be at least :data:`ENGINE_STAGES` (a channel's next presentation
-    reads the state in the cycle after its last write, or later); there is one
-    presentation a cycle when the period equals the channel count, so the datapath is
-    pipelined, not stepped through one subtractor.
+    *Schedule.* Four stages (:data:`ENGINE_STAGES`), each with at most one carry chain
+    of ``lw`` bits or more in series and a few levels of logic (for iCE40 at 52.5 MHz):
+
+    * Stage A, the presentation's cycle: its channel's state is read and each difference
+      with the timestamp taken in one carry chain, from the timestamp less a setting
+      registered a cycle ahead (``ahead``: the timestamp counts up by one a cycle): the
+      pending run's pulse (``c - run_r - min_high - 1``), the silence candidate
+      (``c - x0 - 2``, ``x0 = r_p + period_max + 1``), and for the period tests the pending
+      run's period ``run_r - r_p`` and ``c - r_p - period_min``; the presentation's edges
+      and the new run's pulse as offsets from ``e`` (``width`` bits).
+    * Stage B: the interval is resolved with compares of the offsets (``ob`` bits: a cycle
+      of the interval is ``0 .. period - 1`` before ``e``): which run pulses, where the
+      silence lies, the quiet changes, the pair (which run falls after its pulse, whether
+      its train is still active then); the period tests of both candidate rises side by
+      side (``r - r_p`` in ``[period_min, period_max]``, as signs of differences), the
+      rise lifted to ``arrival_width`` bits, the pair's high time ``F - r`` for both rises.
+    * Stage C: the flags, the run's rise and the pulse's rise are written back (the state
+      a channel's next presentation reads first: so the service period must be at least
+      :data:`ENGINE_LOOP`, three); the pulse's period test is picked, whether it extends the
+      train decided and a new train's arrival written; the train's count and acceptance are
+      read (``train``), and the pair's rise offset from the arrival made (``offset_width``
+      bits, one chain; 0 for a train's first pulse).
+    * Stage D: the count, acceptance and saturation are updated and written back, the
+      events registered with their cycles, and the pair's fall offset (the rise's plus the
+      high time) and the centre sum (read, ``old + 2 rise + high time`` through one
+      carry-save layer and one chain of ``sum_width`` bits, written back) made.
+
+    So events are out :data:`ENGINE_STAGES` cycles after the presentation, at most
+    ``period + 1 + ENGINE_STAGES`` cycles after the cycle they stand for (at most
+    ``period + 3`` in fact for acceptances, ends and pairs: the earliest of an interval
+    stands for ``s + 2``; ``period + 4`` for a quiet change, which can stand for ``s + 1``;
+    ``tests/test_train_engine.py`` checks the bound). Every memory is written in the stage
+    that reads it or later (flags, rises: read in A, written in C; arrival: read and
+    written in C; train: read in C, written in D; centre: read and written in D), so a
+    channel's next presentation, a service period later, reads what the last one wrote;
+    there is one presentation a cycle when the period equals the channel count, so the
+    datapath is pipelined, not stepped through one subtractor.
 
     Parameters
     ----------
@@ -161,9 +179,10 @@ class TrainEngine(wiring.Component):
         (``ram_style = "distributed"``), read asynchronously (xc3sa). ``"block"``: block RAM
         (``ram_style = "block"``; iCE40's SB_RAM40_4K: one synchronous read port and one
         write port), read through registered ports a cycle early: stage A's at
-        ``next_channel`` (the front's next presentation), transparent for stage C's write,
-        stage C's at stage B's channel; a memory read in both stages has two read ports
-        (Yosys gives it a second block RAM). The outcomes are the same, cycle for cycle.
+        ``next_channel`` (the front's next presentation), transparent for stage C's write
+        at a service period of :data:`ENGINE_LOOP`, a later stage's at the stage before's
+        channel; a memory read in two stages has two read ports (Yosys gives it a second
+        block RAM). The outcomes are the same, cycle for cycle.
         ``"ff"``: no attribute, asynchronous reads (Yosys keeps a few channels' state in
         flip-flops behind read multiplexers; on xc3sa, 3 channels: 483 LUTs and 372
         flip-flops for the engine against 312 and 162).
@@ -171,8 +190,8 @@ class TrainEngine(wiring.Component):
     Members
     -------
     timestamp : In(timestamp_width)
-        The free-running timestamp (whose low bits the front latches); only its low
-        ``arrival_width`` bits are read.
+        The free-running timestamp (whose low bits the front latches), counting up by one
+        a cycle; only its low ``arrival_width`` bits are read.
     present, rose, fell, fall_first, high, merged : In(1)
     channel : In(range(channels))
     next_channel : In(range(channels))
@@ -203,8 +222,9 @@ class TrainEngine(wiring.Component):
     ----------
     memories : dict of str to Memory
         The channels' state, one word a channel in each: ``flags`` (level, run pulsed,
-        previous pulse aged, train active and accepted, count, saturated), written at
-        every presentation; ``run_rise``, at a new run; ``pulse_rise``, at a pulse;
+        previous pulse aged, silence candidate passed, train active, quiet), written at
+        every presentation in stage C; ``train`` (accepted, count, saturated), at every
+        presentation in stage D; ``run_rise``, at a new run; ``pulse_rise``, at a pulse;
         ``arrival``, at a train's start; with ``edge_pulses``, ``centre`` (the train's
         centre sum so far), at a pair.
     arrival_width : int
@@ -219,8 +239,8 @@ class TrainEngine(wiring.Component):
 
     def __init__(self, *, channels, period, width, period_width, pulse_width, timestamp_width, timestamp_init=0,
                  edge_pulses=8, quiet=True, ram="lut"):
-        if period < max(channels, ENGINE_STAGES):
-            raise ValueError(f"the engine needs a service period of at least {max(channels, ENGINE_STAGES)} "
+        if period < max(channels, ENGINE_LOOP):
+            raise ValueError(f"the engine needs a service period of at least {max(channels, ENGINE_LOOP)} "
                              f"cycles, not {period!r}")
         if (1 << width) <= period + 1:
             raise ValueError(f"a service period of {period} cycles needs edge times of more than {width} bits")
@@ -251,8 +271,9 @@ class TrainEngine(wiring.Component):
         # and at the write address (stage C: a RAM16X1D's second port), asynchronous, or
         # (block RAM) registered, issued a cycle early.
         self.quiet = quiet
-        self.flags = data.StructLayout({"level": 1, "pulsed": 1, "aged": 1, "active": 1, "accepted": 1,
-                                        "count": pulse_width, "saturated": 1, **({"quiet": 1} if quiet else {})})
+        self.flags = data.StructLayout({"level": 1, "pulsed": 1, "aged": 1, "passed": 1, "active": 1,
+                                        **({"quiet": 1} if quiet else {})})
+        self.train = data.StructLayout({"accepted": 1, "count": pulse_width, "saturated": 1})
         if ram not in ("lut", "block", "ff"):
             raise ValueError(f"the engine keeps its state in \"lut\", \"block\" or \"ff\" RAM, not {ram!r}")
         self.ram = ram
@@ -267,6 +288,7 @@ class TrainEngine(wiring.Component):
             "pulse_rise": Memory(shape=lw, depth=channels, init=[timestamp_init % (1 << lw)] * channels,
                                  attrs=style),
             "arrival":    Memory(shape=aw, depth=channels, init=[], attrs=style),
+            "train":      Memory(shape=self.train, depth=channels, init=[], attrs=style),
         }
         if K:
             self.memories["centre"] = Memory(shape=self.sum_width, depth=channels, init=[], attrs=style)
@@ -312,107 +334,140 @@ class TrainEngine(wiring.Component):
         m = Module()
         lw, aw, w, ew = self.lw, self.arrival_width, self.width, self.event_width
         pw, cw, period = self.period_width, self.pulse_width, self.period
+        # Bits of an offset from e of a cycle in the interval (in [0, period - 1]): the
+        # offsets compared in stage B are due (in the interval) when their compares count.
+        ob = (period - 1).bit_length()
         top = (1 << cw) - 1
         for name, memory in self.memories.items():
             m.submodules[name] = memory
-        flags, run_rise, pulse_rise, arrivals = (self.memories[name] for name in
-                                                 ("flags", "run_rise", "pulse_rise", "arrival"))
-        flags_w, run_w, pulse_w, arrival_w = (memory.write_port()
-                                              for memory in (flags, run_rise, pulse_rise, arrivals))
+        flags, run_rise, pulse_rise, arrivals, trains = (self.memories[name] for name in
+                                                         ("flags", "run_rise", "pulse_rise", "arrival", "train"))
+        flags_w, run_w, pulse_w, arrival_w, train_w = (memory.write_port() for memory in
+                                                       (flags, run_rise, pulse_rise, arrivals, trains))
         flags_a, run_a = self._read_a(flags, flags_w), self._read_a(run_rise, run_w)
         pulse_a = self._read_a(pulse_rise, pulse_w)
-        flags_c, run_c, arrival_c = self._read_c(flags), self._read_c(run_rise), self._read_c(arrivals)
+        run_c, arrival_c, train_c = self._read_later(run_rise), self._read_later(arrivals), self._read_later(trains)
         ts = self.timestamp
 
-        # The settings, registered (0 acts as 1 for min_high and pulses_required), with the
-        # window of the period test: a period p is in [period_min, period_max] iff
-        # u = period_max + 1 - p is in [1, window].
+        def reg(name, shape=1, value=None):
+            """A register of a stage, named (for the timing reports)."""
+            r = Signal(shape, name=name)
+            if value is not None:
+                m.d.sync += r.eq(value)
+            return r
+
+        # The settings, registered (0 acts as 1 for min_high and pulses_required).
         s = self.settings
+        mh_next = Mux(s.min_high == 0, 1, s.min_high)
         mh, required_m1, required_is1 = Signal(pw, init=1), Signal(cw), Signal(init=1)
-        window, pmax = Signal(pw + 2), Signal(pw)
-        m.d.sync += [mh.eq(Mux(s.min_high == 0, 1, s.min_high)),
+        pmin, pmax = Signal(pw, name="pmin"), Signal(pw, name="pmax")
+        m.d.sync += [mh.eq(mh_next),
                      required_m1.eq(Mux(s.pulses_required == 0, 0, s.pulses_required - 1)),
                      required_is1.eq(s.pulses_required <= 1),
-                     pmax.eq(s.period_max), window.eq(s.period_max + 1 - s.period_min)]
+                     pmin.eq(s.period_min), pmax.eq(s.period_max)]
+        if self.edge_pulses:
+            # centre_pulses (0 acts as 1, at most K), and less one.
+            K = self.edge_pulses
+            cp = Signal(range(K + 1), init=K)
+            cp_m1 = Signal(len(cp))
+            m.d.sync += [cp.eq(Mux(s.centre_pulses == 0, 1, Mux(s.centre_pulses > K, K, s.centre_pulses))),
+                         cp_m1.eq(Mux(s.centre_pulses <= 1, 0, Mux(s.centre_pulses > K, K - 1, s.centre_pulses - 1)))]
+        # The timestamp less a setting, a cycle ahead (the timestamp counts up by one a
+        # cycle), so that stage A subtracts the state from it in one carry chain.
+        def ahead(name, less):
+            return reg(name, lw, ts[:lw] + 1 - less)
+        t_pa = ahead("t_pa", mh_next + 1)                            # c - mh - 1
+        t_xc = ahead("t_xc", s.period_max + 3)                       # c - period_max - 3
+        t_min = ahead("t_min", s.period_min)                         # c - period_min
 
-        # --- Stage A: the channel's state; the wide differences with now (= c) ------------
+        # --- Stage A: the channel's state; the differences with now (= c) ----------------
         st = flags_a.data
         m.d.comb += [port.addr.eq(self.next_channel if self.ram == "block" else self.channel)
                      for port in (flags_a, run_a, pulse_a)]
         # The edges as offsets from e = c - 2 (in [0, period - 1]), and the rise's from c.
         rise_c = (ts[:w] - self.rise)[:w]
         # The pending run's pulse p_a = run_r + mh - 1 as an offset from e:
-        # e - p_a = (c - run_r) - mh - 1 = (c - run_r) + ~mh (lw bits; c - run_r is at
-        # most mh + period + 1 while the run is pending).
-        since_run = (ts[:lw] - run_a.data[:lw])[:lw]
-        pa = _minus_one_more(since_run, mh, lw)
-        # The silence candidate x0 = r_p + period_max + 1 (S - 1) as an offset from c:
-        # c - x0 = (c - r_p) + ~period_max. Valid (lw bits) until the previous pulse is
-        # older than 2**pw + period_max: then `aged` (sticky) says x0 is long past.
-        x0_c = _minus_one_more((ts[:lw] - pulse_a.data)[:lw], pmax, lw)
-        a_valid, a_ch = Signal(), Signal.like(self.channel)
-        a_level, a_pulsed, a_active, a_quiet = Signal(), Signal(), Signal(), Signal()
-        a_rose, a_fell, a_ff, a_high = Signal(), Signal(), Signal(), Signal()
-        a_r, a_r_c, a_f = Signal(w), Signal(w), Signal(w)
-        a_pa_due, a_pa = Signal(), Signal(w)
-        a_x_due, a_x, a_aged = Signal(), Signal(w), Signal()
-        a_since_run, a_x0_c = Signal(lw), Signal(lw)
-        aged = st.aged | (~x0_c[lw - 1] & x0_c[lw - 2])         # c - x0 >= 2**pw
-        passed = aged | (~_signed(x0_c) & (x0_c > period + 1))  # x0 < s = e - period + 1
-        m.d.sync += [a_valid.eq(self.present), a_ch.eq(self.channel),
-                     a_level.eq(st.level), a_pulsed.eq(st.pulsed), a_active.eq(st.active),
-                     a_quiet.eq(st.quiet if self.quiet else 0),
-                     a_rose.eq(self.rose), a_fell.eq(self.fell), a_ff.eq(self.fall_first), a_high.eq(self.high),
-                     a_r.eq(rise_c - 2), a_r_c.eq(rise_c), a_f.eq(ts[:w] - 2 - self.fall),
-                     a_pa_due.eq(~_signed(pa)), a_pa.eq(pa[:w]),
-                     # max(x0, s), due if at most e
-                     a_x_due.eq(passed | (~_signed(x0_c) & (x0_c >= 2))),
-                     a_x.eq(Mux(passed, period - 1, x0_c[:w] - 2)), a_aged.eq(aged),
-                     a_since_run.eq(since_run), a_x0_c.eq(x0_c)]
-        # For the edges: the train's count is 1; the fall's offset from c.
-        a_count1, a_f_c = Signal(), Signal(w)
+        # e - p_a = c - run_r - mh - 1 (lw bits; c - run_r is at most mh + period + 1 while
+        # the run is pending).
+        run_r, r_p = run_a.data[:lw], pulse_a.data
+        pa = (t_pa - run_r)[:lw]
+        # The silence candidate x0 = r_p + period_max + 1 (S - 1), from c: xc = c - x0 - 2,
+        # its offset from e. Valid (lw bits) until the previous pulse is older than about
+        # 2**pw + period_max: then `aged` (sticky) says x0 is long past. It lies before
+        # s = e - period + 1 iff it was due at the channel's last presentation (at most its
+        # e = s - 1) and no pulse came since (which moves it after e: period_max >=
+        # min_high + period): the flag `passed` (sticky, as xc grows).
+        xc = (t_xc - r_p)[:lw]
+        aged = st.aged | (~xc[lw - 1] & xc[lw - 2])             # c - x0 - 2 >= 2**pw
+        passed = st.passed
+        # The new run's pulse p_b = r + mh - 1: e - p_b = (c - r) + ~mh, due when mh is
+        # small enough and that is not negative.
+        pb = _minus_one_more(rise_c, mh[:w + 1], w + 2)       # signed
+        a_valid, a_ch = reg("a_valid", 1, self.present), reg("a_ch", range(self.channels), self.channel)
+        a_level, a_pulsed, a_active = reg("a_level", 1, st.level), reg("a_pulsed", 1, st.pulsed), \
+            reg("a_active", 1, st.active)
+        a_quiet = reg("a_quiet", 1, st.quiet if self.quiet else 0)
+        a_rose, a_fell = reg("a_rose", 1, self.rose), reg("a_fell", 1, self.fell)
+        a_ff, a_high = reg("a_ff", 1, self.fall_first), reg("a_high", 1, self.high)
+        a_r, a_r_c = reg("a_r", ob, rise_c - 2), reg("a_r_c", w, rise_c)
+        a_f = reg("a_f", ob, ts[:w] - 2 - self.fall)
+        a_pa_due, a_pa = reg("a_pa_due", 1, ~_signed(pa)), reg("a_pa", ob, pa[:ob])
+        a_pb_due, a_pb = reg("a_pb_due", 1, (mh[w + 1:] == 0) & ~_signed(pb)), reg("a_pb", ob, pb[:ob])
+        # x = max(x0, s), due if at most e
+        # (As gates, not a multiplexer that Yosys would make a flip-flop's synchronous reset,
+        # a level more.)
+        a_x_due = reg("a_x_due", 1, passed | ~_signed(xc))
+        a_x = reg("a_x", ob, (xc[:ob] & ~passed.replicate(ob)) | (Const(period - 1, ob) & passed.replicate(ob)))
+        a_aged = reg("a_aged", 1, aged)
+        # The period tests' operands: the pending run's period run_r - r_p; for the new
+        # run's, r - r_p against [period_min, period_max]: c - r_p - period_min less c - r,
+        # and xc = c - x0 - 2 less e - r, in stage B.
+        a_period_a = reg("a_period_a", lw, run_r - r_p)
+        a_lo = reg("a_lo", lw, t_min - r_p)
+        a_xc = reg("a_xc", lw, xc)
+        # For the edges: the run's rise and the fall, from c.
+        a_since_run, a_f_c = Signal(pw + 1), Signal(w)
         if self.edge_pulses:
-            m.d.sync += [a_count1.eq(st.count == 1), a_f_c.eq(ts[:w] - self.fall)]
+            a_since_run, a_f_c = reg("a_since_run", pw + 1, ts[:pw + 1] - run_r[:pw + 1]), \
+                reg("a_f_c", w, ts[:w] - self.fall)
 
         # --- Stage B: the runs of the interval, the pulse and the silence -----------------
         # Offsets from e: a larger offset is an earlier cycle; "due" is at most e.
-        def before(a_due, a, b_due, b):     # cycle a < cycle b (b not due: later than e)
-            return a_due & (~b_due | (a > b))
+        x_gt_pa, x_gt_pb, x_gt_f, x_gt_r = a_x > a_pa, a_x > a_pb, a_x > a_f, a_x > a_r
+        f_gt_r = a_f > a_r
 
         on_a = a_level & ~a_pulsed                  # a run pending since before the interval
         a_pulse = on_a & a_pa_due & (~a_fell | (a_pa > a_f))         # still high at p_a
-        fall_a = on_a & a_fell & ~a_pulse                            # it ends, not a pulse
+        fall_a = on_a & a_fell & ~(a_pa_due & (a_pa > a_f))          # it ends, not a pulse
         # A new run from the rise (after the fall if the level was high), ended by a fall
-        # after it (only when the level was low before). Its pulse p_b = r + mh - 1:
-        # e - p_b = (c - r) + ~mh, due when mh is small enough and that is not negative.
+        # after it (only when the level was low before).
         new_b = a_rose & (~a_level | a_ff)
         b_falls = ~a_level & a_fell & ~a_ff
-        pb = _minus_one_more(a_r_c, mh[:w + 1], w + 2)       # signed
-        pb_due = (mh[w + 1:] == 0) & ~_signed(pb)
-        pb_o = pb[:w]
-        b_pulse = new_b & pb_due & (~b_falls | (pb_o > a_f))
-        fall_b = b_falls & ~b_pulse
+        b_pulse = new_b & a_pb_due & (~b_falls | (a_pb > a_f))
+        fall_b = b_falls & ~(new_b & a_pb_due & (a_pb > a_f))
         # The silence: from x = max(x0, s), the first cycle not pending. At most one run is
         # pending at x: the pending one if x lies before its end (its pulse or its fall),
         # or the new one if x lies from its rise to before its end (the pending one ended
         # before the new one rose). Then the silence comes at that run's fall if it ends
         # without a pulse (a fall; no pulse can come before it), and not in this interval
         # if it pulses (the pulse restarts the count) or stays pending. Otherwise it comes
-        # at x, unless a pulse came before x.
-        x_before_pa = before(a_x_due, a_x, a_pa_due, a_pa)
-        x_before_pb = before(a_x_due, a_x, pb_due, pb_o)
-        x_before_f = a_x_due & (a_x > a_f)
+        # at x, unless a pulse came before x (`silent`: the silence if the train is active).
+        x_before_pa = a_x_due & (~a_pa_due | x_gt_pa)
+        x_before_pb = a_x_due & (~a_pb_due | x_gt_pb)
+        x_before_f = a_x_due & x_gt_f
         defer_a = on_a & x_before_pa & (~a_fell | x_before_f)
-        defer_b = new_b & ~(a_x_due & (a_x > a_r)) & x_before_pb & (~b_falls | x_before_f)
+        defer_b = new_b & ~(a_x_due & x_gt_r) & x_before_pb & (~b_falls | x_before_f)
         pulse_any = a_pulse | b_pulse
-        pulse_o = Mux(a_pulse, a_pa, pb_o)
+        pulse_o = Mux(a_pulse, a_pa, a_pb)
         at_x = a_x_due & (~pulse_any | Mux(a_pulse, x_before_pa, x_before_pb))
-        silence = a_active & Mux(defer_a, fall_a, Mux(defer_b, fall_b, at_x))
+        silent = Mux(defer_a, fall_a, Mux(defer_b, fall_b, at_x))
         silence_o = Mux(defer_a | defer_b, a_f, a_x)             # T - 1
-        # The period test of the pulse's rise r_q: u = x0 - r_q = (c - r_q) - (c - x0).
-        since_rise = Mux(a_pulse, a_since_run, a_r_c)
-        u = (since_rise - a_x0_c)[:lw]
-        period_ok = ~a_aged & ~_signed(u) & (u != 0) & (u.as_signed() <= window.as_signed())
+        # The period tests, of both candidates side by side (the pulse's is picked in stage
+        # C): the pending run's period, and the new run's r - r_p = (c - r_p) - (c - r), in
+        # [period_min, period_max], the previous pulse not aged.
+        # (Compares as the signs of differences one bit wider: carry chains.)
+        ok_a = ~a_aged & ~_signed((a_period_a - pmin)[:lw + 1]) & _signed(_minus_one_more(a_period_a, pmax, lw + 1))
+        ok_b = ~a_aged & ~_signed((a_lo - a_r_c)[:lw]) & _signed((a_xc - a_r)[:lw])
 
         # A pulse falls in the interval (at a_f): the pending run's after its pulse here, the
         # new run's after its pulse, or a run that pulsed before, whose train is still active
@@ -420,23 +475,29 @@ class TrainEngine(wiring.Component):
         pair_new = (on_a & a_pulse & a_fell) | (b_pulse & b_falls)
         pair_old = a_level & a_pulsed & a_fell & a_active & ~x_before_f
 
-        b_valid, b_ch = Signal(), Signal.like(a_ch)
-        b_pulse_on, b_from_a, b_new, b_pulse_o = Signal(), Signal(), Signal(), Signal(w)
-        b_silence, b_x, b_aged, b_high, b_rose, b_r_c, b_ok = (Signal(), Signal(w), Signal(), Signal(), Signal(),
-                                                              Signal(w), Signal())
-        m.d.sync += [b_valid.eq(a_valid), b_ch.eq(a_ch),
-                     b_pulse_on.eq(pulse_any), b_from_a.eq(a_pulse), b_new.eq(b_pulse), b_pulse_o.eq(pulse_o),
-                     b_silence.eq(silence), b_x.eq(silence_o), b_aged.eq(a_aged), b_high.eq(a_high),
-                     b_rose.eq(new_b), b_r_c.eq(a_r_c), b_ok.eq(period_ok)]
-        # For the pair, from flip-flops: which it is, whether the train's count is 1, and its
-        # high time F - r (at most period_max + 1), from the offsets from c of its rise (the
-        # new run's, or the run's before the interval) and of its fall.
-        b_pair, b_pair_old, b_pair_b, b_f, b_count1 = Signal(), Signal(), Signal(), Signal(w), Signal()
-        b_high_time = Signal(pw + 1)
+        b_valid, b_ch = reg("b_valid", 1, a_valid), reg("b_ch", range(self.channels), a_ch)
+        b_pulse_on, b_from_a, b_new = reg("b_pulse_on", 1, pulse_any), reg("b_from_a", 1, a_pulse), \
+            reg("b_new", 1, b_pulse)
+        b_pulse_o = reg("b_pulse_o", ob, pulse_o)
+        b_silent, b_x_due = reg("b_silent", 1, silent), reg("b_x_due", 1, a_x_due)
+        b_x = reg("b_x", ob, silence_o)
+        b_aged, b_high, b_rose = reg("b_aged", 1, a_aged), reg("b_high", 1, a_high), reg("b_rose", 1, new_b)
+        b_pulsed, b_active = reg("b_pulsed", 1, a_pulsed), reg("b_active", 1, a_active)
+        b_ok_a, b_ok_b = reg("b_ok_a", 1, ok_a), reg("b_ok_b", 1, ok_b)
+        # The rise, lifted: r = (c + 1) - 1 - (c - r).
+        b_rise = reg("b_rise", aw, _minus_one_more(ts[:aw], a_r_c, aw))
+        # For the pair, from flip-flops: which it is, and its high time F - r (at most
+        # period_max + 1), from the offsets from c of its rise and of its fall, for both
+        # rises side by side (the new run's, within the interval; the run's before it).
+        b_pair, b_pair_old, b_pair_b, b_f = Signal(), Signal(), Signal(), Signal(ob)
+        b_high_a, b_high_b = Signal(pw + 1), Signal(w)
         if self.edge_pulses:
             pair_b = b_pulse & b_falls
-            m.d.sync += [b_pair.eq(pair_new | pair_old), b_pair_old.eq(pair_old), b_pair_b.eq(pair_b), b_f.eq(a_f),
-                         b_count1.eq(a_count1), b_high_time.eq(Mux(pair_b, a_r_c, a_since_run) - a_f_c)]
+            b_pair, b_pair_old, b_pair_b = reg("b_pair", 1, pair_new | pair_old), \
+                reg("b_pair_old", 1, pair_old), reg("b_pair_b", 1, pair_b)
+            b_f = reg("b_f", ob, a_f)
+            b_high_a = reg("b_high_a", pw + 1, a_since_run - a_f_c)
+            b_high_b = reg("b_high_b", w, a_r_c - a_f_c)
 
         # Quiet (the checker's train.quiet): cycle u + 1 is quiet if u >= x0 and u is not
         # pending (nor a pulse's cycle); `quiet` in the state is that of cycle s (if no run
@@ -446,134 +507,156 @@ class TrainEngine(wiring.Component):
         # max(f, x0), if due): before the rise if that run is the one pending at s (then it
         # ends after), else (the new run's) after the end, a *restart*.
         b_q_start, b_q_end, b_q_restart, b_q_new = Signal(), Signal(), Signal(), Signal()
-        b_q_start_o, b_q_restart_o = Signal(w), Signal(w)
+        b_q_start_o, b_q_restart_o = Signal(ob), Signal(ob)
         if self.quiet:
-            c1 = ~a_quiet & a_x_due & ~on_a & (~new_b | (a_x > a_r))
-            c2_o = Mux(a_x < a_f, a_x, a_f)                      # max(f, x0): from f on not pending
-            c2a = fall_a & a_x_due & (~new_b | (c2_o > a_r))
+            c1 = ~a_quiet & a_x_due & ~on_a & (~new_b | x_gt_r)
+            x_lt_f = a_x < a_f
+            c2_o = Mux(x_lt_f, a_x, a_f)                         # max(f, x0): from f on not pending
+            c2a = fall_a & a_x_due & (~new_b | Mux(x_lt_f, x_gt_r, f_gt_r))
             c2b = fall_b & a_x_due
             end = new_b & Mux(on_a, c2a, a_quiet | c1)
             # (While a run is pending at e the new flag is a don't-care: it is read only when
             # no run is pending at s.)
             n_quiet = ~pulse_any & Mux(fall_a | fall_b, a_x_due, a_quiet | c1)
-            m.d.sync += [b_q_start.eq(c1 | c2a), b_q_start_o.eq(Mux(c1, a_x, c2_o)), b_q_end.eq(end),
-                         b_q_restart.eq(c2b), b_q_restart_o.eq(c2_o), b_q_new.eq(n_quiet)]
+            b_q_start, b_q_start_o = reg("b_q_start", 1, c1 | c2a), reg("b_q_start_o", ob, Mux(c1, a_x, c2_o))
+            b_q_end, b_q_restart = reg("b_q_end", 1, end), reg("b_q_restart", 1, c2b)
+            b_q_restart_o, b_q_new = reg("b_q_restart_o", ob, c2_o), reg("b_q_new", 1, n_quiet)
 
-        # --- Stage C: the train, the events, the state written back -----------------------
-        st = flags_c.data
+        # --- Stage C: the state written back, the train's start -------------------------
         m.d.comb += [port.addr.eq(b_ch) for port in (flags_w, run_w, pulse_w, arrival_w)]
-        m.d.comb += [port.addr.eq(a_ch if self.ram == "block" else b_ch) for port in (flags_c, run_c, arrival_c)]
-        # The rise, lifted: r = c - (c - r), and now = c + 2.
-        rise = (ts[:aw] - (b_r_c + 2))[:aw]
-        prise = Mux(b_from_a, run_c.data, rise)               # the pulse's rise
-        active, accepted, count, saturated, arrival = st.active, st.accepted, st.count, st.saturated, arrival_c.data
-        # The train: a silence ends it (and a pulse after it starts one); a pulse extends
-        # it if its period is in the window, else starts one, ending an accepted one.
-        active1 = active & ~b_silence
-        extends = active1 & b_ok
-        start, grow = b_pulse_on & ~extends, b_pulse_on & extends
-        full = count == top
-        accept_grown = grow & ~accepted & (count >= required_m1)
-        accept = accept_grown | (start & required_is1)
-        ended = (b_silence | (start & active1)) & accepted
-        end_o = Mux(b_silence, b_x, b_pulse_o)              # of T - 1, or of the pulse, from e
-        # The count: kept while the train goes on, one more at a pulse (from 0 at a start)
-        # unless saturated; one masked increment, no multiplexer around it.
-        keep = active1 & ~start
-        n_count = ((count & keep.replicate(cw)) + (b_pulse_on & ~(grow & full)))[:cw]
-        n_saturated = ~start & (saturated | (grow & full))
-        n_accepted = Mux(start, required_is1, (accepted & active1) | accept_grown)
-
+        m.d.comb += [port.addr.eq(a_ch if self.ram == "block" else b_ch) for port in (run_c, arrival_c, train_c)]
+        silence = b_active & b_silent
+        prise = Mux(b_from_a, run_c.data, b_rise)               # the pulse's rise
         new = Signal(self.flags)
-        m.d.comb += [new.level.eq(b_high), new.pulsed.eq(Mux(b_rose, b_new, st.pulsed | (b_pulse_on & ~b_new))),
-                     new.aged.eq(b_aged & ~b_pulse_on), new.active.eq(active1 | b_pulse_on),
-                     new.accepted.eq(n_accepted), new.count.eq(n_count), new.saturated.eq(n_saturated)]
+        m.d.comb += [new.level.eq(b_high), new.pulsed.eq(Mux(b_rose, b_new, b_pulsed | (b_pulse_on & ~b_new))),
+                     new.aged.eq(b_aged & ~b_pulse_on), new.passed.eq(b_x_due & ~b_pulse_on),
+                     new.active.eq((b_active & ~silence) | b_pulse_on)]
         if self.quiet:
             m.d.comb += new.quiet.eq(b_q_new)
         m.d.comb += [flags_w.data.eq(new), flags_w.en.eq(b_valid),
-                     run_w.data.eq(rise), run_w.en.eq(b_valid & b_rose),
-                     pulse_w.data.eq(prise[:lw]), pulse_w.en.eq(b_valid & b_pulse_on),
-                     arrival_w.data.eq(prise), arrival_w.en.eq(b_valid & start)]
-
-        # The events' cycles: p + 2 and T + 1 = (T - 1) + 2, from offsets o from e = now - 4:
-        # e - o + 2 = now - 2 - o.
-        def event_time(o):
-            return (ts[:ew] - 2 - o)[:ew]
-        m.d.sync += [self.event_channel.eq(b_ch),
-                     self.accept.eq(b_valid & accept), self.accept_at.eq(event_time(b_pulse_o)),
-                     self.arrival.eq(Mux(extends, arrival, prise)),
-                     self.ended.eq(b_valid & ended), self.ended_at.eq(event_time(end_o)),
-                     self.pulses.eq(count), self.saturated.eq(saturated)]
+                     run_w.data.eq(b_rise), run_w.en.eq(b_valid & b_rose),
+                     pulse_w.data.eq(prise[:lw]), pulse_w.en.eq(b_valid & b_pulse_on)]
+        # The train: a silence ends it (and a pulse after it starts one); a pulse extends
+        # it if its period is in the window, else starts one (its arrival written here).
+        ok = Mux(b_from_a, b_ok_a, b_ok_b)
+        active1 = b_active & ~silence
+        extends = active1 & ok
+        start = b_pulse_on & ~extends
+        m.d.comb += [arrival_w.data.eq(prise), arrival_w.en.eq(b_valid & start)]
+        tr = train_c.data
+        c_valid, c_ch = reg("c_valid", 1, b_valid), reg("c_ch", range(self.channels), b_ch)
+        c_pulse_on, c_silence = reg("c_pulse_on", 1, b_pulse_on), reg("c_silence", 1, silence)
+        c_extends, c_start, c_active1 = reg("c_extends", 1, extends), reg("c_start", 1, start), \
+            reg("c_active1", 1, active1)
+        c_count, c_accepted, c_saturated = reg("c_count", cw, tr.count), reg("c_accepted", 1, tr.accepted), \
+            reg("c_saturated", 1, tr.saturated)
+        c_full, c_reached = reg("c_full", 1, tr.count == top), reg("c_reached", 1, tr.count >= required_m1)
+        c_arrival = reg("c_arrival", aw, Mux(extends, arrival_c.data, prise))
+        c_pulse_o = reg("c_pulse_o", ob, b_pulse_o)
+        c_end_o = reg("c_end_o", ob, Mux(silence, b_x, b_pulse_o))      # T - 1 or p, from e
+        c_q_start, c_q_end, c_q_restart = Signal(), Signal(), Signal()
+        c_q_start_o, c_q_restart_o, c_q_end_at = Signal(ob), Signal(ob), Signal(ew)
         if self.quiet:
-            # The first cycle of the new level: e - o + 1 = now - 3 - o; a rise's end r + 1.
-            def quiet_time(o):
-                return (ts[:ew] - 3 - o)[:ew]
-            m.d.sync += [self.quiet_start.eq(b_valid & b_q_start), self.quiet_start_at.eq(quiet_time(b_q_start_o)),
-                         self.quiet_end.eq(b_valid & b_q_end), self.quiet_end_at.eq((ts[:ew] - 1 - b_r_c)[:ew]),
-                         self.quiet_restart.eq(b_valid & b_q_restart),
-                         self.quiet_restart_at.eq(quiet_time(b_q_restart_o))]
+            c_q_start, c_q_start_o = reg("c_q_start", 1, b_valid & b_q_start), reg("c_q_start_o", ob, b_q_start_o)
+            c_q_end, c_q_end_at = reg("c_q_end", 1, b_valid & b_q_end), reg("c_q_end_at", ew, b_rise[:ew] + 1)
+            c_q_restart = reg("c_q_restart", 1, b_valid & b_q_restart)
+            c_q_restart_o = reg("c_q_restart_o", ob, b_q_restart_o)
         if self.edge_pulses:
             # The pair's pulse is its train's first: the count is 1 (a pulse of an earlier
-            # presentation), or it does not extend the train: one LUT of flip-flops and the
-            # RAM (not the count's update, which ABC would copy into every bit of the sum).
-            # (A silence before the pulse needs no term: the pulse's run then rose after
-            # x0 = r_p + period_max + 1, else it would have deferred the silence, so its
-            # period is out of the window.)
-            first = Signal()
-            m.d.comb += first.eq(Mux(b_pair_old, b_count1, ~(active & b_ok)))
-            self._edges(m, ch=b_ch, read_ch=a_ch if self.ram == "block" else b_ch, valid=b_valid, pair=b_pair,
-                        pair_old=b_pair_old, pair_b=b_pair_b, f=b_f,
-                        first=first, high_time=b_high_time, count=count, arrival=arrival, rise=rise,
-                        run_rise=run_c.data, event_time=event_time)
+            # presentation), or it does not extend the train. (A silence before the pulse
+            # needs no term: the pulse's run then rose after x0 = r_p + period_max + 1, else
+            # it would have deferred the silence, so its period is out of the window.) Its
+            # rise's offset from the arrival (the train's, unless the pulse is its first).
+            c_pair, c_pair_old, c_f = reg("c_pair", 1, b_pair), reg("c_pair_old", 1, b_pair_old), reg("c_f", ob, b_f)
+            c_high_time = reg("c_high_time", pw + 1, Mux(b_pair_b, b_high_b, b_high_a))
+            c_first = reg("c_first", 1, Mux(b_pair_old, tr.count == 1, ~(b_active & ok)))
+            # Among the first centre_pulses of the train, unless its first: index < cp, the
+            # index count - pair_old, i.e. count <= cp - 1 + pair_old.
+            kb = len(cp)
+            c_within = reg("c_within", 1, (tr.count[kb:] == 0) & (tr.count[:kb] <= Mux(b_pair_old, cp, cp_m1)))
+            c_raw = reg("c_raw", self.offset_width, Mux(b_pair_b, b_rise, run_c.data) - arrival_c.data)
+
+        # --- Stage D: the train's count and acceptance, the events -----------------------
+        m.d.comb += train_w.addr.eq(c_ch)
+        grow = c_pulse_on & c_extends
+        accept_grown = grow & ~c_accepted & c_reached
+        accept = accept_grown | (c_start & required_is1)
+        ended = (c_silence | (c_start & c_active1)) & c_accepted
+        # The count: kept while the train goes on, one more at a pulse (from 0 at a start)
+        # unless saturated; one masked increment, no multiplexer around it.
+        keep = c_active1 & ~c_start
+        n_train = Signal(self.train)
+        m.d.comb += [n_train.count.eq(((c_count & keep.replicate(cw)) + (c_pulse_on & ~(grow & c_full)))[:cw]),
+                     n_train.saturated.eq(~c_start & (c_saturated | (grow & c_full))),
+                     n_train.accepted.eq(Mux(c_start, required_is1, (c_accepted & c_active1) | accept_grown)),
+                     train_w.data.eq(n_train), train_w.en.eq(c_valid)]
+
+        # The events' cycles: p + 2 and T + 1 = (T - 1) + 2, from offsets o from e = now - 5:
+        # e - o + 2 = now - 3 - o.
+        def event_time(o):
+            return (ts[:ew] - 3 - o)[:ew]
+        m.d.sync += [self.event_channel.eq(c_ch),
+                     self.accept.eq(c_valid & accept), self.accept_at.eq(event_time(c_pulse_o)),
+                     self.arrival.eq(c_arrival),
+                     self.ended.eq(c_valid & ended), self.ended_at.eq(event_time(c_end_o)),
+                     self.pulses.eq(c_count), self.saturated.eq(c_saturated)]
+        if self.quiet:
+            # The first cycle of the new level: e - o + 1 = now - 4 - o; a rise's end r + 1.
+            def quiet_time(o):
+                return (ts[:ew] - 4 - o)[:ew]
+            m.d.sync += [self.quiet_start.eq(c_q_start), self.quiet_start_at.eq(quiet_time(c_q_start_o)),
+                         self.quiet_end.eq(c_q_end), self.quiet_end_at.eq(c_q_end_at),
+                         self.quiet_restart.eq(c_q_restart), self.quiet_restart_at.eq(quiet_time(c_q_restart_o))]
+        if self.edge_pulses:
+            self._edges(m, ch=c_ch, read_ch=b_ch if self.ram == "block" else c_ch, valid=c_valid, pair=c_pair,
+                        pair_old=c_pair_old, f=c_f, first=c_first, within=c_within, high_time=c_high_time,
+                        count=c_count, raw=c_raw, event_time=event_time)
         return m
 
     def _read_a(self, memory, write_port):
         """Stage A's read port: asynchronous at the presentation's channel, or (block RAM)
         synchronous at the next presentation's, a cycle ahead; with a service period of
-        :data:`ENGINE_STAGES` transparent for stage C's write (the channel's last
+        :data:`ENGINE_LOOP` transparent for stage C's write (the channel's last
         presentation writes its state in the cycle its next one's read is issued: a bypass
         register and multiplexer), else it never collides with its channel's write."""
         if self.ram == "block":
-            collides = self.period == ENGINE_STAGES
+            collides = self.period == ENGINE_LOOP
             return memory.read_port(domain="sync", transparent_for=(write_port,) if collides else ())
         return memory.read_port(domain="comb")
 
-    def _read_c(self, memory):
-        """Stage C's read port, at the write address: asynchronous, or (block RAM)
-        synchronous at stage B's channel, a cycle ahead (no write to it is under way: the
-        channel's last write was a service period earlier)."""
+    def _read_later(self, memory):
+        """A later stage's read port (C or D), at that stage's channel: asynchronous, or
+        (block RAM) synchronous at the stage before's channel, a cycle ahead. It never
+        collides with its channel's write: the memories read here are written in the stage
+        that reads them or the one after, and the channel's last presentation was a service
+        period (at least :data:`ENGINE_LOOP` cycles) earlier, its write before the read is
+        issued."""
         if self.ram == "block":
             return memory.read_port(domain="sync")
         return memory.read_port(domain="comb")
 
-    def _edges(self, m, *, ch, read_ch, valid, pair, pair_old, pair_b, f, first, high_time, count, arrival, rise, run_rise,
-               event_time):
-        """Stage C of a pair: its offsets from its train's arrival, the train's centre sum."""
+    def _edges(self, m, *, ch, read_ch, valid, pair, pair_old, f, first, within, high_time, count, raw, event_time):
+        """Stage D of a pair: its offsets from its train's arrival, the train's centre sum."""
         K, ow, sw = self.edge_pulses, self.offset_width, self.sum_width
-        s = self.settings
-        cp = Signal(range(K + 1), init=K)          # centre_pulses: 0 acts as 1, at most K
-        m.d.sync += cp.eq(Mux(s.centre_pulses == 0, 1, Mux(s.centre_pulses > K, K, s.centre_pulses)))
         sum_w = self.memories["centre"].write_port()
-        sum_rw = self._read_c(self.memories["centre"])
+        sum_rw = self._read_later(self.memories["centre"])
         m.d.comb += [sum_rw.addr.eq(read_ch), sum_w.addr.eq(ch)]
         # The pair's index: 0 for its train's first pulse, else the train's count before it:
         # the count read less one if that pulse came in an earlier presentation, the count
         # read if in this one. (A count saturated at 2**pulse_width - 1 is beyond K.)
-        kb = len(cp)
-        cp_m1 = Signal(kb)
-        m.d.sync += cp_m1.eq(Mux(s.centre_pulses <= 1, 0, Mux(s.centre_pulses > K, K - 1, s.centre_pulses - 1)))
         index = Signal(range(K))
         m.d.comb += index.eq(Mux(first, 0, count[:len(index)] - pair_old))
-        # index < cp: count - pair_old <= cp - 1, or count <= cp - 1 + pair_old.
-        within = (count[kb:] == 0) & (count[:kb] <= Mux(pair_old, cp, cp_m1))
         taken = valid & pair & (first | within)
         # Offsets: the first pulse's rise is the arrival; a later pulse's train goes on, so
         # its arrival is the one kept. The fall's is the rise's plus the high time.
-        rise_o, fall_o, pair_sum = Signal(ow), Signal(ow), Signal(ow + 1)
-        m.d.comb += [rise_o.eq((Mux(pair_b, rise, run_rise) - arrival) & (~first).replicate(ow)),
-                     fall_o.eq(rise_o + high_time), pair_sum.eq((rise_o << 1) + high_time)]
+        rise_o, fall_o = Signal(ow), Signal(ow)
+        m.d.comb += [rise_o.eq(raw & (~first).replicate(ow)), fall_o.eq(rise_o + high_time)]
+        # The new sum, old + 2 rise_o + high time (the old one 0 at the train's first pair):
+        # three operands through one carry-save layer and one carry chain.
+        x, y, z = Signal(sw), Signal(sw), Signal(sw)
+        m.d.comb += [x.eq(sum_rw.data & (~first).replicate(sw)), y.eq(rise_o << 1), z.eq(high_time)]
         centre = Signal(sw)
-        m.d.comb += centre.eq((sum_rw.data & (~first).replicate(sw)) + pair_sum)
+        m.d.comb += centre.eq((x ^ y ^ z) + (((x & y) | (x & z) | (y & z)) << 1))
         m.d.comb += [sum_w.data.eq(centre), sum_w.en.eq(taken)]
         m.d.sync += [self.edge.eq(taken), self.edge_at.eq(event_time(f)), self.edge_index.eq(index),
                      self.edge_rise.eq(rise_o), self.edge_fall.eq(fall_o), self.centre_sum.eq(centre)]

@@ -25,7 +25,7 @@ from amaranth.lib.wiring import In, Out
 from hdl.edge_stamp import EdgeStamps
 from hdl.params import ReceiveParams
 from hdl.settings import group_layout
-from hdl.train_engine import ENGINE_STAGES, TrainEngine
+from hdl.train_engine import ENGINE_LOOP, TrainEngine
 
 
 __all__ = ["front_and_engine", "cost"]
@@ -37,7 +37,7 @@ def front_and_engine(channels, clk_freq=50e6, timestamp_width=32, ram="lut", edg
     """A top with the front's comparator inputs, the timestamp and the checker settings
     in, and the engine's events and the front's overload count out."""
     params = ReceiveParams(clk_freq=clk_freq, channels=max(2, channels), timestamp_width=timestamp_width)
-    period = max(channels, ENGINE_STAGES)
+    period = max(channels, ENGINE_LOOP)
     front = EdgeStamps(channels, period=period)
     engine = TrainEngine(channels=channels, period=period, width=front.width, period_width=params.period_width,
                          pulse_width=params.pulse_width, timestamp_width=timestamp_width, ram=ram,

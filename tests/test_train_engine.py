@@ -11,7 +11,7 @@ from amaranth.sim import Simulator
 
 from hdl.edge_stamp import EdgeStamps
 from hdl.edge_store import EdgeStore
-from hdl.train_engine import ENGINE_STAGES, TrainEngine
+from hdl.train_engine import ENGINE_LOOP, ENGINE_STAGES, TrainEngine
 from tests.test_train_model import CheckerBench, by_cycle, levels_of, long_runs, runs_from, runs_strategy
 from tests.train_model import lift
 from tier import examples
@@ -25,7 +25,7 @@ def run_both(levels, pulse_width=8, edge_pulses=8, quiet=True, ram="lut", **over
     ``edge_pulses``, the pairs too; ``centre_pulses`` defaults to it)."""
     s = {**SETTINGS, **({"centre_pulses": edge_pulses} if edge_pulses else {}), **overrides}
     n, cycles = len(levels), len(levels[0])
-    period = max(n, ENGINE_STAGES)
+    period = max(n, ENGINE_LOOP)
     m = Module()
     m.submodules.front = front = EdgeStamps(n, period=period, synchronize=False)
     m.submodules.engine = engine = TrainEngine(channels=n, period=period, width=front.width, period_width=8,
