@@ -136,18 +136,24 @@ class TrainEngine(wiring.Component):
       of the interval is ``0 .. period - 1`` before ``e``): which run pulses, where the
       silence lies, the quiet changes, the pair (which run falls after its pulse, whether
       its train is still active then); the period tests of both candidate rises side by
-      side (``r - r_p`` in ``[period_min, period_max]``, as signs of differences), the
-      rise lifted to ``arrival_width`` bits, the pair's high time ``F - r`` for both rises.
+      side (``r - r_p`` in ``[period_min, period_max]``, as signs of differences; the new
+      run's upper bound as ``r`` before ``x0``), the rise lifted to ``arrival_width`` bits.
     * Stage C: the flags, the run's rise and the pulse's rise are written back (the state
       a channel's next presentation reads first: so the service period must be at least
       :data:`ENGINE_LOOP`, three); the pulse's period test is picked, whether it extends the
       train decided and a new train's arrival written; the train's count and acceptance are
-      read (``train``), and the pair's rise offset from the arrival made (``offset_width``
-      bits, one chain; 0 for a train's first pulse).
+      read (``train``), and the pair's rise offset from the arrival (``offset_width``
+      bits, one chain; 0 for a train's first pulse) and its high time ``F - r`` (a
+      carry-save layer and one chain) made.
     * Stage D: the count, acceptance and saturation are updated and written back, the
       events registered with their cycles, and the pair's fall offset (the rise's plus the
       high time) and the centre sum (read, ``old + 2 rise + high time`` through one
       carry-save layer and one chain of ``sum_width`` bits, written back) made.
+
+    With LUT RAM (xc3sa, no iCE40 timing to meet) the settings are subtracted in stage A
+    combinationally (two chains in series, no registers ahead) and the rise is lifted in
+    stage C (from its offset, not a register of ``arrival_width`` bits): fewer flip-flops,
+    the same outcomes.
 
     So events are out :data:`ENGINE_STAGES` cycles after the presentation, at most
     ``period + 1 + ENGINE_STAGES`` cycles after the cycle they stand for (at most
@@ -372,13 +378,17 @@ class TrainEngine(wiring.Component):
             cp_m1 = Signal(len(cp))
             m.d.sync += [cp.eq(Mux(s.centre_pulses == 0, 1, Mux(s.centre_pulses > K, K, s.centre_pulses))),
                          cp_m1.eq(Mux(s.centre_pulses <= 1, 0, Mux(s.centre_pulses > K, K - 1, s.centre_pulses - 1)))]
-        # The timestamp less a setting, a cycle ahead (the timestamp counts up by one a
-        # cycle), so that stage A subtracts the state from it in one carry chain.
-        def ahead(name, less):
-            return reg(name, lw, ts[:lw] + 1 - less)
-        t_pa = ahead("t_pa", mh_next + 1)                            # c - mh - 1
-        t_xc = ahead("t_xc", s.period_max + 3)                       # c - period_max - 3
-        t_min = ahead("t_min", s.period_min)                         # c - period_min
+        # The timestamp less a setting: with block RAM (iCE40) registered a cycle ahead (the
+        # timestamp counts up by one a cycle), so that stage A subtracts the state from it
+        # in one carry chain; with LUT RAM (xc3sa) combinational, two chains in series.
+        pipelined = self.ram == "block"
+        def ahead(name, less_next, less):
+            if pipelined:
+                return reg(name, lw, ts[:lw] + 1 - less_next)
+            return (ts[:lw] - less)[:lw]
+        t_pa = ahead("t_pa", mh_next + 1, mh + 1)                              # c - mh - 1
+        t_xc = ahead("t_xc", s.period_max + 3, pmax + 3)                       # c - period_max - 3
+        t_min = ahead("t_min", s.period_min, pmin)                             # c - period_min
 
         # --- Stage A: the channel's state; the differences with now (= c) ----------------
         st = flags_a.data
@@ -420,16 +430,10 @@ class TrainEngine(wiring.Component):
         a_x = reg("a_x", ob, (xc[:ob] & ~passed.replicate(ob)) | (Const(period - 1, ob) & passed.replicate(ob)))
         a_aged = reg("a_aged", 1, aged)
         # The period tests' operands: the pending run's period run_r - r_p; for the new
-        # run's, r - r_p against [period_min, period_max]: c - r_p - period_min less c - r,
-        # and xc = c - x0 - 2 less e - r, in stage B.
+        # run's, r - r_p >= period_min: c - r_p - period_min less c - r, in stage B (and
+        # r - r_p <= period_max: r before x0).
         a_period_a = reg("a_period_a", lw, run_r - r_p)
         a_lo = reg("a_lo", lw, t_min - r_p)
-        a_xc = reg("a_xc", lw, xc)
-        # For the edges: the run's rise and the fall, from c.
-        a_since_run, a_f_c = Signal(pw + 1), Signal(w)
-        if self.edge_pulses:
-            a_since_run, a_f_c = reg("a_since_run", pw + 1, ts[:pw + 1] - run_r[:pw + 1]), \
-                reg("a_f_c", w, ts[:w] - self.fall)
 
         # --- Stage B: the runs of the interval, the pulse and the silence -----------------
         # Offsets from e: a larger offset is an earlier cycle; "due" is at most e.
@@ -467,7 +471,9 @@ class TrainEngine(wiring.Component):
         # [period_min, period_max], the previous pulse not aged.
         # (Compares as the signs of differences one bit wider: carry chains.)
         ok_a = ~a_aged & ~_signed((a_period_a - pmin)[:lw + 1]) & _signed(_minus_one_more(a_period_a, pmax, lw + 1))
-        ok_b = ~a_aged & ~_signed((a_lo - a_r_c)[:lw]) & _signed((a_xc - a_r)[:lw])
+        # (The new run's rise r lies in the interval: it is before x0 if x0 is not due, or
+        # if x = x0 (not passed) is later; x = s (passed) is not later.)
+        ok_b = ~a_aged & ~_signed((a_lo - a_r_c)[:lw]) & (~a_x_due | (a_x < a_r))
 
         # A pulse falls in the interval (at a_f): the pending run's after its pulse here, the
         # new run's after its pulse, or a run that pulsed before, whose train is still active
@@ -484,20 +490,19 @@ class TrainEngine(wiring.Component):
         b_aged, b_high, b_rose = reg("b_aged", 1, a_aged), reg("b_high", 1, a_high), reg("b_rose", 1, new_b)
         b_pulsed, b_active = reg("b_pulsed", 1, a_pulsed), reg("b_active", 1, a_active)
         b_ok_a, b_ok_b = reg("b_ok_a", 1, ok_a), reg("b_ok_b", 1, ok_b)
-        # The rise, lifted: r = (c + 1) - 1 - (c - r).
-        b_rise = reg("b_rise", aw, _minus_one_more(ts[:aw], a_r_c, aw))
-        # For the pair, from flip-flops: which it is, and its high time F - r (at most
-        # period_max + 1), from the offsets from c of its rise and of its fall, for both
-        # rises side by side (the new run's, within the interval; the run's before it).
-        b_pair, b_pair_old, b_pair_b, b_f = Signal(), Signal(), Signal(), Signal(ob)
-        b_high_a, b_high_b = Signal(pw + 1), Signal(w)
+        # The rise, lifted: r = (c + 1) - 1 - (c - r) (block RAM: here, registered; LUT RAM:
+        # in stage C, r = (c + 2) - 2 - (c - r)).
+        if pipelined:
+            b_rise = reg("b_rise", aw, _minus_one_more(ts[:aw], a_r_c, aw))
+        else:
+            b_rise = (ts[:aw] - 2 - reg("b_r_c", w, a_r_c))[:aw]
+        # For the pair: which it is, and its fall's offset from e, plus 3.
+        b_pair, b_pair_old, b_pair_b, b_f3 = Signal(), Signal(), Signal(), Signal(ob + 2)
         if self.edge_pulses:
             pair_b = b_pulse & b_falls
             b_pair, b_pair_old, b_pair_b = reg("b_pair", 1, pair_new | pair_old), \
                 reg("b_pair_old", 1, pair_old), reg("b_pair_b", 1, pair_b)
-            b_f = reg("b_f", ob, a_f)
-            b_high_a = reg("b_high_a", pw + 1, a_since_run - a_f_c)
-            b_high_b = reg("b_high_b", w, a_r_c - a_f_c)
+            b_f3 = reg("b_f3", ob + 2, a_f + 3)
 
         # Quiet (the checker's train.quiet): cycle u + 1 is quiet if u >= x0 and u is not
         # pending (nor a pulse's cycle); `quiet` in the state is that of cycle s (if no run
@@ -567,14 +572,22 @@ class TrainEngine(wiring.Component):
             # needs no term: the pulse's run then rose after x0 = r_p + period_max + 1, else
             # it would have deferred the silence, so its period is out of the window.) Its
             # rise's offset from the arrival (the train's, unless the pulse is its first).
-            c_pair, c_pair_old, c_f = reg("c_pair", 1, b_pair), reg("c_pair_old", 1, b_pair_old), reg("c_f", ob, b_f)
-            c_high_time = reg("c_high_time", pw + 1, Mux(b_pair_b, b_high_b, b_high_a))
+            c_pair, c_pair_old = reg("c_pair", 1, b_pair), reg("c_pair_old", 1, b_pair_old)
+            c_f3 = reg("c_f3", ob + 2, b_f3)
+            # The pulse's rise (the new run's, or the run's before the interval) and its
+            # high time F - r (at most period_max + 1), F = e - f = (c + 2) - 4 - f:
+            # now + ~(f + 3) + ~r + 1, three operands through a carry-save layer.
+            r_pair = Mux(b_pair_b, b_rise, run_c.data)
+            hx, hy, hz = Signal(pw + 1), Signal(pw + 1), Signal(pw + 1)
+            m.d.comb += [hx.eq(ts), hy.eq(~Cat(b_f3, Const(0, pw + 1))), hz.eq(~r_pair)]
+            c_high_time = reg("c_high_time", pw + 1,
+                              (hx ^ hy ^ hz) + Cat(Const(1, 1), (hx & hy) | (hx & hz) | (hy & hz)))
             c_first = reg("c_first", 1, Mux(b_pair_old, tr.count == 1, ~(b_active & ok)))
             # Among the first centre_pulses of the train, unless its first: index < cp, the
             # index count - pair_old, i.e. count <= cp - 1 + pair_old.
             kb = len(cp)
             c_within = reg("c_within", 1, (tr.count[kb:] == 0) & (tr.count[:kb] <= Mux(b_pair_old, cp, cp_m1)))
-            c_raw = reg("c_raw", self.offset_width, Mux(b_pair_b, b_rise, run_c.data) - arrival_c.data)
+            c_raw = reg("c_raw", self.offset_width, r_pair - arrival_c.data)
 
         # --- Stage D: the train's count and acceptance, the events -----------------------
         m.d.comb += train_w.addr.eq(c_ch)
@@ -609,8 +622,8 @@ class TrainEngine(wiring.Component):
                          self.quiet_restart.eq(c_q_restart), self.quiet_restart_at.eq(quiet_time(c_q_restart_o))]
         if self.edge_pulses:
             self._edges(m, ch=c_ch, read_ch=b_ch if self.ram == "block" else c_ch, valid=c_valid, pair=c_pair,
-                        pair_old=c_pair_old, f=c_f, first=c_first, within=c_within, high_time=c_high_time,
-                        count=c_count, raw=c_raw, event_time=event_time)
+                        pair_old=c_pair_old, f3=c_f3, first=c_first, within=c_within, high_time=c_high_time,
+                        count=c_count, raw=c_raw)
         return m
 
     def _read_a(self, memory, write_port):
@@ -635,7 +648,7 @@ class TrainEngine(wiring.Component):
             return memory.read_port(domain="sync")
         return memory.read_port(domain="comb")
 
-    def _edges(self, m, *, ch, read_ch, valid, pair, pair_old, f, first, within, high_time, count, raw, event_time):
+    def _edges(self, m, *, ch, read_ch, valid, pair, pair_old, f3, first, within, high_time, count, raw):
         """Stage D of a pair: its offsets from its train's arrival, the train's centre sum."""
         K, ow, sw = self.edge_pulses, self.offset_width, self.sum_width
         sum_w = self.memories["centre"].write_port()
@@ -658,5 +671,7 @@ class TrainEngine(wiring.Component):
         centre = Signal(sw)
         m.d.comb += centre.eq((x ^ y ^ z) + (((x & y) | (x & z) | (y & z)) << 1))
         m.d.comb += [sum_w.data.eq(centre), sum_w.en.eq(taken)]
-        m.d.sync += [self.edge.eq(taken), self.edge_at.eq(event_time(f)), self.edge_index.eq(index),
+        # F + 2 = e - f + 2 = now - 3 - f.
+        edge_at = (self.timestamp[:self.event_width] - f3)[:self.event_width]
+        m.d.sync += [self.edge.eq(taken), self.edge_at.eq(edge_at), self.edge_index.eq(index),
                      self.edge_rise.eq(rise_o), self.edge_fall.eq(fall_o), self.centre_sum.eq(centre)]
