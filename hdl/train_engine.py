@@ -340,8 +340,9 @@ class TrainEngine(wiring.Component):
         m = Module()
         lw, aw, w, ew = self.lw, self.arrival_width, self.width, self.event_width
         pw, cw, period = self.period_width, self.pulse_width, self.period
-        # Bits of an offset from e of a cycle in the interval (in [0, period - 1]): the
-        # offsets compared in stage B are due (in the interval) when their compares count.
+        # Bits of the offsets from e compared in stage B: a cycle of the interval is
+        # 0 .. period - 1 before e, and an offset counts in a compare only when it is due
+        # (in the interval).
         ob = (period - 1).bit_length()
         top = (1 << cw) - 1
         for name, memory in self.memories.items():
@@ -417,12 +418,25 @@ class TrainEngine(wiring.Component):
         a_level, a_pulsed, a_active = reg("a_level", 1, st.level), reg("a_pulsed", 1, st.pulsed), \
             reg("a_active", 1, st.active)
         a_quiet = reg("a_quiet", 1, st.quiet if self.quiet else 0)
-        a_rose, a_fell = reg("a_rose", 1, self.rose), reg("a_fell", 1, self.fell)
-        a_ff, a_high = reg("a_ff", 1, self.fall_first), reg("a_high", 1, self.high)
+        a_fell, a_high = reg("a_fell", 1, self.fell), reg("a_high", 1, self.high)
+        # A run pending since before the interval; a new run from the rise (after the fall
+        # if the level was high), ended by a fall after it (only when the level was low
+        # before). (Registered here, from the flags read and the presentation.)
+        a_on_a = reg("a_on_a", 1, st.level & ~st.pulsed)
+        a_new_b = reg("a_new_b", 1, self.rose & (~st.level | self.fall_first))
+        a_b_falls = reg("a_b_falls", 1, ~st.level & self.fell & ~self.fall_first)
         a_r, a_r_c = reg("a_r", ob, rise_c - 2), reg("a_r_c", w, rise_c)
         a_f = reg("a_f", ob, ts[:w] - 2 - self.fall)
         a_pa_due, a_pa = reg("a_pa_due", 1, ~_signed(pa)), reg("a_pa", ob, pa[:ob])
         a_pb_due, a_pb = reg("a_pb_due", 1, (mh[w + 1:] == 0) & ~_signed(pb)), reg("a_pb", ob, pb[:ob])
+        # The compares of the presentation's own offsets (of 2 bits, one LUT4; else the
+        # front's width, stage B's compares' as signs of differences).
+        def gt(a, b):
+            if ob <= 2:
+                return a > b
+            return _signed((b - a)[:ob + 1])
+        f_o, r_o = (ts[:w] - 2 - self.fall)[:ob], (rise_c - 2)[:ob]
+        a_pb_gt_f, a_f_gt_r = reg("a_pb_gt_f", 1, gt(pb[:ob], f_o)), reg("a_f_gt_r", 1, gt(f_o, r_o))
         # x = max(x0, s), due if at most e
         # (As gates, not a multiplexer that Yosys would make a flip-flop's synchronous reset,
         # a level more.)
@@ -436,19 +450,17 @@ class TrainEngine(wiring.Component):
         a_lo = reg("a_lo", lw, t_min - r_p)
 
         # --- Stage B: the runs of the interval, the pulse and the silence -----------------
-        # Offsets from e: a larger offset is an earlier cycle; "due" is at most e.
-        x_gt_pa, x_gt_pb, x_gt_f, x_gt_r = a_x > a_pa, a_x > a_pb, a_x > a_f, a_x > a_r
-        f_gt_r = a_f > a_r
+        # Offsets from e: a larger offset is an earlier cycle; "due" is at most e. (A compare
+        # of 2-bit offsets is one LUT4; wider ones as the sign of a difference, a carry
+        # chain: Yosys would map them to wider LUT trees, 56 LUTs more at 16 channels.)
+        x_gt_pa, x_gt_pb, x_gt_f, x_gt_r = gt(a_x, a_pa), gt(a_x, a_pb), gt(a_x, a_f), gt(a_x, a_r)
+        f_gt_r, pa_gt_f, pb_gt_f = a_f_gt_r, gt(a_pa, a_f), a_pb_gt_f
 
-        on_a = a_level & ~a_pulsed                  # a run pending since before the interval
-        a_pulse = on_a & a_pa_due & (~a_fell | (a_pa > a_f))         # still high at p_a
-        fall_a = on_a & a_fell & ~(a_pa_due & (a_pa > a_f))          # it ends, not a pulse
-        # A new run from the rise (after the fall if the level was high), ended by a fall
-        # after it (only when the level was low before).
-        new_b = a_rose & (~a_level | a_ff)
-        b_falls = ~a_level & a_fell & ~a_ff
-        b_pulse = new_b & a_pb_due & (~b_falls | (a_pb > a_f))
-        fall_b = b_falls & ~(new_b & a_pb_due & (a_pb > a_f))
+        on_a, new_b, b_falls = a_on_a, a_new_b, a_b_falls
+        a_pulse = on_a & a_pa_due & (~a_fell | pa_gt_f)         # still high at p_a
+        fall_a = on_a & a_fell & ~(a_pa_due & pa_gt_f)          # it ends, not a pulse
+        b_pulse = new_b & a_pb_due & (~b_falls | pb_gt_f)
+        fall_b = b_falls & ~(new_b & a_pb_due & pb_gt_f)
         # The silence: from x = max(x0, s), the first cycle not pending. At most one run is
         # pending at x: the pending one if x lies before its end (its pulse or its fall),
         # or the new one if x lies from its rise to before its end (the pending one ended
@@ -473,7 +485,7 @@ class TrainEngine(wiring.Component):
         ok_a = ~a_aged & ~_signed((a_period_a - pmin)[:lw + 1]) & _signed(_minus_one_more(a_period_a, pmax, lw + 1))
         # (The new run's rise r lies in the interval: it is before x0 if x0 is not due, or
         # if x = x0 (not passed) is later; x = s (passed) is not later.)
-        ok_b = ~a_aged & ~_signed((a_lo - a_r_c)[:lw]) & (~a_x_due | (a_x < a_r))
+        ok_b = ~a_aged & ~_signed((a_lo - a_r_c)[:lw]) & (~a_x_due | gt(a_r, a_x))
 
         # A pulse falls in the interval (at a_f): the pending run's after its pulse here, the
         # new run's after its pulse, or a run that pulsed before, whose train is still active
@@ -515,7 +527,7 @@ class TrainEngine(wiring.Component):
         b_q_start_o, b_q_restart_o = Signal(ob), Signal(ob)
         if self.quiet:
             c1 = ~a_quiet & a_x_due & ~on_a & (~new_b | x_gt_r)
-            x_lt_f = a_x < a_f
+            x_lt_f = gt(a_f, a_x)
             c2_o = Mux(x_lt_f, a_x, a_f)                         # max(f, x0): from f on not pending
             c2a = fall_a & a_x_due & (~new_b | Mux(x_lt_f, x_gt_r, f_gt_r))
             c2b = fall_b & a_x_due

@@ -2,7 +2,7 @@
 :class:`hdl.edge_stamp.EdgeStamps` + :class:`hdl.train_engine.TrainEngine` (as
 ``tests/engine_cost.py`` builds them) in a small wrapper with a few pins (the comparator
 inputs; the checker settings shifted in from one pin; a 32-bit timestamp counter; every
-output XOR-ed into one flip-flop), through Yosys ``synth_ice40`` and ``nextpnr-ice40 --up5k
+output XOR-ed into one flip-flop, through a registered level of partial XORs), through Yosys ``synth_ice40`` and ``nextpnr-ice40 --up5k
 --package sg48 --freq 52.5`` (YoWASP).
 
 Run from the project's root: ``python -m tests.engine_fmax 3 --ram block --seeds 1 2``
@@ -30,7 +30,7 @@ __all__ = ["pinned", "fmax"]
 
 def pinned(channels, **kwargs):
     """The front and engine behind six-odd pins: ``rx``, ``sin`` (the settings, shifted in),
-    ``out`` (the XOR of every output, registered)."""
+    ``out`` (the XOR of every output, through a registered level of partial XORs)."""
     inner, period = front_and_engine(channels, **kwargs)
     settings_width = len(Value.cast(inner.settings))
     outputs = [name for name, member in inner.signature.members.items() if member.flow == wiring.Out]
@@ -46,7 +46,13 @@ def pinned(channels, **kwargs):
             m.d.sync += [shift.eq(Cat(self.sin, shift[:-1])), timestamp.eq(timestamp + 1)]
             m.d.comb += [inner.rx.eq(self.rx), inner.timestamp.eq(timestamp),
                          Value.cast(inner.settings).eq(shift)]
-            m.d.sync += self.out.eq(Cat(*(Value.cast(getattr(inner, name)) for name in outputs)).xor())
+            # Every output bit XOR-ed into `out`, in two registered levels (groups of 16 bits,
+            # then the groups): a single tree of the ~130 bits is four LUT levels with their
+            # routing, about 20 ns on the up5k, and would be the critical path itself.
+            bits = Cat(*(Value.cast(getattr(inner, name)) for name in outputs))
+            groups = Signal(-(-len(bits) // 16))
+            m.d.sync += [groups.eq(Cat(*(bits[i:i + 16].xor() for i in range(0, len(bits), 16)))),
+                         self.out.eq(groups.xor())]
             return m
 
     return Pinned(), period
