@@ -437,7 +437,8 @@ def cmd_board(args):
 def cmd_synth(args):
     import json
     from boards import synthesize
-    result = synthesize(args.family, args.top, blocks=args.blocks, cpu=args.cpu, channels=args.channels)
+    result = synthesize(args.family, args.top, blocks=args.blocks, cpu=args.cpu, channels=args.channels,
+                        structure=args.structure)
     if args.json:
         print(json.dumps(result, indent=1))
         return
@@ -445,6 +446,8 @@ def cmd_synth(args):
     what = f"soc ({result['cpu']})" if result["top"] == "soc" else result["top"]
     if "channels" in result:
         what += f", {result['channels']} channels"
+    if "structure" in result:
+        what += f", {result['structure']} structure"
     print(f"{what} on {result['device']} ({result['clk_freq'] / 1e6:g} MHz design), Yosys:")
     print(f"  LUTs        {result['luts']:6d}  ({share['luts']}% of {result['capacity']['luts']})")
     print(f"  flip-flops  {result['ffs']:6d}  ({share['ffs']}% of {result['capacity']['ffs']})")
@@ -737,6 +740,10 @@ def main(argv=None):
                    help="also a per-block breakdown (a second synthesis with the hierarchy kept)")
     p.add_argument("--channels", type=_positive_int, default=3, metavar="N",
                    help="receive channels of the receiver, peripheral or soc top, 2 to 16 (default: 3)")
+    p.add_argument("--structure", choices=["checkers", "engine"], default="checkers",
+                   help="the receive path: one US checker per channel (default), or the per-channel front, "
+                        "one shared train engine and the capture unit on a delayed timeline (issue 33; "
+                        "receiver and peripheral tops)")
     p.add_argument("--json", action="store_true", help="print the whole report as JSON")
     p.set_defaults(func=cmd_synth)
 

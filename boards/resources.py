@@ -30,7 +30,7 @@ FAMILIES = {
 }
 
 
-def _soc_top(clk_freq, cpu, channels=3):
+def _soc_top(clk_freq, cpu, channels=3, structure="checkers"):
     """The SoC with the default firmware for ``cpu`` (:func:`boards.build.default_soc`:
     the RAM's contents are the real image), and the core's Verilog files."""
     from soc.soc import cpu_sources
@@ -41,15 +41,17 @@ def _soc_top(clk_freq, cpu, channels=3):
     return top, cpu_sources(cpu)
 
 
-def _top(kind, clk_freq, cpu="serv", channels=3):
+def _top(kind, clk_freq, cpu="serv", channels=3, structure="checkers"):
     """The design of a top and the Verilog files it instantiates."""
     if kind == "soc":
+        if structure != "checkers":
+            raise ValueError("the soc top is built with the checkers structure only")
         return _soc_top(clk_freq, cpu, channels)
     if kind == "peripheral":
         from soc.peripheral import Peripheral
-        return Peripheral(RegisterMap(ReceiveParams(clk_freq=clk_freq, channels=channels))), []
+        return Peripheral(RegisterMap(ReceiveParams(clk_freq=clk_freq, channels=channels)), structure=structure), []
     if kind == "receiver":
-        return ReceiverCore(RegisterMap(ReceiveParams(clk_freq=clk_freq, channels=channels))), []
+        return ReceiverCore(RegisterMap(ReceiveParams(clk_freq=clk_freq, channels=channels)), structure=structure), []
     if kind == "beacon":
         if channels != 3:
             raise ValueError(f"the beacon has no receive channels: a channel count applies to the receiver, "
@@ -108,7 +110,7 @@ def _run_yosys(text, command, extra=()):
         return json.loads(Path(tmp, "stat.json").read_text())
 
 
-def synthesize(family="xc3sa", top="receiver", *, blocks=False, cpu="serv", channels=3):
+def synthesize(family="xc3sa", top="receiver", *, blocks=False, cpu="serv", channels=3, structure="checkers"):
     """Resource use of a top after Yosys synthesis for a family; returns a dict with the
     counts, the device's capacities and the shares (%).
 
@@ -117,22 +119,25 @@ def synthesize(family="xc3sa", top="receiver", *, blocks=False, cpu="serv", chan
     that keeps the hierarchy: nothing is optimized across blocks there, so they add up to
     more than the flat total. ``top="soc"`` is :class:`soc.soc.Soc` with ``cpu`` and the
     default firmware in its RAM (:func:`boards.build.default_soc`). ``channels``: the
-    receive path's (2 to 16; the beacon has none).
+    receive path's (2 to 16; the beacon has none). ``structure``: the receive path's
+    (:class:`hdl.receive_path.ReceivePath`: ``"checkers"`` or ``"engine"``; receiver and
+    peripheral tops).
     """
     if family not in FAMILIES:
         raise ValueError(f"family must be one of {', '.join(FAMILIES)}, not {family!r}")
     command, hierarchical, device, capacity, clk = FAMILIES[family]
-    design, sources = _top(top, clk, cpu, channels)
+    design, sources = _top(top, clk, cpu, channels, structure)
     stat = _yosys_stat(design, command, sources)
     cells = stat["design"].get("num_cells_by_type", {})
     counts = _classify(cells)
     share = {k: round(100 * counts[k] / capacity[k], 1) for k in capacity}
     result = {"family": family, "device": device, "top": top, **({"cpu": cpu} if top == "soc" else {}),
               **({} if top == "beacon" else {"channels": channels}),
+              **({"structure": structure} if structure != "checkers" else {}),
               "clk_freq": clk, **counts,
               "capacity": capacity, "share_percent": share, "cells": cells}
     if blocks:
-        design, sources = _top(top, clk, cpu, channels)
+        design, sources = _top(top, clk, cpu, channels, structure)
         modules = _yosys_stat(design, hierarchical, sources)["modules"]
         result["blocks"] = {name.lstrip("\\"): _classify(m.get("num_cells_by_type", {}))
                             for name, m in sorted(modules.items())}

@@ -1,19 +1,26 @@
 """The receive path: synchronizers, one US checker per receiver, the timestamp counter and the capture unit."""
 
-from amaranth import Cat, Module, Signal
+from amaranth import Cat, Module, ResetInserter, Signal
 from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
 from .arith import SplitIncrement
 from .capture import Capture, MeasureSignature
+from .edge_stamp import EdgeStamps
 from .params import ReceiveParams
+from .replay import EngineReplay, replay_delay
 from .settings import settings_defaults, settings_layout
 from .pulses import CheckerLimits
+from .train_engine import ENGINE_STAGES, TrainEngine
 from .us_checker import USChecker
 
 
-__all__ = ["ReceivePath"]
+__all__ = ["ReceivePath", "STRUCTURES"]
+
+#: The receive path's structures: one US checker per channel (the default), or the
+#: event-driven front, the shared train engine and the replay (issue 33).
+STRUCTURES = ("checkers", "engine")
 
 
 class ReceivePath(wiring.Component):
@@ -37,7 +44,20 @@ class ReceivePath(wiring.Component):
         Reset value of the timestamp counter (to test wrap-around). Default 0.
     fast_forward : bool
         Simulation only: add ``skip``, ``settled`` and ``span`` (below; see
-        :class:`soc.peripheral.Peripheral`).
+        :class:`soc.peripheral.Peripheral`). Not with ``structure="engine"``.
+    structure : "checkers" or "engine"
+        ``"checkers"`` (default): one :class:`USChecker` per channel. ``"engine"``: the
+        per-channel front (:class:`~hdl.edge_stamp.EdgeStamps`), one shared
+        :class:`~hdl.train_engine.TrainEngine` and the :class:`~hdl.replay.EngineReplay`,
+        with the capture unit on a timeline delayed by ``delay`` cycles (its timestamp, the
+        trigger and the ``enable``, ``mode`` and ``clear`` settings delayed alike, held in
+        reset for the first ``delay`` cycles, so that its first cycle stands for the
+        checkers' first): the same records, each published ``delay`` cycles later, under
+        the engine's exactness conditions (``min_high >= period - 1``, ``period_max >=
+        min_high + period``, no merged edges, settings steady) and but for the cases
+        :class:`~hdl.replay.EngineReplay` lists. ``open`` and ``guarding`` are the delayed
+        unit's; ``timestamp`` is not delayed. (The engine's state is in RAM, which a reset
+        does not clear: a reset while trains are under way is not the checkers'.)
 
     Members
     -------
@@ -67,7 +87,12 @@ class ReceivePath(wiring.Component):
         (``fast_forward``) The capture unit's span.
     """
 
-    def __init__(self, params=ReceiveParams(), *, timestamp_init=0, fast_forward=False):
+    def __init__(self, params=ReceiveParams(), *, timestamp_init=0, fast_forward=False, structure="checkers"):
+        if structure not in STRUCTURES:
+            raise ValueError(f"structure must be one of {', '.join(STRUCTURES)}, not {structure!r}")
+        if structure == "engine" and fast_forward:
+            raise NotImplementedError("fast-forward is not implemented for the engine structure "
+                                      "(the replay's pending events are not part of its settled state)")
         if not isinstance(params, ReceiveParams):
             raise TypeError(f"params must be a ReceiveParams, not {params!r}")
         if not isinstance(timestamp_init, int) or not 0 <= timestamp_init < (1 << params.timestamp_width):
@@ -76,7 +101,12 @@ class ReceivePath(wiring.Component):
         self.params = params
         self.timestamp_init = timestamp_init
         self.fast_forward = fast_forward
+        self.structure = structure
         p = params
+        #: The engine's service period (``structure="engine"``).
+        self.period = max(p.channels, ENGINE_STAGES)
+        #: Cycles the capture unit's timeline lags the checkers' (0 with the checkers).
+        self.delay = replay_delay(self.period) if structure == "engine" else 0
         super().__init__({
             **({"skip": In(32), "settled": Out(1), "span": Out(32)} if fast_forward else {}),
             "rx":              In(p.channels),
@@ -90,6 +120,8 @@ class ReceivePath(wiring.Component):
         })
 
     def elaborate(self, platform):
+        if self.structure == "engine":
+            return self._elaborate_engine()
         m = Module()
         p = self.params
 
@@ -138,4 +170,63 @@ class ReceivePath(wiring.Component):
         if self.fast_forward:
             m.d.comb += [capture.skip.eq(self.skip), self.span.eq(capture.span),
                          self.settled.eq(Cat(*waiting).all() & capture.settled)]
+        return m
+
+    def _elaborate_engine(self):
+        m = Module()
+        p, n, D = self.params, self.params.channels, self.delay
+        SplitIncrement(self.timestamp).step(m)
+        trigger_sync = Signal()
+        m.submodules.trigger_sync = FFSynchronizer(self.trigger, trigger_sync)
+        for k in range(n):
+            m.submodules[f"rx{k}_sync"] = FFSynchronizer(self.rx[k], self.rx_sync[k])
+
+        m.submodules.front = front = EdgeStamps(n, period=self.period, synchronize=False)
+        self.front = front      # (for a test: its overload count)
+        m.submodules.engine = engine = TrainEngine(
+            channels=n, period=self.period, width=front.width, period_width=p.period_width,
+            pulse_width=p.pulse_width, timestamp_width=p.timestamp_width, timestamp_init=self.timestamp_init,
+            edge_pulses=p.edge_pulses, quiet=True, ram="lut")
+        m.d.comb += [front.rx.eq(self.rx_sync), front.timestamp.eq(self.timestamp[:front.width]),
+                     engine.timestamp.eq(self.timestamp), engine.settings.eq(self.settings.checker)]
+        m.d.comb += [getattr(engine, name).eq(getattr(front, name))
+                     for name in ("present", "channel", "rise", "fall", "rose", "fell", "fall_first", "high",
+                                  "merged")]
+
+        # The engine's outputs are a presentation's ENGINE_STAGES cycles after it.
+        valid = front.present
+        for i in range(ENGINE_STAGES):
+            later = Signal(name=f"presented_{i + 1}")
+            m.d.sync += later.eq(valid)
+            valid = later
+        m.submodules.replay = replay = EngineReplay(engine, timestamp_width=p.timestamp_width,
+                                                    edge_pulses=p.edge_pulses)
+        m.d.comb += [replay.timestamp.eq(self.timestamp), replay.quiet_valid.eq(valid),
+                     replay.required_is1.eq(self.settings.checker.pulses_required <= 1)]
+        m.d.comb += [getattr(replay, name).eq(getattr(engine, name)) for name in replay._events]
+
+        # The capture unit, D cycles behind: held in reset for the first D cycles, its
+        # timestamp, trigger and enable, mode and clear delayed alike.
+        capture = Capture(channels=n, timestamp_width=p.timestamp_width, window_width=p.window_width,
+                          pulse_width=p.pulse_width, edge_pulses=p.edge_pulses)
+        starting = Signal(range(D + 1), init=D)
+        with m.If(starting != 0):
+            m.d.sync += starting.eq(starting - 1)
+        m.submodules.capture = ResetInserter(starting != 0)(capture)
+
+        def delayed(value, name):
+            for i in range(D):
+                later = Signal.like(value, name=f"{name}_d{i + 1}")
+                m.d.sync += later.eq(value)
+                value = later
+            return value
+
+        s, cs = self.settings.capture, capture.settings
+        m.d.comb += [capture.timestamp.eq(self.timestamp - D), capture.trigger.eq(delayed(trigger_sync, "trigger")),
+                     cs.enable.eq(delayed(s.enable, "enable")), cs.mode.eq(delayed(s.mode, "mode")),
+                     cs.clear.eq(delayed(s.clear, "clear")), cs.window.eq(s.window), cs.guard.eq(s.guard)]
+        for k in range(n):
+            wiring.connect(m, replay.train[k], capture.rx[k])
+        m.d.comb += [self.open.eq(capture.open), self.guarding.eq(capture.guarding)]
+        wiring.connect(m, capture.measure, wiring.flipped(self.measure))
         return m

@@ -99,13 +99,13 @@ def _drive(coroutine):
     raise RuntimeError("the firmware awaited something the Verilator backend cannot provide")
 
 
-def _run_amaranth(regmap, waveform, origin, writes, ctrl, end_s, vcd, timestamp_init):
+def _run_amaranth(regmap, waveform, origin, writes, ctrl, end_s, vcd, timestamp_init, structure="checkers"):
     from amaranth.sim import Simulator
     from soc.cpu import WishboneMaster
     from soc.peripheral import Peripheral
 
     p = regmap.params
-    dut = Peripheral(regmap, timestamp_init=timestamp_init)
+    dut = Peripheral(regmap, timestamp_init=timestamp_init, structure=structure)
     cycles, levels = quantize_edges(waveform, p.channels, p.clk_freq, origin)
     result = {}
 
@@ -156,7 +156,7 @@ def _run_verilator(regmap, waveform, origin, writes, ctrl, end_s, library, bus_l
 
 
 def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), backend="auto",
-            ring_depth=16, vcd=None, timestamp_init=0, fast_forward=True, bus_log=None):
+            ring_depth=16, vcd=None, timestamp_init=0, fast_forward=True, bus_log=None, structure="checkers"):
     """Play ``waveform`` into the peripheral and return what the firmware read.
 
     Parameters
@@ -177,6 +177,9 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
     bus_log : list or None
         Verilator backend: append ``(cycle, word address, write, value, data, err)`` for
         every bus access, as the firmware made it.
+    structure : str
+        The receive path's (:class:`hdl.receive_path.ReceivePath`). ``"engine"`` has no
+        fast-forward: it simulates every cycle.
 
     Returns
     -------
@@ -212,11 +215,13 @@ def capture(waveform, *, params=ReceiveParams(), settings=CaptureSettings(), bac
         from .verilator import build_library
         start = time.perf_counter()
         library = build_library(regmap, timestamp_init=timestamp_init,              # cached
-                                fast_forward=fast_forward and vcd is None, trace=vcd is not None)
+                                fast_forward=fast_forward and vcd is None and structure == "checkers",
+                                trace=vcd is not None, structure=structure)
         build_seconds = time.perf_counter() - start
     start = time.perf_counter()
     if backend == "amaranth":
-        records, info = _run_amaranth(regmap, waveform, origin, writes, ctrl, end_s, vcd, timestamp_init)
+        records, info = _run_amaranth(regmap, waveform, origin, writes, ctrl, end_s, vcd, timestamp_init,
+                                      structure)
         info["skipped_cycles"] = 0
     else:
         records, info = _run_verilator(regmap, waveform, origin, writes, ctrl, end_s, library, bus_log, vcd)

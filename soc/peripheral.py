@@ -34,6 +34,10 @@ class Peripheral(wiring.Component):
         Simulation only (the Verilator backend): add the ``ff_*`` ports below, with which a
         simulation jumps over the cycles in which only counters change. Never built for a
         board.
+    structure : "checkers" or "engine"
+        The receive path's (:class:`hdl.receive_path.ReceivePath`): one US checker per
+        channel (default), or the shared train engine with the capture unit on a delayed
+        timeline (the same records, published ``receive.delay`` cycles later).
 
     Fast-forward. *Activity* is any of: an input (``rx``, ``trigger``) differs from the
     last cycle's; the bus is in a cycle; a checker is counting (a high run pending, or its
@@ -66,12 +70,13 @@ class Peripheral(wiring.Component):
         inputs as they are). Nonzero only while ``ff_quiet`` and at most ``ff_span``.
     """
 
-    def __init__(self, regmap=RegisterMap(), *, timestamp_init=0, fast_forward=False):
+    def __init__(self, regmap=RegisterMap(), *, timestamp_init=0, fast_forward=False, structure="checkers"):
         if not isinstance(regmap, RegisterMap):
             raise TypeError(f"regmap must be a RegisterMap, not {regmap!r}")
         self.regmap = regmap
         self.fast_forward = fast_forward
-        self.receive = ReceivePath(regmap.params, timestamp_init=timestamp_init, fast_forward=fast_forward)
+        self.receive = ReceivePath(regmap.params, timestamp_init=timestamp_init, fast_forward=fast_forward,
+                                   structure=structure)
         self.regfile = RegisterFile(regmap)
         super().__init__({
             **({"ff_quiet": Out(1), "ff_span": Out(32), "ff_skip": In(32)} if fast_forward else {}),

@@ -33,12 +33,12 @@ class ReceiverCore(wiring.Component):
     irq : Out(1)
     """
 
-    def __init__(self, regmap=RegisterMap(), *, baud=115200):
+    def __init__(self, regmap=RegisterMap(), *, baud=115200, structure="checkers"):
         divisor = round(regmap.params.clk_freq / baud)
         if divisor < 4:
             raise ValueError(f"{baud} baud is too fast for a {regmap.params.clk_freq:g} Hz clock "
                              f"(needs at least 4 cycles per bit)")
-        self.regmap, self.divisor = regmap, divisor
+        self.regmap, self.divisor, self.structure = regmap, divisor, structure
         super().__init__({
             "rx":      In(regmap.params.channels),
             "trigger": In(1),
@@ -50,7 +50,7 @@ class ReceiverCore(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.peripheral = per = Peripheral(self.regmap)
+        m.submodules.peripheral = per = Peripheral(self.regmap, structure=self.structure)
         m.submodules.bridge = bridge = UartBridge(divisor=self.divisor, addr_width=self.regmap.addr_width)
         wiring.connect(m, bridge.bus, per.bus)
         rp = per.receive

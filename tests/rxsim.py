@@ -54,7 +54,7 @@ def read_measure(ctx, measure, channels):
 
 
 def run(bursts=None, *, edges=(), params=TEST_PARAMS, settings=None, duration_s=None,
-        trigger_s=(), timestamp_init=0, actions=(), vcd=None):
+        trigger_s=(), timestamp_init=0, actions=(), vcd=None, structure="checkers"):
     """Simulate the receive path; return the list of measures (dicts) in order.
 
     Parameters
@@ -70,8 +70,10 @@ def run(bursts=None, *, edges=(), params=TEST_PARAMS, settings=None, duration_s=
         Times of rising edges of the trigger (a 2 µs pulse each).
     actions : iterable of (time_s, name, value)
         Other inputs set at given times (``clear``, ``enable``, ``mode``...).
+    structure : str
+        The receive path's (:data:`hdl.receive_path.STRUCTURES`).
     """
-    dut = ReceivePath(params, timestamp_init=timestamp_init)
+    dut = ReceivePath(params, timestamp_init=timestamp_init, structure=structure)
     settings = dict(TEST_SETTINGS if settings is None else settings)
     all_edges = merge_edges(burst_edges(bursts or {}), list(edges),
                             [(t, "trig", v) for t0 in trigger_s for t, v in ((t0, 1), (t0 + 2e-6, 0))],

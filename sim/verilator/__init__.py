@@ -28,31 +28,35 @@ EVENTS = Path(__file__).resolve().parent / "events.h"
 CACHE = Path(__file__).resolve().parents[2] / "build" / "verilator"
 
 
-def _design_key(regmap, timestamp_init, fast_forward, trace=False, reset=False):
+def _design_key(regmap, timestamp_init, fast_forward, trace=False, reset=False, structure="checkers"):
     """The cache key of a compiled model, without generating its Verilog: the
     configuration, the sources it is generated from (every module of ``hdl/`` and ``soc/``,
     the harness and its events header) and the versions of Amaranth and Verilator."""
     from importlib.metadata import version
     from boards.cache import source_digest
-    return hashlib.sha256(repr((regmap, timestamp_init, bool(fast_forward), bool(trace), bool(reset), version("amaranth"),
+    # (The default structure leaves the key as it was, so that cached models stay valid.)
+    extra = () if structure == "checkers" else (structure,)
+    return hashlib.sha256(repr((regmap, timestamp_init, bool(fast_forward), bool(trace), bool(reset), *extra,
+                                version("amaranth"),
                                 version("verilator"), source_digest("hdl", "soc", files=[HARNESS, EVENTS]))).encode()
                           ).hexdigest()[:16]
 
 
-def build_library(regmap, *, timestamp_init=0, fast_forward=False, trace=False, reset=False, cache=CACHE):
+def build_library(regmap, *, timestamp_init=0, fast_forward=False, trace=False, reset=False, cache=CACHE,
+                  structure="checkers"):
     """Compile the peripheral for ``regmap`` (with the fast-forward ports if
     ``fast_forward``; able to write a VCD of every signal if ``trace``; with its reset port,
     held low, as ``build.py verilog`` writes it, if ``reset``, else without, see
-    :func:`_without_reset`; cached, see :func:`_design_key`); return the path of the shared
-    library."""
-    out = Path(cache) / _design_key(regmap, timestamp_init, fast_forward, trace, reset)
+    :func:`_without_reset`; cached, see :func:`_design_key`; ``structure``: the receive
+    path's, :class:`hdl.receive_path.ReceivePath`); return the path of the shared library."""
+    out = Path(cache) / _design_key(regmap, timestamp_init, fast_forward, trace, reset, structure)
     lib = out / "libperipheral.so"
     if lib.exists():
         return lib
     from amaranth.back import verilog
     from soc.peripheral import Peripheral
 
-    peripheral = Peripheral(regmap, timestamp_init=timestamp_init, fast_forward=fast_forward)
+    peripheral = Peripheral(regmap, timestamp_init=timestamp_init, fast_forward=fast_forward, structure=structure)
     text = verilog.convert(peripheral, name="peripheral", emit_src=False) if reset else _without_reset(peripheral)
     return compile_model(text, "peripheral", HARNESS, lib, trace=trace,
                          defines=[*(["FAST_FORWARD"] if fast_forward else []), *(["RESET"] if reset else [])])

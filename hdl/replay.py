@@ -1,0 +1,189 @@
+"""The event-driven receive path's replay (issue 33, step 4): the shared train engine's
+events, which come out of order across channels, re-presented per channel as the US
+checker's :class:`~hdl.us_checker.TrainSignature` on a timeline delayed by a constant, for
+an unchanged :class:`~hdl.capture.Capture` that runs on that delayed timeline."""
+
+from amaranth import Cat, Module, Mux, Signal
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from .train_engine import ENGINE_STAGES
+from .us_checker import EDGE_WIDTH, TrainSignature
+
+
+__all__ = ["replay_delay", "EngineReplay"]
+
+
+def replay_delay(period):
+    """``D``, the cycles the capture unit's timeline lags the comparators' behind the engine
+    (:class:`EngineReplay`): ``period + ENGINE_STAGES + 1`` for a service period ``period``."""
+    return period + ENGINE_STAGES + 1
+
+
+class EngineReplay(wiring.Component):
+    """The engine's events of each channel, re-presented at their own cycles plus ``D``.
+
+    *Windows.* The engine's events of a presentation (made at cycle ``c`` of the front, out
+    at ``c + ENGINE_STAGES``) stand for cycles of one window of ``period`` cycles, fixed by
+    the front's interval (``s = c - 1 - period .. e = c - 2``): acceptances, ends and pairs
+    for ``[s + 2, e + 2]``, quiet changes for ``[s + 1, e + 1]`` (``TrainEngine``'s
+    documentation). A channel's windows follow one another without overlap, one a service
+    period. With ``D = period + ENGINE_STAGES + 1`` (:func:`replay_delay`) each window is
+    replayed (at its cycles plus ``D``) in exactly the ``period`` cycles after its events are
+    registered here, before the channel's next presentation replaces them: the quiet
+    changes straight from the engine's outputs, the others through one shared register
+    stage (their window lies a cycle later). So each channel keeps *one* presentation's
+    events (a flag and ``event_width`` low bits of time each, the count, the lifted arrival
+    and the pair), with no queue; an event fires where its time equals the delayed
+    timeline's low bits.
+
+    *Per channel, re-presented as the checker's train* (``train``, a
+    :class:`TrainSignature` for the capture unit, which runs ``D`` cycles behind):
+    ``accept`` and ``ended`` at their cycles; ``arrival`` loaded from the acceptance unless
+    ``hold`` (the capture unit reads a channel's arrival only after taking its acceptance,
+    and holds it from then on, so loading at the acceptance rather than at the train's
+    start gives it the same value whenever it is read); ``pulses`` and ``saturated`` the
+    engine's count at the window's presentation (the count after the channel's earlier
+    windows: the checker's at the window's first cycle, and at ``ended`` the final count,
+    exactly; within a window a pulse's increment is not replayed, see below); ``quiet`` the
+    level the quiet changes give, at every cycle; ``busy`` is 0 (the capture unit does not
+    read it). The edge pairs go to the capture unit's edge store through the checker's
+    handshake (``edge`` until ``edge_taken``), at the cycle the checker offers them: the
+    rise and the fall plus one as timestamps' low bits (the store subtracts the arrival
+    when read), rebuilt from the pair's cycle and its high time; the train whose edges are
+    offered is the one current when its first pair (or, with ``pulses_required <= 1``, its
+    acceptance) comes while not ``hold``, as the checker tracks the train whose arrival it
+    loads; ``centre_count`` counts the pairs taken of that train.
+
+    *Not replayed exactly* (a record can differ, the tests say when): the running pulse
+    count within a window (the engine emits no event per pulse), which a record shows only
+    for a channel whose burst had not ended when the guard time ran out (``incomplete``):
+    its count can be one less than the checker's (or the count before a silence that
+    came in that window); and, at the exactness boundary ``min_high = period - 1`` with
+    ``channels = period``, a pair still waiting for the store's turn when its channel's
+    next train starts (a one-cycle low gap), which the checker drops.
+
+    Members
+    -------
+    timestamp : In(timestamp_width)
+        The free-running timestamp (the delayed timeline is ``timestamp - D``).
+    required_is1 : In(1)
+        ``pulses_required <= 1``.
+    quiet_valid : In(1)
+        The engine's outputs are a presentation's (the front's ``present``,
+        ``ENGINE_STAGES`` cycles late).
+    engine : the engine's event members (``event_channel``, ``accept``...), In.
+    train : Out(TrainSignature).array(channels)
+    """
+
+    def __init__(self, engine, *, timestamp_width, edge_pulses):
+        self.channels, self.period = engine.channels, engine.period
+        self.delay = replay_delay(engine.period)
+        self.ew, self.aw = engine.event_width, engine.arrival_width
+        self.timestamp_width, self.pulse_width = timestamp_width, engine.pulse_width
+        self.edge_pulses = edge_pulses
+        if edge_pulses != engine.edge_pulses:
+            raise ValueError("the replay and the engine must time the same edges")
+        self._events = {name: In(member.shape) for name, member in engine.signature.members.items()
+                        if member.flow == Out}
+        train = TrainSignature(timestamp_width=timestamp_width, pulse_width=engine.pulse_width,
+                               edge_pulses=edge_pulses)
+        super().__init__({
+            "timestamp":    In(timestamp_width),
+            "required_is1": In(1),
+            "quiet_valid":  In(1),
+            **self._events,
+            "train":        Out(train).array(self.channels),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        n, ew, aw, tw = self.channels, self.ew, self.aw, self.timestamp_width
+        ts, K = self.timestamp, self.edge_pulses
+        # The delayed timeline's low bits, and the real timeline's against which the engine's
+        # local times are lifted (every event is at or before the cycle it is out).
+        now = Signal(ew)
+        m.d.comb += now.eq((ts - self.delay)[:ew])
+
+        def lift(low, width, out_width):
+            return (ts - (ts[:width] - low)[:width])[:out_width]
+
+        # The acceptances, ends and pairs through one register stage (their windows lie a
+        # cycle after the quiet changes'), with the arrival lifted and the pair made into the
+        # checker's timestamps: fall + 1 = (F + 2) - 1, rise = fall - (F - r).
+        valid_q, ch_q = Signal(), Signal(range(n))
+        acc_q, acc_at_q, arrival_q = Signal(), Signal(ew), Signal(tw)
+        end_q, end_at_q, pulses_q, sat_q = Signal(), Signal(ew), Signal(self.pulse_width), Signal()
+        m.d.sync += [valid_q.eq(self.quiet_valid), ch_q.eq(self.event_channel),
+                     acc_q.eq(self.accept), acc_at_q.eq(self.accept_at),
+                     arrival_q.eq(lift(self.arrival, aw, tw)),
+                     end_q.eq(self.ended), end_at_q.eq(self.ended_at),
+                     pulses_q.eq(self.pulses), sat_q.eq(self.saturated)]
+        ew16 = EDGE_WIDTH
+        if K:
+            edge_q, edge_at_q, index_q = Signal(), Signal(ew), Signal(range(K))
+            rise_q, fall_q = Signal(ew16), Signal(ew16)
+            at16 = lift(self.edge_at, ew, ew16)
+            m.d.sync += [edge_q.eq(self.edge), edge_at_q.eq(self.edge_at), index_q.eq(self.edge_index),
+                         fall_q.eq((at16 - 1)[:ew16]),
+                         rise_q.eq((at16 - 2 - self.edge_fall + self.edge_rise)[:ew16])]
+
+        for k in range(n):
+            t = self.train[k]
+            load_q = Signal(name=f"load_quiet{k}")      # this channel's quiet changes
+            load = Signal(name=f"load{k}")              # its other events, a cycle later
+            m.d.comb += [load_q.eq(self.quiet_valid & (self.event_channel == k)),
+                         load.eq(valid_q & (ch_q == k))]
+
+            def kept(value, strobe, name):
+                reg = Signal.like(value, name=f"{name}{k}")
+                with m.If(strobe):
+                    m.d.sync += reg.eq(value)
+                return reg
+
+            def fires(flag, at, strobe, name):
+                return kept(flag, strobe, name) & (kept(at, strobe, name + "_at") == now)
+
+            # Quiet: the level, changed at the first cycle of each new level.
+            qs = fires(self.quiet_start, self.quiet_start_at, load_q, "q_start")
+            qe = fires(self.quiet_end, self.quiet_end_at, load_q, "q_end")
+            qr = fires(self.quiet_restart, self.quiet_restart_at, load_q, "q_restart")
+            level, quiet = Signal(name=f"quiet_level{k}"), Signal(name=f"quiet{k}")
+            m.d.comb += quiet.eq(Mux(qs | qr, 1, Mux(qe, 0, level)))
+            m.d.sync += level.eq(quiet)
+
+            accept = fires(acc_q, acc_at_q, load, "acc")
+            ended = fires(end_q, end_at_q, load, "end")
+            arrival_in = kept(arrival_q, load, "arrival_in")
+            arrival = Signal(tw, name=f"arrival{k}")
+            with m.If(accept & ~t.hold):
+                m.d.sync += arrival.eq(arrival_in)
+            m.d.comb += [t.accept.eq(accept), t.ended.eq(ended), t.arrival.eq(arrival), t.quiet.eq(quiet),
+                         t.pulses.eq(kept(pulses_q, load, "pulses")), t.saturated.eq(kept(sat_q, load, "sat")),
+                         t.busy.eq(0)]
+
+            if K:
+                offer = fires(edge_q, edge_at_q, load, "edge")
+                index_in = kept(index_q, load, "index_in")
+                rise_in, fall_in = kept(rise_q, load, "rise_in"), kept(fall_q, load, "fall_in")
+                # A train starts (as far as its edges are concerned): its first pair, or its
+                # acceptance when that is its first pulse's.
+                start = Signal(name=f"start{k}")
+                m.d.comb += start.eq(Mux(self.required_is1, accept, offer & (index_in == 0)))
+                tracked, tracked_next = Signal(name=f"tracked{k}"), Signal(name=f"tracked_next{k}")
+                m.d.comb += tracked_next.eq(Mux(start, ~t.hold, tracked))
+                m.d.sync += tracked.eq(tracked_next)
+                waiting = Signal(name=f"waiting{k}")
+                index, rise, fall = Signal.like(index_in), Signal(ew16), Signal(ew16)
+                count = Signal(range(K + 1), name=f"centre_count{k}")
+                with m.If(offer & tracked_next):
+                    m.d.sync += [waiting.eq(1), index.eq(index_in), rise.eq(rise_in), fall.eq(fall_in)]
+                with m.Elif(t.edge_taken | start):
+                    m.d.sync += waiting.eq(0)
+                with m.If(t.edge_taken):
+                    m.d.sync += count.eq(index + 1)
+                with m.If(start & ~t.hold):
+                    m.d.sync += count.eq(0)
+                m.d.comb += [t.edge.eq(waiting), t.edge_index.eq(index), t.edge_rise.eq(rise),
+                             t.edge_fall.eq(fall), t.centre_count.eq(count)]
+        return m
