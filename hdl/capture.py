@@ -268,6 +268,12 @@ class Capture(wiring.Component):
         Pulses whose edges a record keeps per channel (0: none, the default).
     fast_forward : bool
         Simulation only: add ``skip``, ``settled`` and ``span`` (below).
+    arrival_port : bool
+        Read the channels' arrivals from a memory the caller keeps, through two
+        asynchronous read ports (``arrival_addr`` / ``arrival_data`` for the front end,
+        ``base_addr`` / ``base_data`` for the edge store), instead of ``rx[k].arrival``
+        (the event-driven receive path, :class:`hdl.receive_path.ReceivePath`). The caller
+        keeps ``rx[k].hold``'s meaning: a held channel's word does not change.
 
     Members
     -------
@@ -304,7 +310,7 @@ class Capture(wiring.Component):
     """
 
     def __init__(self, *, channels=3, timestamp_width=32, window_width=23, pulse_width=8, edge_pulses=0,
-                 fast_forward=False):
+                 fast_forward=False, arrival_port=False):
         if not isinstance(channels, int) or isinstance(channels, bool):
             raise TypeError(f"channel count must be an integer, not {channels!r}")
         if channels < 2:
@@ -321,11 +327,16 @@ class Capture(wiring.Component):
         self.delay_width = window_width + 2
         self.edge_pulses = edge_pulses
         self.fast_forward = fast_forward
+        self.arrival_port = arrival_port
+        ports = ({"arrival_addr": Out(range(channels)), "arrival_data": In(timestamp_width),
+                  **({"base_addr": Out(range(channels)), "base_data": In(EDGE_WIDTH)} if edge_pulses else {})}
+                 if arrival_port else {})
         train = TrainSignature(timestamp_width=timestamp_width, pulse_width=pulse_width, edge_pulses=edge_pulses)
         #: High while exactly one phase flag is set (for the formal check; not a port).
         self.phases_one_hot = Signal()
         super().__init__({
             **({"skip": In(32), "settled": Out(1), "span": Out(32)} if fast_forward else {}),
+            **ports,
             "rx":        In(train).array(channels),
             "timestamp": In(timestamp_width),
             "trigger":   In(1),
@@ -342,13 +353,14 @@ class Capture(wiring.Component):
         n, tw, ww, pw = channels, timestamp_width, window_width, pulse_width
         self.window_timer = MeasureTimer(ww, start=1)     # cycles since the opening
         self.guard_timer = MeasureTimer(ww, start=0, fast_forward=fast_forward)   # cycles since the close
-        self.front = FrontEnd(channels=n, timestamp_width=tw, window_width=ww)
+        self.front = FrontEnd(channels=n, timestamp_width=tw, window_width=ww, arrival_port=arrival_port)
         self.book = ChannelBook(channels=n, window_width=ww, pulse_width=pw)
         self.scan = FirstChannel(channels=n, window_width=ww)
         self.result = Result(channels=n, timestamp_width=tw, window_width=ww, pulse_width=pw,
                              edge_pulses=edge_pulses)
         if edge_pulses:
-            self.edges = EdgeStore(channels=n, edge_pulses=edge_pulses, edge_width=EDGE_WIDTH)
+            self.edges = EdgeStore(channels=n, edge_pulses=edge_pulses, edge_width=EDGE_WIDTH,
+                                   arrival_port=arrival_port)
 
     def elaborate(self, platform):
         m = Module()
@@ -450,7 +462,10 @@ class Capture(wiring.Component):
                      front.run.eq(opened), front.clear.eq(idle), front.toa.eq(mode == Mode.TOA),
                      front.window_ok.eq(window.within), front.anchor.eq(anchor),
                      front.window.eq(window.limit_q), front.window_n.eq(window.limit_n)]
-        m.d.comb += [front.arrival[k].eq(self.rx[k].arrival) for k in range(n)]
+        if self.arrival_port:
+            m.d.comb += [self.arrival_addr.eq(front.arrival_addr), front.arrival_data.eq(self.arrival_data)]
+        else:
+            m.d.comb += [front.arrival[k].eq(self.rx[k].arrival) for k in range(n)]
         with m.If(front.opener_ready):
             m.d.sync += anchor.eq(front.opener)
         if not self.edge_pulses:
@@ -511,5 +526,8 @@ class Capture(wiring.Component):
             m.d.comb += [store.index[k].eq(self.rx[k].edge_index), store.rise[k].eq(self.rx[k].edge_rise),
                          store.fall[k].eq(self.rx[k].edge_fall), self.rx[k].edge_taken.eq(store.taken[k]),
                          self.rx[k].hold.eq(front.keep[k]),
-                         store.count[k].eq(Mux(self.book.registered[k], self.rx[k].centre_count, 0)),
-                         store.arrival[k].eq(self.rx[k].arrival[:EDGE_WIDTH])]
+                         store.count[k].eq(Mux(self.book.registered[k], self.rx[k].centre_count, 0))]
+            if not self.arrival_port:
+                m.d.comb += store.arrival[k].eq(self.rx[k].arrival[:EDGE_WIDTH])
+        if self.arrival_port:
+            m.d.comb += [self.base_addr.eq(store.base_addr), store.base_data.eq(self.base_data)]

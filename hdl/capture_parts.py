@@ -129,10 +129,17 @@ class FrontEnd(wiring.Component):
     keeps it so while its channel waits for stage B (a train that starts meanwhile cannot
     be taken in this measure, and its channel is disarmed until quiet after it).
 
+    With ``arrival_port``, the arrivals are read through one read port of a memory the
+    caller keeps (``arrival_addr``, asynchronous: ``arrival_data`` is the word at that
+    address in the same cycle) instead of ``arrival``: stage B reads one channel's a cycle.
+
     Members
     -------
     accept, armed : In(channels)
     arrival : In(timestamp_width).array(channels)
+        (Unless ``arrival_port``.)
+    arrival_addr : Out(range(channels)), arrival_data : In(timestamp_width)
+        (``arrival_port``.) The read port.
     abort, run, clear, take, toa, window_ok : In(1)
     anchor : In(timestamp_width)
         The anchor (from ``opener`` in DTOA mode: used from stage C's second channel on).
@@ -165,12 +172,15 @@ class FrontEnd(wiring.Component):
         Stage D's channel and its offset from the anchor.
     """
 
-    def __init__(self, *, channels, timestamp_width, window_width):
+    def __init__(self, *, channels, timestamp_width, window_width, arrival_port=False):
         self.channels, self.timestamp_width, self.window_width = channels, timestamp_width, window_width
+        self.arrival_port = arrival_port
+        arrivals = ({"arrival_addr": Out(range(channels)), "arrival_data": In(timestamp_width)} if arrival_port
+                    else {"arrival": In(timestamp_width).array(channels)})
         super().__init__({
             "accept":    In(channels),
             "armed":     In(channels),
-            "arrival":   In(timestamp_width).array(channels),
+            **arrivals,
             "abort":     In(1),
             "run":       In(1),
             "clear":     In(1),
@@ -205,7 +215,16 @@ class FrontEnd(wiring.Component):
         # steady in the cycle after its acceptance (stage A) by itself, and while `hold`,
         # which is high while its channel waits for stage B.
         taken, pend = self.taken, Signal(n)
-        arrival = Array(self.arrival)
+        if self.arrival_port:
+            # The lowest-index waiting channel's (the one stage B takes), from the port.
+            pick = Signal(range(n))
+            for k in reversed(range(n)):
+                with m.If(pend[k]):
+                    m.d.comb += pick.eq(k)
+            m.d.comb += self.arrival_addr.eq(pick)
+            arrival = [self.arrival_data] * n
+        else:
+            arrival = Array(self.arrival)
         m.d.comb += self.hold.eq(pend)
         # The range check's lower addend: low >= -window is low + window >= 0 (low >= 0 in
         # TOA mode).

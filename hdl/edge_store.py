@@ -46,6 +46,8 @@ class EdgeStore(wiring.Component):
     count : In(range(edge_pulses + 1)).array(channels)
     arrival : In(EDGE_WIDTH).array(channels)
         The low bits of each channel's arrival: a pair's offsets are its timestamps minus it.
+        (With ``arrival_port``: read through ``base_addr``, a channel, and ``base_data``, its
+        arrival's low bits in the same cycle, instead.)
     summed : Out(1)
     read_addr : In(range((edge_block + 1) * channels))
     read_data : Out(32)
@@ -55,8 +57,11 @@ class EdgeStore(wiring.Component):
     ram : Memory
     """
 
-    def __init__(self, *, channels, edge_pulses, edge_width):
+    def __init__(self, *, channels, edge_pulses, edge_width, arrival_port=False):
         self.channels, self.edge_pulses, self.edge_width = channels, edge_pulses, edge_width
+        self.arrival_port = arrival_port
+        arrivals = ({"base_addr": Out(range(channels)), "base_data": In(edge_width)} if arrival_port
+                    else {"arrival": In(edge_width).array(channels)})
         self.block = edge_block(edge_pulses)
         self.centres = channels * self.block      # the first centre word
         self.size = self.centres + channels
@@ -69,7 +74,7 @@ class EdgeStore(wiring.Component):
             "fall":       In(edge_width).array(channels),
             "taken":      Out(channels),
             "count":      In(range(edge_pulses + 1)).array(channels),
-            "arrival":    In(edge_width).array(channels),
+            **arrivals,
             "summed":     Out(1),
             "read_addr":  In(range(self.size)),
             "read_data":  Out(32),
@@ -112,7 +117,12 @@ class EdgeStore(wiring.Component):
         keep_step, keep_read, summing = Signal(), Signal(), Signal()
         is_pair, base = Signal(), Signal(ew)      # base: the arrival of the word's channel
         m.d.sync += [keep_step.eq(kept(step)), keep_read.eq(kept(self.read_addr)), summing.eq(self.sum),
-                     is_pair.eq(addr < self.centres), base.eq(Array(self.arrival)[addr[bits:]])]
+                     is_pair.eq(addr < self.centres)]
+        if self.arrival_port:
+            m.d.comb += self.base_addr.eq(addr[bits:])
+            m.d.sync += base.eq(self.base_data)
+        else:
+            m.d.sync += base.eq(Array(self.arrival)[addr[bits:]])
         keep = Mux(summing, keep_step, keep_read)
         data = self.read_data
         with m.If(~keep):

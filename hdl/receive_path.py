@@ -208,7 +208,7 @@ class ReceivePath(wiring.Component):
         # The capture unit, D cycles behind: held in reset for the first D cycles, its
         # timestamp, trigger and enable, mode and clear delayed alike.
         capture = Capture(channels=n, timestamp_width=p.timestamp_width, window_width=p.window_width,
-                          pulse_width=p.pulse_width, edge_pulses=p.edge_pulses)
+                          pulse_width=p.pulse_width, edge_pulses=p.edge_pulses, arrival_port=True)
         starting = Signal(range(D + 1), init=D)
         with m.If(starting != 0):
             m.d.sync += starting.eq(starting - 1)
@@ -227,6 +227,9 @@ class ReceivePath(wiring.Component):
                      cs.clear.eq(delayed(s.clear, "clear")), cs.window.eq(s.window), cs.guard.eq(s.guard)]
         for k in range(n):
             wiring.connect(m, replay.train[k], capture.rx[k])
+        m.d.comb += [replay.arrival_addr.eq(capture.arrival_addr), capture.arrival_data.eq(replay.arrival_data)]
+        if p.edge_pulses:
+            m.d.comb += [replay.base_addr.eq(capture.base_addr), capture.base_data.eq(replay.base_data)]
         m.d.comb += [self.open.eq(capture.open), self.guarding.eq(capture.guarding)]
         wiring.connect(m, capture.measure, wiring.flipped(self.measure))
         return m

@@ -5,6 +5,7 @@ an unchanged :class:`~hdl.capture.Capture` that runs on that delayed timeline.""
 
 from amaranth import Cat, Module, Mux, Signal
 from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from .train_engine import ENGINE_STAGES
@@ -39,10 +40,7 @@ class EngineReplay(wiring.Component):
 
     *Per channel, re-presented as the checker's train* (``train``, a
     :class:`TrainSignature` for the capture unit, which runs ``D`` cycles behind):
-    ``accept`` and ``ended`` at their cycles; ``arrival`` loaded from the acceptance unless
-    ``hold`` (the capture unit reads a channel's arrival only after taking its acceptance,
-    and holds it from then on, so loading at the acceptance rather than at the train's
-    start gives it the same value whenever it is read); ``pulses`` and ``saturated`` the
+    ``accept`` and ``ended`` at their cycles; ``pulses`` and ``saturated`` the
     engine's count at the window's presentation (the count after the channel's earlier
     windows: the checker's at the window's first cycle, and at ``ended`` the final count,
     exactly; within a window a pulse's increment is not replayed, see below); ``quiet`` the
@@ -54,6 +52,22 @@ class EngineReplay(wiring.Component):
     offered is the one current when its first pair (or, with ``pulses_required <= 1``, its
     acceptance) comes while not ``hold``, as the checker tracks the train whose arrival it
     loads; ``centre_count`` counts the pairs taken of that train.
+
+    *Arrivals* (``train.arrival`` is 0): in a memory of one word a channel (``arrivals``),
+    read by the capture unit (``Capture(arrival_port=True)``) through two asynchronous
+    ports, ``arrival_addr``/``arrival_data`` (its front end) and ``base_addr``/``base_data``
+    (its edge store). An acceptance's arrival is written from the shared register stage two
+    cycles later, at the cycle after its window's first (``ws + 1`` on the delayed
+    timeline), unless its channel is ``hold`` then: one write a cycle, no per-channel
+    register. The capture unit reads a channel's arrival from the second cycle after taking
+    its acceptance ``a`` on, and holds the channel from then; the write of a later
+    acceptance ``a'`` of that channel comes at ``ws' + 1 >= a + 2`` (its window starts after
+    ``a``), so it is held off, and the write of ``a`` itself comes at ``ws + 1 <= a + 1``,
+    in time; for a taken acceptance the channel is not held at ``ws + 1`` (it could be only
+    by an earlier taking or by the end of a measure, after which a train that began within
+    a period cannot be armed, with ``min_high >= period - 1``). So the word is the
+    checker's arrival whenever the capture unit reads it (the checker loads it at the
+    train's start; only acceptances are ever read).
 
     *Not replayed exactly* (a record can differ, the tests say when): the running pulse
     count within a window (the engine emits no event per pulse), which a record shows only
@@ -74,6 +88,13 @@ class EngineReplay(wiring.Component):
         ``ENGINE_STAGES`` cycles late).
     engine : the engine's event members (``event_channel``, ``accept``...), In.
     train : Out(TrainSignature).array(channels)
+    arrival_addr : In(range(channels)), arrival_data : Out(timestamp_width)
+    base_addr : In(range(channels)), base_data : Out(EDGE_WIDTH)
+        (``base_*`` with ``edge_pulses``.) The arrivals' read ports.
+
+    Attributes
+    ----------
+    arrivals : Memory
     """
 
     def __init__(self, engine, *, timestamp_width, edge_pulses):
@@ -94,7 +115,11 @@ class EngineReplay(wiring.Component):
             "quiet_valid":  In(1),
             **self._events,
             "train":        Out(train).array(self.channels),
+            "arrival_addr": In(range(self.channels)),
+            "arrival_data": Out(timestamp_width),
+            **({"base_addr": In(range(self.channels)), "base_data": Out(EDGE_WIDTH)} if edge_pulses else {}),
         })
+        self.arrivals = Memory(shape=timestamp_width, depth=self.channels, init=[])
 
     def elaborate(self, platform):
         m = Module()
@@ -120,6 +145,22 @@ class EngineReplay(wiring.Component):
                      end_q.eq(self.ended), end_at_q.eq(self.ended_at),
                      pulses_q.eq(self.pulses), sat_q.eq(self.saturated)]
         ew16 = EDGE_WIDTH
+        # The arrivals: written two cycles after the register stage (see the class
+        # docstring), one acceptance a cycle, unless its channel is held then.
+        m.submodules.arrivals = self.arrivals
+        write = self.arrivals.write_port()
+        reads = [self.arrivals.read_port(domain="comb") for _ in range(2 if K else 1)]
+        stage = [acc_q & valid_q, ch_q, arrival_q]
+        for i in range(2):
+            later = [Signal(len(x), name=f"{name}_w{i + 1}") for x, name in zip(stage, ("acc", "ch", "arrival"))]
+            m.d.sync += [a.eq(b) for a, b in zip(later, stage)]
+            stage = later
+        acc_w, ch_w, arrival_w = stage
+        held = Cat(t.hold for t in self.train)
+        m.d.comb += [write.en.eq(acc_w & ~held.bit_select(ch_w, 1)), write.addr.eq(ch_w), write.data.eq(arrival_w),
+                     reads[0].addr.eq(self.arrival_addr), self.arrival_data.eq(reads[0].data)]
+        if K:
+            m.d.comb += [reads[1].addr.eq(self.base_addr), self.base_data.eq(reads[1].data[:EDGE_WIDTH])]
         if K:
             edge_q, edge_at_q, index_q = Signal(), Signal(ew), Signal(range(K))
             rise_q, fall_q = Signal(ew16), Signal(ew16)
@@ -154,11 +195,7 @@ class EngineReplay(wiring.Component):
 
             accept = fires(acc_q, acc_at_q, load, "acc")
             ended = fires(end_q, end_at_q, load, "end")
-            arrival_in = kept(arrival_q, load, "arrival_in")
-            arrival = Signal(tw, name=f"arrival{k}")
-            with m.If(accept & ~t.hold):
-                m.d.sync += arrival.eq(arrival_in)
-            m.d.comb += [t.accept.eq(accept), t.ended.eq(ended), t.arrival.eq(arrival), t.quiet.eq(quiet),
+            m.d.comb += [t.accept.eq(accept), t.ended.eq(ended), t.arrival.eq(0), t.quiet.eq(quiet),
                          t.pulses.eq(kept(pulses_q, load, "pulses")), t.saturated.eq(kept(sat_q, load, "sat")),
                          t.busy.eq(0)]
 
