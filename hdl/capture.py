@@ -274,6 +274,11 @@ class Capture(wiring.Component):
         ``base_addr`` / ``base_data`` for the edge store), instead of ``rx[k].arrival``
         (the event-driven receive path, :class:`hdl.receive_path.ReceivePath`). The caller
         keeps ``rx[k].hold``'s meaning: a held channel's word does not change.
+    edge_put : bool
+        The edge store takes one pair a cycle from ``edge_put`` (``edge_put_channel``,
+        ``_index``, ``_rise``, ``_fall``; ``edge_put_taken`` says it was taken: while the
+        store runs) instead of the channels' handshakes (``rx[k].edge``...; their
+        ``centre_count`` and ``hold`` stay). With ``edge_pulses``.
 
     Members
     -------
@@ -310,7 +315,7 @@ class Capture(wiring.Component):
     """
 
     def __init__(self, *, channels=3, timestamp_width=32, window_width=23, pulse_width=8, edge_pulses=0,
-                 fast_forward=False, arrival_port=False):
+                 fast_forward=False, arrival_port=False, edge_put=False):
         if not isinstance(channels, int) or isinstance(channels, bool):
             raise TypeError(f"channel count must be an integer, not {channels!r}")
         if channels < 2:
@@ -327,7 +332,10 @@ class Capture(wiring.Component):
         self.delay_width = window_width + 2
         self.edge_pulses = edge_pulses
         self.fast_forward = fast_forward
-        self.arrival_port = arrival_port
+        self.arrival_port, self.put_edges = arrival_port, edge_put
+        puts = ({"edge_put": In(1), "edge_put_channel": In(range(channels)), "edge_put_index": In(range(edge_pulses)),
+                 "edge_put_rise": In(EDGE_WIDTH), "edge_put_fall": In(EDGE_WIDTH), "edge_put_taken": Out(1)}
+                if edge_put and edge_pulses else {})
         ports = ({"arrival_addr": Out(range(channels)), "arrival_data": In(timestamp_width),
                   **({"base_addr": Out(range(channels)), "base_data": In(EDGE_WIDTH)} if edge_pulses else {})}
                  if arrival_port else {})
@@ -336,7 +344,7 @@ class Capture(wiring.Component):
         self.phases_one_hot = Signal()
         super().__init__({
             **({"skip": In(32), "settled": Out(1), "span": Out(32)} if fast_forward else {}),
-            **ports,
+            **ports, **puts,
             "rx":        In(train).array(channels),
             "timestamp": In(timestamp_width),
             "trigger":   In(1),
@@ -360,7 +368,7 @@ class Capture(wiring.Component):
                              edge_pulses=edge_pulses)
         if edge_pulses:
             self.edges = EdgeStore(channels=n, edge_pulses=edge_pulses, edge_width=EDGE_WIDTH,
-                                   arrival_port=arrival_port)
+                                   arrival_port=arrival_port, direct=edge_put)
 
     def elaborate(self, platform):
         m = Module()
@@ -520,12 +528,18 @@ class Capture(wiring.Component):
         m.d.sync += run.eq(run_next)
         m.d.comb += front.freeze.eq(~run_next)
         m.d.comb += [store.run.eq(run), store.sum.eq(fsm.ongoing("CENTRE")),
-                     store.edge.eq(Cat(ch.edge for ch in self.rx)),
                      store.read_addr.eq(result.edge_addr), result.edge_data.eq(store.read_data)]
+        if self.put_edges:
+            m.d.comb += [store.put.eq(self.edge_put), store.put_channel.eq(self.edge_put_channel),
+                         store.put_index.eq(self.edge_put_index), store.put_rise.eq(self.edge_put_rise),
+                         store.put_fall.eq(self.edge_put_fall), self.edge_put_taken.eq(store.put_taken)]
+        else:
+            m.d.comb += store.edge.eq(Cat(ch.edge for ch in self.rx))
         for k in range(n):
-            m.d.comb += [store.index[k].eq(self.rx[k].edge_index), store.rise[k].eq(self.rx[k].edge_rise),
-                         store.fall[k].eq(self.rx[k].edge_fall), self.rx[k].edge_taken.eq(store.taken[k]),
-                         self.rx[k].hold.eq(front.keep[k]),
+            if not self.put_edges:
+                m.d.comb += [store.index[k].eq(self.rx[k].edge_index), store.rise[k].eq(self.rx[k].edge_rise),
+                             store.fall[k].eq(self.rx[k].edge_fall), self.rx[k].edge_taken.eq(store.taken[k])]
+            m.d.comb += [self.rx[k].hold.eq(front.keep[k]),
                          store.count[k].eq(Mux(self.book.registered[k], self.rx[k].centre_count, 0))]
             if not self.arrival_port:
                 m.d.comb += store.arrival[k].eq(self.rx[k].arrival[:EDGE_WIDTH])

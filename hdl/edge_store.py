@@ -29,7 +29,9 @@ class EdgeStore(wiring.Component):
     the sum of the rising and falling edges of its first ``count`` pulses.
 
     While ``run`` it takes one waiting pair a cycle, from the channels in turn (each
-    channel's turn comes every ``channels`` cycles). While ``sum`` it reads every pair once
+    channel's turn comes every ``channels`` cycles); with ``direct``, the one pair the
+    caller puts (``put``, ``put_channel``, ``put_index``, ``put_rise``, ``put_fall``; taken,
+    ``put_taken``, while ``run``) instead. While ``sum`` it reads every pair once
     and writes each channel's centre word from its first ``count[k]`` pairs; ``summed`` is
     high from the cycle after the last is written until ``sum`` falls. The read port (two
     cycles of latency, when not summing) gives the word at ``read_addr``, a pair as
@@ -57,9 +59,16 @@ class EdgeStore(wiring.Component):
     ram : Memory
     """
 
-    def __init__(self, *, channels, edge_pulses, edge_width, arrival_port=False):
+    def __init__(self, *, channels, edge_pulses, edge_width, arrival_port=False, direct=False):
         self.channels, self.edge_pulses, self.edge_width = channels, edge_pulses, edge_width
-        self.arrival_port = arrival_port
+        self.arrival_port, self.direct = arrival_port, direct
+        if direct:
+            taking = {"put": In(1), "put_channel": In(range(channels)), "put_index": In(range(edge_pulses)),
+                      "put_rise": In(edge_width), "put_fall": In(edge_width), "put_taken": Out(1)}
+        else:
+            taking = {"edge": In(channels), "index": In(range(edge_pulses)).array(channels),
+                      "rise": In(edge_width).array(channels), "fall": In(edge_width).array(channels),
+                      "taken": Out(channels)}
         arrivals = ({"base_addr": Out(range(channels)), "base_data": In(edge_width)} if arrival_port
                     else {"arrival": In(edge_width).array(channels)})
         self.block = edge_block(edge_pulses)
@@ -68,11 +77,7 @@ class EdgeStore(wiring.Component):
         super().__init__({
             "run":        In(1),
             "sum":        In(1),
-            "edge":       In(channels),
-            "index":      In(range(edge_pulses)).array(channels),
-            "rise":       In(edge_width).array(channels),
-            "fall":       In(edge_width).array(channels),
-            "taken":      Out(channels),
+            **taking,
             "count":      In(range(edge_pulses + 1)).array(channels),
             **arrivals,
             "summed":     Out(1),
@@ -88,16 +93,24 @@ class EdgeStore(wiring.Component):
         m.submodules.ram = ram = self.ram
         wr, rd = ram.write_port(), ram.read_port()
 
-        # Taking: at most one channel a cycle, its fields the OR of the masked ones.
-        turn = Signal(n, init=1)        # one-hot
-        m.d.sync += turn.eq(turn.rotate_left(1))
-        taken = self.taken
-        m.d.comb += taken.eq(self.edge & turn & self.run.replicate(n))
-
-        def chosen(values):
-            return reduce(operator.or_, [Mux(taken[k], values[k], 0) for k in range(n)])
         channel, index = Signal(range(n)), Signal(range(self.edge_pulses))
-        m.d.comb += [channel.eq(chosen(list(range(n)))), index.eq(chosen(self.index))]
+        if self.direct:
+            # One pair a cycle from the caller, taken while running.
+            taking = self.put & self.run
+            m.d.comb += [self.put_taken.eq(taking), channel.eq(self.put_channel), index.eq(self.put_index)]
+            pair_data = Cat(self.put_rise, self.put_fall)
+        else:
+            # Taking: at most one channel a cycle, its fields the OR of the masked ones.
+            turn = Signal(n, init=1)        # one-hot
+            m.d.sync += turn.eq(turn.rotate_left(1))
+            taken = self.taken
+            m.d.comb += taken.eq(self.edge & turn & self.run.replicate(n))
+
+            def chosen(values):
+                return reduce(operator.or_, [Mux(taken[k], values[k], 0) for k in range(n)])
+            m.d.comb += [channel.eq(chosen(list(range(n)))), index.eq(chosen(self.index))]
+            taking = taken.any()
+            pair_data = Cat(chosen(self.rise)[:ew], chosen(self.fall)[:ew])
         pair_addr = Signal(range(self.size))
         m.d.comb += pair_addr.eq(Cat(index[:bits], channel) if bits else channel)
 
@@ -160,8 +173,7 @@ class EdgeStore(wiring.Component):
         m.d.sync += self.summed.eq(self.sum & (step == n * block)
                                    & ~(read_valid | data_valid | pair_valid | total_ready))
 
-        m.d.comb += [wr.en.eq(taken.any() | total_ready),
+        m.d.comb += [wr.en.eq(taking | total_ready),
                      wr.addr.eq(Mux(total_ready, self.centres + total_ch, pair_addr)),
-                     wr.data.eq(Mux(total_ready, Cat(total, count_q[total_ch]),
-                                    Cat(chosen(self.rise)[:ew], chosen(self.fall)[:ew])))]
+                     wr.data.eq(Mux(total_ready, Cat(total, count_q[total_ch]), pair_data))]
         return m

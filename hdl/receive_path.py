@@ -208,7 +208,7 @@ class ReceivePath(wiring.Component):
         # The capture unit, D cycles behind: held in reset for the first D cycles, its
         # timestamp, trigger and enable, mode and clear delayed alike.
         capture = Capture(channels=n, timestamp_width=p.timestamp_width, window_width=p.window_width,
-                          pulse_width=p.pulse_width, edge_pulses=p.edge_pulses, arrival_port=True)
+                          pulse_width=p.pulse_width, edge_pulses=p.edge_pulses, arrival_port=True, edge_put=True)
         starting = Signal(range(D + 1), init=D)
         with m.If(starting != 0):
             m.d.sync += starting.eq(starting - 1)
@@ -229,7 +229,11 @@ class ReceivePath(wiring.Component):
             wiring.connect(m, replay.train[k], capture.rx[k])
         m.d.comb += [replay.arrival_addr.eq(capture.arrival_addr), capture.arrival_data.eq(replay.arrival_data)]
         if p.edge_pulses:
-            m.d.comb += [replay.base_addr.eq(capture.base_addr), capture.base_data.eq(replay.base_data)]
+            m.d.comb += [replay.base_addr.eq(capture.base_addr), capture.base_data.eq(replay.base_data),
+                         replay.capture_reset.eq(starting != 0),
+                         capture.edge_put.eq(replay.put), capture.edge_put_channel.eq(replay.put_channel),
+                         capture.edge_put_index.eq(replay.put_index), capture.edge_put_rise.eq(replay.put_rise),
+                         capture.edge_put_fall.eq(replay.put_fall), replay.put_taken.eq(capture.edge_put_taken)]
         m.d.comb += [self.open.eq(capture.open), self.guarding.eq(capture.guarding)]
         wiring.connect(m, capture.measure, wiring.flipped(self.measure))
         return m

@@ -4,7 +4,7 @@ checker's :class:`~hdl.us_checker.TrainSignature` on a timeline delayed by a con
 an unchanged :class:`~hdl.capture.Capture` that runs on that delayed timeline."""
 
 from amaranth import Cat, Module, Mux, Signal
-from amaranth.lib import wiring
+from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
@@ -118,8 +118,19 @@ class EngineReplay(wiring.Component):
             "arrival_addr": In(range(self.channels)),
             "arrival_data": Out(timestamp_width),
             **({"base_addr": In(range(self.channels)), "base_data": Out(EDGE_WIDTH)} if edge_pulses else {}),
+            **({"capture_reset": In(1),
+                "put": Out(1), "put_channel": Out(range(self.channels)), "put_index": Out(range(edge_pulses)),
+                "put_rise": Out(EDGE_WIDTH), "put_fall": Out(EDGE_WIDTH), "put_taken": In(1)}
+               if edge_pulses else {}),
         })
         self.arrivals = Memory(shape=timestamp_width, depth=self.channels, init=[])
+        if edge_pulses:
+            # The pairs' calendar: an entry a take cycle, at most period + channels - 1 ahead.
+            self.calendar_bits = (self.period + self.channels - 1).bit_length()
+            self.calendar = Memory(shape=data.StructLayout({"channel": range(self.channels),
+                                                            "index": range(edge_pulses),
+                                                            "rise": EDGE_WIDTH, "fall": EDGE_WIDTH}),
+                                   depth=1 << self.calendar_bits, init=[])
 
     def elaborate(self, platform):
         m = Module()
@@ -168,6 +179,36 @@ class EngineReplay(wiring.Component):
             m.d.sync += [edge_q.eq(self.edge), edge_at_q.eq(self.edge_at), index_q.eq(self.edge_index),
                          fall_q.eq((at16 - 1)[:ew16]),
                          rise_q.eq((at16 - 2 - self.edge_fall + self.edge_rise)[:ew16])]
+            # The cycle the checker's pair would be taken: its channel's first turn of the
+            # edge store (one channel a cycle, from the capture unit's reset) at or after
+            # its offer, delta = edge_at - now in [1, period] cycles after this one.
+            turn = Signal(range(n))             # the store's turn now (its slot, binary)
+            with m.If(self.capture_reset | (turn == n - 1)):
+                m.d.sync += turn.eq(0)
+            with m.Else():
+                m.d.sync += turn.eq(turn + 1)
+            sw = max(ew, (self.period + 2 * n).bit_length()) + 2
+            delta = (edge_at_q - now)[:ew]
+            wait = Signal(sw)
+            m.d.comb += wait.eq(ch_q + 3 * n - turn - delta)          # (k - slot(offer)) mod n, plus 3n
+            for _ in range(3):
+                wait = Mux(wait >= n, wait - n, wait)[:sw]
+            cb = self.calendar_bits
+            m.submodules.calendar = self.calendar
+            cal_w, cal_r = self.calendar.write_port(), self.calendar.read_port(domain="comb")
+            pending = Signal(1 << cb)
+            put_at = (now + delta + wait)[:cb]
+            here = now[:cb]
+            m.d.comb += [cal_w.en.eq(edge_q), cal_w.addr.eq(put_at),
+                         cal_w.data.channel.eq(ch_q), cal_w.data.index.eq(index_q),
+                         cal_w.data.rise.eq(rise_q), cal_w.data.fall.eq(fall_q), cal_r.addr.eq(here)]
+            m.d.sync += pending.eq((pending & ~(1 << here)) | Mux(edge_q, 1 << put_at, 0))
+            due = Signal()
+            m.d.comb += [due.eq(pending.bit_select(here, 1)),
+                         self.put_channel.eq(cal_r.data.channel), self.put_index.eq(cal_r.data.index),
+                         self.put_rise.eq(cal_r.data.rise), self.put_fall.eq(cal_r.data.fall)]
+            entry = cal_r.data
+            tracked_now = Signal(n)
 
         for k in range(n):
             t = self.train[k]
@@ -200,27 +241,24 @@ class EngineReplay(wiring.Component):
                          t.busy.eq(0)]
 
             if K:
-                offer = fires(edge_q, edge_at_q, load, "edge")
-                index_in = kept(index_q, load, "index_in")
-                rise_in, fall_in = kept(rise_q, load, "rise_in"), kept(fall_q, load, "fall_in")
-                # A train starts (as far as its edges are concerned): its first pair, or its
-                # acceptance when that is its first pulse's.
+                # This channel's pair is due (at its take cycle). A train starts (as far as
+                # its edges are concerned) with its first pair, or with its acceptance when
+                # that is its first pulse's; its pairs are put while it is tracked.
+                hit = Signal(name=f"hit{k}")
+                m.d.comb += hit.eq(due & (entry.channel == k))
                 start = Signal(name=f"start{k}")
-                m.d.comb += start.eq(Mux(self.required_is1, accept, offer & (index_in == 0)))
-                tracked, tracked_next = Signal(name=f"tracked{k}"), Signal(name=f"tracked_next{k}")
-                m.d.comb += tracked_next.eq(Mux(start, ~t.hold, tracked))
-                m.d.sync += tracked.eq(tracked_next)
-                waiting = Signal(name=f"waiting{k}")
-                index, rise, fall = Signal.like(index_in), Signal(ew16), Signal(ew16)
+                m.d.comb += start.eq(Mux(self.required_is1, accept, hit & (entry.index == 0)))
+                tracked = Signal(name=f"tracked{k}")
+                m.d.comb += tracked_now[k].eq(Mux(start, ~t.hold, tracked))
+                m.d.sync += tracked.eq(tracked_now[k])
+                taken = Signal(name=f"taken{k}")
+                m.d.comb += taken.eq(self.put_taken & (entry.channel == k))
                 count = Signal(range(K + 1), name=f"centre_count{k}")
-                with m.If(offer & tracked_next):
-                    m.d.sync += [waiting.eq(1), index.eq(index_in), rise.eq(rise_in), fall.eq(fall_in)]
-                with m.Elif(t.edge_taken | start):
-                    m.d.sync += waiting.eq(0)
-                with m.If(t.edge_taken):
-                    m.d.sync += count.eq(index + 1)
-                with m.If(start & ~t.hold):
+                with m.If(taken):
+                    m.d.sync += count.eq(entry.index + 1)
+                with m.If(start & ~t.hold & (self.required_is1 | ~taken)):
                     m.d.sync += count.eq(0)
-                m.d.comb += [t.edge.eq(waiting), t.edge_index.eq(index), t.edge_rise.eq(rise),
-                             t.edge_fall.eq(fall), t.centre_count.eq(count)]
+                m.d.comb += [t.edge.eq(0), t.centre_count.eq(count)]
+        if K:
+            m.d.comb += self.put.eq(due & tracked_now.bit_select(entry.channel, 1))
         return m
