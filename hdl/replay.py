@@ -34,9 +34,9 @@ class EngineReplay(wiring.Component):
     registered here, before the channel's next presentation replaces them: the quiet
     changes straight from the engine's outputs, the others through one shared register
     stage (their window lies a cycle later). So each channel keeps *one* presentation's
-    events (a flag and ``event_width`` low bits of time each, the count, the lifted arrival
-    and the pair), with no queue; an event fires where its time equals the delayed
-    timeline's low bits.
+    events (a flag and ``event_width`` low bits of time each, and the count), with no queue;
+    an event fires where its time equals the delayed timeline's low bits. The arrivals and
+    the pairs are not kept per channel (below).
 
     *Per channel, re-presented as the checker's train* (``train``, a
     :class:`TrainSignature` for the capture unit, which runs ``D`` cycles behind):
@@ -45,13 +45,25 @@ class EngineReplay(wiring.Component):
     windows: the checker's at the window's first cycle, and at ``ended`` the final count,
     exactly; within a window a pulse's increment is not replayed, see below); ``quiet`` the
     level the quiet changes give, at every cycle; ``busy`` is 0 (the capture unit does not
-    read it). The edge pairs go to the capture unit's edge store through the checker's
-    handshake (``edge`` until ``edge_taken``), at the cycle the checker offers them: the
-    rise and the fall plus one as timestamps' low bits (the store subtracts the arrival
-    when read), rebuilt from the pair's cycle and its high time; the train whose edges are
-    offered is the one current when its first pair (or, with ``pulses_required <= 1``, its
-    acceptance) comes while not ``hold``, as the checker tracks the train whose arrival it
-    loads; ``centre_count`` counts the pairs taken of that train.
+    read it); ``centre_count`` (below).
+
+    *Pairs* (``train.edge`` is 0): put straight into the capture unit's edge store
+    (``Capture(edge_put=True)``: ``put``, ``put_channel``, ``put_index``, ``put_rise``,
+    ``put_fall``; ``put_taken`` while the store runs) at the cycle the checker's store would
+    take them: the pair's channel's first turn of the store (one channel a cycle, from the
+    capture unit's reset) at or after the cycle the checker offers it (the engine's
+    ``edge_at``). That cycle is computed once, at the shared register stage, at most
+    ``period + channels - 1`` cycles ahead, and the pair waits for it in a *calendar* (a
+    memory of one entry a cycle of that horizon, with a flag each; two pairs never share a
+    take cycle: a channel's falls are ``min_high + 1 >= channels`` cycles apart), as the rise
+    and the fall plus one in timestamps' low bits (what the checker offers; the store
+    subtracts the arrival when read), rebuilt from the pair's cycle and its high time. Per
+    channel only two things: whether its current train is *tracked* (its pairs are put),
+    set or cleared (``~hold``) when a train starts, i.e. its first pair falls due (or, with
+    ``pulses_required <= 1``, its acceptance fires), as the checker tracks the train whose
+    arrival it loads; and ``centre_count``, the pairs of that train taken (0 from a start).
+    A pair falling due while the store does not run is dropped: the checker's would wait,
+    and be taken once a new measure starts, into a record that never reads it.
 
     *Arrivals* (``train.arrival`` is 0): in a memory of one word a channel (``arrivals``),
     read by the capture unit (``Capture(arrival_port=True)``) through two asynchronous
@@ -91,10 +103,15 @@ class EngineReplay(wiring.Component):
     arrival_addr : In(range(channels)), arrival_data : Out(timestamp_width)
     base_addr : In(range(channels)), base_data : Out(EDGE_WIDTH)
         (``base_*`` with ``edge_pulses``.) The arrivals' read ports.
+    capture_reset : In(1)
+        (With ``edge_pulses``.) The capture unit is held in reset (its store's turn starts
+        after it).
+    put, put_channel, put_index, put_rise, put_fall : Out, put_taken : In(1)
+        (With ``edge_pulses``.) The pair to the edge store.
 
     Attributes
     ----------
-    arrivals : Memory
+    arrivals, calendar : Memory
     """
 
     def __init__(self, engine, *, timestamp_width, edge_pulses):

@@ -108,6 +108,10 @@ SLOW = {
     "test_new_user.py::test_analyze_leaves_diverged_fixes_out_and_counts_them":
         "a second analysis on a Dask cluster (two spacings, 713 points); "
         "test_experiment.py::test_analyze_and_demo_json_on_standard_output is the analysis's smoke",
+    **{f"test_engine_recordings.py::test_every_scenario_gives_the_same_records[{case}]":
+       "a long scenario simulated every cycle on both receive-path structures; "
+       "[50000000.0-async-bench] and [50000000.0-stations] stay"
+       for case in ("1000000.0-alo-room", "1000000.0-sync-bench", "50000000.0-sync-bench")},
     # The demo, the benchmark, the SoC running its firmware.
     "test_experiment.py::test_small_demo_reproduces_the_experiment":
         "the demo's whole pipeline; test_analyze_and_demo_json_on_standard_output runs a short one",
