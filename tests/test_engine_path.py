@@ -30,7 +30,7 @@ from tier import examples
 
 def exact_settings(params=TEST_PARAMS, **overrides):
     """TEST_SETTINGS with ``min_high`` raised to the engine's exactness bound if need be
-    (``period - 1``: 2 at 3 channels while ENGINE_STAGES is 3)."""
+    (``period - 1``: 2 at 3 channels, the service period ``max(channels, ENGINE_LOOP)``)."""
     period = max(params.channels, ENGINE_LOOP)
     s = {**TEST_SETTINGS, **overrides}
     s["min_high"] = max(s["min_high"], period - 1)
@@ -122,7 +122,7 @@ def bursts_at(*starts, **kw):
 # (ReceivePaths made only to read their delay are never elaborated.)
 @pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")
 def test_the_delay_is_the_documented_one():
-    """D = period + ENGINE_STAGES + 1 (7 at 3 channels while ENGINE_STAGES is 3)."""
+    """D = period + ENGINE_STAGES + 1 (8 at 3 channels with four engine stages)."""
     assert ReceivePath(TEST_PARAMS, structure="engine").delay == replay_delay(max(3, ENGINE_LOOP)) \
         == max(3, ENGINE_LOOP) + ENGINE_STAGES + 1
     assert ReceivePath(TEST_PARAMS).delay == 0
