@@ -24,14 +24,14 @@ class RegisterFile(wiring.Component):
     """Registers and measure ring of the peripheral, behind a Wishbone B4 classic slave.
 
     Bus timing: an access is pipelined through three stages (request and address decode;
-    write checks and commit compares; answer, with the read value of that cycle), so it ends on the third cycle
-    after the one in which ``cyc & stb`` is first seen, with ``ack`` (or ``err``) high for
-    exactly one cycle and ``dat_r`` valid with it; a master can start the next access on the
-    cycle after ``ack``, so back-to-back accesses take four cycles each. An access whose
-    ``cyc`` or ``stb`` is dropped before its answer (an abort) has no effect and no answer
-    (Wishbone B4 RULE 3.35: the answer responds to ``cyc & stb``); it still holds the
-    pipeline for four cycles, as any access does. ``err`` ends an
-    access to an unmapped address (``dat_r`` reads 0), a write to a read-only register or
+    write checks and commit compares; answer, with the read value of that cycle), so it
+    ends on the third cycle after the one in which ``cyc & stb`` is first seen, with ``ack``
+    (or ``err``) high for exactly one cycle and ``dat_r`` valid with it; a master can start
+    the next access on the cycle after ``ack``, so back-to-back accesses take four cycles
+    each. An access whose ``cyc`` or ``stb`` is dropped before its answer (an abort) has no
+    effect and no answer (Wishbone B4 RULE 3.35: the answer responds to ``cyc & stb``); it
+    still holds the pipeline for four cycles, as any access does. ``err`` ends an access
+    to an unmapped address (``dat_r`` reads 0), a write to a read-only register or
     to the ring, a write with ``sel`` other than ``0b1111``, a write of a value a setting
     cannot hold (the register keeps its value and ``STATUS.WRITE_ERROR`` is set), and an
     ``ACK`` commit of a record that is gone. ``STATUS.FILL`` may be two cycles old.
