@@ -418,7 +418,7 @@ def cmd_board(args):
                              f"bitgen), which is not installed here; without --build the build tree is written, "
                              f"for ISE elsewhere")
     report = build_tree(args.name, out, build=args.build, seed=args.seed, edge_pulses=args.edge_pulses, soc=args.soc,
-                        clk_freq=args.clk_freq, channels=args.channels)
+                        clk_freq=args.clk_freq, channels=args.channels, structure=args.structure)
     firmware = report.pop("firmware", None)
     if firmware:
         print(f"firmware for {firmware['cpu']}: {firmware['text']} B of code and constants in a "
@@ -727,6 +727,9 @@ def main(argv=None):
                         "exactly from 12 MHz, e.g. 42e6; default: the board's)")
     p.add_argument("--channels", type=_positive_int, metavar="N",
                    help="comparator inputs, 2 to 16 (default: the board's 3; the others on free header pins)")
+    p.add_argument("--structure", choices=["checkers", "engine"], default="checkers",
+                   help="the receiver's receive path: one US checker per channel (default), or the per-channel "
+                        "front and one shared train engine (see synth --structure)")
     p.set_defaults(func=cmd_board)
 
     p = sub.add_parser("synth", help="resource report from Yosys")

@@ -88,7 +88,8 @@ def _yowasp_env():
     return env
 
 
-def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None, clk_freq=None, channels=None):
+def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None, clk_freq=None, channels=None,
+               structure="checkers"):
     """Write the receiver and beacon build trees of board ``name`` under ``out``; with
     ``soc`` (``"serv"`` or ``"picorv32"``) the SoC's tree (:class:`boards.tops.SocTop`,
     its firmware in ``out/firmware``) in place of the receiver's.
@@ -102,6 +103,8 @@ def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None,
     board whose clock comes from a PLL (default: the board's); the PLL must make it exactly.
     ``channels``: the receiver's (or SoC's) comparator inputs, 2 to 16 (default: the board's
     three; :meth:`boards.catalog.Board.with_channels` puts the others on free header pins).
+    ``structure``: the receiver's receive path (:data:`hdl.receive_path.STRUCTURES`; the SoC
+    is built with the default).
     """
     if name not in BOARDS:
         raise ValueError(f"board must be one of {', '.join(BOARDS)}, not {name!r}")
@@ -117,6 +120,8 @@ def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None,
         if isinstance(clk_freq, bool) or not isinstance(clk_freq, (int, float)) or not clk_freq > 0:
             raise ValueError(f"clock frequency must be a positive number of Hz, not {clk_freq!r}")
         pll_dividers(clk_freq)          # refused here, by name, when the PLL cannot make it
+    if soc is not None and structure != "checkers":
+        raise ValueError(f"the SoC is built with the checkers structure only, not {structure!r}")
     nextpnr_opts = NEXTPNR_OPTS if seed is None else f"{NEXTPNR_OPTS} --seed {seed}"
     report = {}
     if soc is not None:
@@ -127,7 +132,8 @@ def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None,
             return SocTop(board, top)
         tops = (("soc", make_soc), ("beacon", BeaconTop))
     else:
-        tops = (("receiver", lambda board: ReceiverTop(board, edge_pulses=edge_pulses, clk_freq=clk_freq)),
+        tops = (("receiver", lambda board: ReceiverTop(board, edge_pulses=edge_pulses, clk_freq=clk_freq,
+                                                                     structure=structure)),
                 ("beacon", BeaconTop))
     for kind, make_top in tops:
         # (Made when used: a failure before leaves no top unelaborated.)

@@ -20,6 +20,9 @@ class Board:
     top's clock where it is not ``clk_freq`` (from the PLL: the core misses the receiver's
     clock there). ``extra_comparators`` are free header pins for the comparators of a
     receiver with more than ``len(comparators)`` channels (:meth:`with_channels`).
+    ``engine_ram`` is where the engine structure's train engine keeps the channels' state
+    (:class:`hdl.receive_path.ReceivePath`): LUT RAM on Xilinx, block RAM on iCE40 (which
+    has no LUT RAM).
     """
     name: str
     module: str
@@ -35,6 +38,7 @@ class Board:
     edge_pulses: int = 8
     soc_clk_freq: float = None
     extra_comparators: tuple = ()
+    engine_ram: str = "lut"
 
     def with_channels(self, channels):
         """This board with ``channels`` comparator inputs: its own, then as many of
@@ -82,7 +86,7 @@ BOARDS = {
     "icebreaker": Board("icebreaker", "icebreaker", "ICEBreakerPlatform", 52.5e6,
                         comparators=_pins(("pmod", 1), 1, 2, 3), trigger=_pins(("pmod", 1), 4)[0],
                         uart=None, leds=None, transmitters=_pins(("pmod", 1), 1, 2, 3),
-                        iostandard="SB_LVCMOS", pll=True, edge_pulses=0, soc_clk_freq=35.25e6,
+                        iostandard="SB_LVCMOS", pll=True, edge_pulses=0, soc_clk_freq=35.25e6, engine_ram="block",
                         extra_comparators=_pins(("pmod", 1), 7, 8, 9, 10) + _pins(("pmod", 0), 1, 2, 3, 4, 7, 8, 9, 10)
                         + _pins(("pmod", 2), 1, 2, 3, 4)),
 }

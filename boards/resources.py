@@ -41,7 +41,7 @@ def _soc_top(clk_freq, cpu, channels=3, structure="checkers"):
     return top, cpu_sources(cpu)
 
 
-def _top(kind, clk_freq, cpu="serv", channels=3, structure="checkers"):
+def _top(kind, clk_freq, cpu="serv", channels=3, structure="checkers", engine_ram="lut"):
     """The design of a top and the Verilog files it instantiates."""
     if kind == "soc":
         if structure != "checkers":
@@ -49,9 +49,11 @@ def _top(kind, clk_freq, cpu="serv", channels=3, structure="checkers"):
         return _soc_top(clk_freq, cpu, channels)
     if kind == "peripheral":
         from soc.peripheral import Peripheral
-        return Peripheral(RegisterMap(ReceiveParams(clk_freq=clk_freq, channels=channels)), structure=structure), []
+        return Peripheral(RegisterMap(ReceiveParams(clk_freq=clk_freq, channels=channels)), structure=structure,
+                          engine_ram=engine_ram), []
     if kind == "receiver":
-        return ReceiverCore(RegisterMap(ReceiveParams(clk_freq=clk_freq, channels=channels)), structure=structure), []
+        return ReceiverCore(RegisterMap(ReceiveParams(clk_freq=clk_freq, channels=channels)), structure=structure,
+                            engine_ram=engine_ram), []
     if kind == "beacon":
         if channels != 3:
             raise ValueError(f"the beacon has no receive channels: a channel count applies to the receiver, "
@@ -126,7 +128,9 @@ def synthesize(family="xc3sa", top="receiver", *, blocks=False, cpu="serv", chan
     if family not in FAMILIES:
         raise ValueError(f"family must be one of {', '.join(FAMILIES)}, not {family!r}")
     command, hierarchical, device, capacity, clk = FAMILIES[family]
-    design, sources = _top(top, clk, cpu, channels, structure)
+    # (The engine's state: iCE40 has no LUT RAM.)
+    ram = "block" if family == "ice40" else "lut"
+    design, sources = _top(top, clk, cpu, channels, structure, ram)
     stat = _yosys_stat(design, command, sources)
     cells = stat["design"].get("num_cells_by_type", {})
     counts = _classify(cells)
@@ -137,7 +141,7 @@ def synthesize(family="xc3sa", top="receiver", *, blocks=False, cpu="serv", chan
               "clk_freq": clk, **counts,
               "capacity": capacity, "share_percent": share, "cells": cells}
     if blocks:
-        design, sources = _top(top, clk, cpu, channels, structure)
+        design, sources = _top(top, clk, cpu, channels, structure, ram)
         modules = _yosys_stat(design, hierarchical, sources)["modules"]
         result["blocks"] = {name.lstrip("\\"): _classify(m.get("num_cells_by_type", {}))
                             for name, m in sorted(modules.items())}

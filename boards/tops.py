@@ -131,13 +131,14 @@ def _leds(m, platform, board, leds):
 class ReceiverTop(Elaboratable):
     """Comparator inputs on a header, the peripheral behind the UART bridge, status LEDs."""
 
-    def __init__(self, board, *, baud=115200, edge_pulses=None, clk_freq=None):
+    def __init__(self, board, *, baud=115200, edge_pulses=None, clk_freq=None, structure="checkers"):
         self._MustUse__silence = True                     # until it is whole: no warning if refused
         self.board = board
         edge_pulses = board.edge_pulses if edge_pulses is None else edge_pulses
         self.clk_freq = board.clk_freq if clk_freq is None else clk_freq
         self.core = ReceiverCore(RegisterMap(ReceiveParams(clk_freq=self.clk_freq, channels=len(board.comparators),
-                                                           edge_pulses=edge_pulses)), baud=baud)
+                                                           edge_pulses=edge_pulses)), baud=baud,
+                                 structure=structure, engine_ram=board.engine_ram)
         self._MustUse__silence = False
 
     def elaborate(self, platform):

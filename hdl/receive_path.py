@@ -58,6 +58,10 @@ class ReceivePath(wiring.Component):
         :class:`~hdl.replay.EngineReplay` lists. ``open`` and ``guarding`` are the delayed
         unit's; ``timestamp`` is not delayed. (The engine's state is in RAM, which a reset
         does not clear: a reset while trains are under way is not the checkers'.)
+    engine_ram : "lut" or "block"
+        (``structure="engine"``) Where the engine keeps the channels' state
+        (:class:`~hdl.train_engine.TrainEngine`'s ``ram``): LUT RAM (default; Xilinx) or
+        block RAM (iCE40, which has no LUT RAM); the same outcomes, cycle for cycle.
 
     Members
     -------
@@ -87,7 +91,8 @@ class ReceivePath(wiring.Component):
         (``fast_forward``) The capture unit's span.
     """
 
-    def __init__(self, params=ReceiveParams(), *, timestamp_init=0, fast_forward=False, structure="checkers"):
+    def __init__(self, params=ReceiveParams(), *, timestamp_init=0, fast_forward=False, structure="checkers",
+                 engine_ram="lut"):
         if structure not in STRUCTURES:
             raise ValueError(f"structure must be one of {', '.join(STRUCTURES)}, not {structure!r}")
         if structure == "engine" and fast_forward:
@@ -102,6 +107,9 @@ class ReceivePath(wiring.Component):
         self.timestamp_init = timestamp_init
         self.fast_forward = fast_forward
         self.structure = structure
+        if engine_ram not in ("lut", "block"):
+            raise ValueError(f"the engine's state is kept in \"lut\" or \"block\" RAM, not {engine_ram!r}")
+        self.engine_ram = engine_ram
         p = params
         #: The engine's service period (``structure="engine"``).
         self.period = max(p.channels, ENGINE_LOOP)
@@ -186,7 +194,9 @@ class ReceivePath(wiring.Component):
         m.submodules.engine = engine = TrainEngine(
             channels=n, period=self.period, width=front.width, period_width=p.period_width,
             pulse_width=p.pulse_width, timestamp_width=p.timestamp_width, timestamp_init=self.timestamp_init,
-            edge_pulses=p.edge_pulses, quiet=True, ram="lut")
+            edge_pulses=p.edge_pulses, quiet=True, ram=self.engine_ram)
+        if self.engine_ram == "block":
+            m.d.comb += engine.next_channel.eq(front.next_channel)
         m.d.comb += [front.rx.eq(self.rx_sync), front.timestamp.eq(self.timestamp[:front.width]),
                      engine.timestamp.eq(self.timestamp), engine.settings.eq(self.settings.checker)]
         m.d.comb += [getattr(engine, name).eq(getattr(front, name))

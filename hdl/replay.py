@@ -40,12 +40,11 @@ class EngineReplay(wiring.Component):
 
     *Per channel, re-presented as the checker's train* (``train``, a
     :class:`TrainSignature` for the capture unit, which runs ``D`` cycles behind):
-    ``accept`` and ``ended`` at their cycles; ``pulses`` and ``saturated`` the
-    engine's count at the window's presentation (the count after the channel's earlier
-    windows: the checker's at the window's first cycle, and at ``ended`` the final count,
-    exactly; within a window a pulse's increment is not replayed, see below); ``quiet`` the
-    level the quiet changes give, at every cycle; ``busy`` is 0 (the capture unit does not
-    read it); ``centre_count`` (below).
+    ``accept`` and ``ended`` at their cycles; ``pulses`` and ``saturated`` the value of
+    the engine's last count change (``counted``: at each pulse and at a silence), from the
+    cycle after it, as the checker's registered count; ``quiet`` the level the quiet
+    changes give, at every cycle; ``busy`` is 0 (the capture unit does not read it);
+    ``centre_count`` (below).
 
     *Pairs* (``train.edge`` is 0): put straight into the capture unit's edge store
     (``Capture(edge_put=True)``: ``put``, ``put_channel``, ``put_index``, ``put_rise``,
@@ -81,13 +80,12 @@ class EngineReplay(wiring.Component):
     checker's arrival whenever the capture unit reads it (the checker loads it at the
     train's start; only acceptances are ever read).
 
-    *Not replayed exactly* (a record can differ, the tests say when): the running pulse
-    count within a window (the engine emits no event per pulse), which a record shows only
-    for a channel whose burst had not ended when the guard time ran out (``incomplete``):
-    its count can be one less than the checker's (or the count before a silence that
-    came in that window); and, at the exactness boundary ``min_high = period - 1`` with
-    ``channels = period``, a pair still waiting for the store's turn when its channel's
-    next train starts (a one-cycle low gap), which the checker drops.
+    *Not replayed exactly* (a record can differ): at the exactness boundary ``min_high =
+    period - 1`` with ``channels = period``, a pair still waiting for the store's turn
+    when its channel's next train starts (a one-cycle low gap), which the checker drops;
+    and a count of 0 between a silence and a pulse of the same window (the count goes
+    straight to the pulse's): the capture unit reads a count only of a channel whose
+    accepted train has not ended, so no record shows it.
 
     Members
     -------
@@ -112,6 +110,10 @@ class EngineReplay(wiring.Component):
     Attributes
     ----------
     arrivals, calendar : Memory
+        The calendar is read asynchronously, or, with the engine's block RAM (iCE40: no LUT
+        RAM, where its entries would be flip-flops), in block RAM through a synchronous port
+        a cycle ahead, transparent for the write (a pair can be written for the next
+        cycle's entry).
     """
 
     def __init__(self, engine, *, timestamp_width, edge_pulses):
@@ -144,10 +146,12 @@ class EngineReplay(wiring.Component):
         if edge_pulses:
             # The pairs' calendar: an entry a take cycle, at most period + channels - 1 ahead.
             self.calendar_bits = (self.period + self.channels - 1).bit_length()
+            self.block = engine.ram == "block"
             self.calendar = Memory(shape=data.StructLayout({"channel": range(self.channels),
                                                             "index": range(edge_pulses),
                                                             "rise": EDGE_WIDTH, "fall": EDGE_WIDTH}),
-                                   depth=1 << self.calendar_bits, init=[])
+                                   depth=1 << self.calendar_bits, init=[],
+                                   attrs={"ram_style": "block"} if self.block else {})
 
     def elaborate(self, platform):
         m = Module()
@@ -166,12 +170,14 @@ class EngineReplay(wiring.Component):
         # checker's timestamps: fall + 1 = (F + 2) - 1, rise = fall - (F - r).
         valid_q, ch_q = Signal(), Signal(range(n))
         acc_q, acc_at_q, arrival_q = Signal(), Signal(ew), Signal(tw)
-        end_q, end_at_q, pulses_q, sat_q = Signal(), Signal(ew), Signal(self.pulse_width), Signal()
+        end_q, end_at_q = Signal(), Signal(ew)
+        counted_q, counted_at_q, count_q, count_sat_q = Signal(), Signal(ew), Signal(self.pulse_width), Signal()
         m.d.sync += [valid_q.eq(self.quiet_valid), ch_q.eq(self.event_channel),
                      acc_q.eq(self.accept), acc_at_q.eq(self.accept_at),
                      arrival_q.eq(lift(self.arrival, aw, tw)),
                      end_q.eq(self.ended), end_at_q.eq(self.ended_at),
-                     pulses_q.eq(self.pulses), sat_q.eq(self.saturated)]
+                     counted_q.eq(self.counted), counted_at_q.eq(self.counted_at),
+                     count_q.eq(self.count), count_sat_q.eq(self.count_saturated)]
         ew16 = EDGE_WIDTH
         # The arrivals: written two cycles after the register stage (see the class
         # docstring), one acceptance a cycle, unless its channel is held then.
@@ -190,35 +196,48 @@ class EngineReplay(wiring.Component):
         if K:
             m.d.comb += [reads[1].addr.eq(self.base_addr), self.base_data.eq(reads[1].data[:EDGE_WIDTH])]
         if K:
-            edge_q, edge_at_q, index_q = Signal(), Signal(ew), Signal(range(K))
+            # (delta: the offer's cycle less the next one's, in [1, period] then.)
+            edge_q, delta, index_q = Signal(), Signal(ew), Signal(range(K))
             rise_q, fall_q = Signal(ew16), Signal(ew16)
             at16 = lift(self.edge_at, ew, ew16)
-            m.d.sync += [edge_q.eq(self.edge), edge_at_q.eq(self.edge_at), index_q.eq(self.edge_index),
+            m.d.sync += [edge_q.eq(self.edge), delta.eq((self.edge_at - now - 1)[:ew]), index_q.eq(self.edge_index),
                          fall_q.eq((at16 - 1)[:ew16]),
                          rise_q.eq((at16 - 2 - self.edge_fall + self.edge_rise)[:ew16])]
             # The cycle the checker's pair would be taken: its channel's first turn of the
             # edge store (one channel a cycle, from the capture unit's reset) at or after
-            # its offer, delta = edge_at - now in [1, period] cycles after this one.
+            # its offer, delta cycles from now: the turn then is (turn + delta) mod n, and
+            # the wait from it (k - that) mod n (for a power of two, their low bits).
             turn = Signal(range(n))             # the store's turn now (its slot, binary)
             with m.If(self.capture_reset | (turn == n - 1)):
                 m.d.sync += turn.eq(0)
             with m.Else():
                 m.d.sync += turn.eq(turn + 1)
-            sw = max(ew, (self.period + 2 * n).bit_length()) + 2
-            delta = (edge_at_q - now)[:ew]
-            wait = Signal(sw)
-            m.d.comb += wait.eq(ch_q + 3 * n - turn - delta)          # (k - slot(offer)) mod n, plus 3n
-            for _ in range(3):
-                wait = Mux(wait >= n, wait - n, wait)[:sw]
+
+            def modulo(value, most):
+                """``value mod n`` for ``0 <= value <= most``."""
+                if n & (n - 1) == 0:
+                    return value[:max(1, (n - 1).bit_length())]
+                for _ in range(most // n):
+                    value = Mux(value >= n, value - n, value)
+                return value
+            offered = modulo(turn + delta, n - 1 + self.period)
+            wait = modulo(ch_q + n - offered, 2 * n - 1)
             cb = self.calendar_bits
             m.submodules.calendar = self.calendar
-            cal_w, cal_r = self.calendar.write_port(), self.calendar.read_port(domain="comb")
+            cal_w = self.calendar.write_port()
             pending = Signal(1 << cb)
             put_at = (now + delta + wait)[:cb]
             here = now[:cb]
+            if self.block:
+                # (A pair is put at the next cycle's entry at the earliest: delta >= 1.)
+                cal_r = self.calendar.read_port(domain="sync", transparent_for=(cal_w,))
+                m.d.comb += cal_r.addr.eq((now + 1)[:cb])
+            else:
+                cal_r = self.calendar.read_port(domain="comb")
+                m.d.comb += cal_r.addr.eq(here)
             m.d.comb += [cal_w.en.eq(edge_q), cal_w.addr.eq(put_at),
                          cal_w.data.channel.eq(ch_q), cal_w.data.index.eq(index_q),
-                         cal_w.data.rise.eq(rise_q), cal_w.data.fall.eq(fall_q), cal_r.addr.eq(here)]
+                         cal_w.data.rise.eq(rise_q), cal_w.data.fall.eq(fall_q)]
             m.d.sync += pending.eq((pending & ~(1 << here)) | Mux(edge_q, 1 << put_at, 0))
             due = Signal()
             m.d.comb += [due.eq(pending.bit_select(here, 1)),
@@ -253,9 +272,15 @@ class EngineReplay(wiring.Component):
 
             accept = fires(acc_q, acc_at_q, load, "acc")
             ended = fires(end_q, end_at_q, load, "end")
+            # The count: the last change's value, a cycle after it (the checker's
+            # `pulses` is its count of the cycle before).
+            counted = fires(counted_q, counted_at_q, load, "counted")
+            count, count_sat = kept(count_q, load, "count"), kept(count_sat_q, load, "count_sat")
+            pulses, saturated = Signal(self.pulse_width, name=f"pulses{k}"), Signal(name=f"saturated{k}")
+            with m.If(counted):
+                m.d.sync += [pulses.eq(count), saturated.eq(count_sat)]
             m.d.comb += [t.accept.eq(accept), t.ended.eq(ended), t.arrival.eq(0), t.quiet.eq(quiet),
-                         t.pulses.eq(kept(pulses_q, load, "pulses")), t.saturated.eq(kept(sat_q, load, "sat")),
-                         t.busy.eq(0)]
+                         t.pulses.eq(pulses), t.saturated.eq(saturated), t.busy.eq(0)]
 
             if K:
                 # This channel's pair is due (at its take cycle). A train starts (as far as

@@ -213,6 +213,13 @@ class TrainEngine(wiring.Component):
     ended : Out(1), ended_at : Out(event_width), pulses : Out(pulse_width), saturated : Out(1)
         An accepted train of ``event_channel`` ended in cycle ``ended_at`` (low bits), with
         its count.
+    counted : Out(1), counted_at : Out(event_width), count : Out(pulse_width), count_saturated : Out(1)
+        The count of ``event_channel``'s train changed in cycle ``counted_at`` (low bits) to
+        ``count`` (with its saturation): at a pulse's ``p + 2`` (one more, or 1 for a new
+        train), or, with no pulse in the presentation, at a silence's ``T + 1`` (0). The
+        checker's ``pulses`` is the count of the cycle before (a register): a consumer
+        that keeps the last such value has it at every cycle, delayed (the running count of
+        an incomplete record).
     event_channel : Out(range(channels))
         The channel of every event of the cycle.
     edge : Out(1), edge_at : Out(event_width), edge_index : Out(range(edge_pulses))
@@ -329,6 +336,10 @@ class TrainEngine(wiring.Component):
             "ended_at":   Out(self.event_width),
             "pulses":     Out(pulse_width),
             "saturated":  Out(1),
+            "counted":    Out(1),
+            "counted_at": Out(self.event_width),
+            "count":      Out(pulse_width),
+            "count_saturated": Out(1),
             "event_channel": Out(range(channels)),
             **edges,
             **({"quiet_start": Out(1), "quiet_start_at": Out(self.event_width),
@@ -624,7 +635,11 @@ class TrainEngine(wiring.Component):
                      self.accept.eq(c_valid & accept), self.accept_at.eq(event_time(c_pulse_o)),
                      self.arrival.eq(c_arrival),
                      self.ended.eq(c_valid & ended), self.ended_at.eq(event_time(c_end_o)),
-                     self.pulses.eq(c_count), self.saturated.eq(c_saturated)]
+                     self.pulses.eq(c_count), self.saturated.eq(c_saturated),
+                     # (A pulse's p + 2 if there is one, else the silence's T + 1.)
+                     self.counted.eq(c_valid & (c_pulse_on | c_silence)),
+                     self.counted_at.eq(event_time(Mux(c_pulse_on, c_pulse_o, c_end_o))),
+                     self.count.eq(n_train.count), self.count_saturated.eq(n_train.saturated)]
         if self.quiet:
             # The first cycle of the new level: e - o + 1 = now - 4 - o; a rise's end r + 1.
             def quiet_time(o):

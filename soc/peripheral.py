@@ -38,6 +38,8 @@ class Peripheral(wiring.Component):
         The receive path's (:class:`hdl.receive_path.ReceivePath`): one US checker per
         channel (default), or the shared train engine with the capture unit on a delayed
         timeline (the same records, published ``receive.delay`` cycles later).
+    engine_ram : "lut" or "block"
+        The engine's state memory (the receive path's ``engine_ram``).
 
     Fast-forward. *Activity* is any of: an input (``rx``, ``trigger``) differs from the
     last cycle's; the bus is in a cycle; a checker is counting (a high run pending, or its
@@ -70,13 +72,14 @@ class Peripheral(wiring.Component):
         inputs as they are). Nonzero only while ``ff_quiet`` and at most ``ff_span``.
     """
 
-    def __init__(self, regmap=RegisterMap(), *, timestamp_init=0, fast_forward=False, structure="checkers"):
+    def __init__(self, regmap=RegisterMap(), *, timestamp_init=0, fast_forward=False, structure="checkers",
+                 engine_ram="lut"):
         if not isinstance(regmap, RegisterMap):
             raise TypeError(f"regmap must be a RegisterMap, not {regmap!r}")
         self.regmap = regmap
         self.fast_forward = fast_forward
         self.receive = ReceivePath(regmap.params, timestamp_init=timestamp_init, fast_forward=fast_forward,
-                                   structure=structure)
+                                   structure=structure, engine_ram=engine_ram)
         self.regfile = RegisterFile(regmap)
         super().__init__({
             **({"ff_quiet": Out(1), "ff_span": Out(32), "ff_skip": In(32)} if fast_forward else {}),

@@ -21,6 +21,8 @@ class ReceiverCore(wiring.Component):
     regmap : RegisterMap
     baud : int
         UART rate, bits per second (the divisor is clk_freq / baud, at least 4).
+    structure, engine_ram : str
+        The receive path's (:class:`soc.peripheral.Peripheral`).
 
     Members
     -------
@@ -33,12 +35,12 @@ class ReceiverCore(wiring.Component):
     irq : Out(1)
     """
 
-    def __init__(self, regmap=RegisterMap(), *, baud=115200, structure="checkers"):
+    def __init__(self, regmap=RegisterMap(), *, baud=115200, structure="checkers", engine_ram="lut"):
         divisor = round(regmap.params.clk_freq / baud)
         if divisor < 4:
             raise ValueError(f"{baud} baud is too fast for a {regmap.params.clk_freq:g} Hz clock "
                              f"(needs at least 4 cycles per bit)")
-        self.regmap, self.divisor, self.structure = regmap, divisor, structure
+        self.regmap, self.divisor, self.structure, self.engine_ram = regmap, divisor, structure, engine_ram
         super().__init__({
             "rx":      In(regmap.params.channels),
             "trigger": In(1),
@@ -50,7 +52,7 @@ class ReceiverCore(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.peripheral = per = Peripheral(self.regmap, structure=self.structure)
+        m.submodules.peripheral = per = Peripheral(self.regmap, structure=self.structure, engine_ram=self.engine_ram)
         m.submodules.bridge = bridge = UartBridge(divisor=self.divisor, addr_width=self.regmap.addr_width)
         wiring.connect(m, bridge.bus, per.bus)
         rp = per.receive

@@ -112,6 +112,15 @@ SLOW = {
        "a long scenario simulated every cycle on both receive-path structures; "
        "[50000000.0-async-bench] and [50000000.0-stations] stay"
        for case in ("1000000.0-alo-room", "1000000.0-sync-bench", "50000000.0-sync-bench")},
+    **{f"test_engine_path.py::test_the_same_records[{case}-block]":
+       "a case of both structures side by side again, the engine's state in block RAM; "
+       "[one burst-block], [two measures-block], [glitches-block] and [restart in a burst-block] stay"
+       for case in ("echoes in the guard", "a missing channel", "a lone train, then a burst", "toa",
+                    "toa without arrival", "wrap", "clear", "disable", "ringing past the guard", "rejected",
+                    "one pulse required", "long high times", "centre pulses 3")},
+    **{f"test_engine_path.py::test_a_burst_that_outlasts_the_guard[{start}-block]":
+       "the guard's end at another phase, the engine's state in block RAM; [100-block] and [112-block] stay"
+       for start in (103, 106, 109, 115, 118, 121)},
     # The demo, the benchmark, the SoC running its firmware.
     "test_experiment.py::test_small_demo_reproduces_the_experiment":
         "the demo's whole pipeline; test_analyze_and_demo_json_on_standard_output runs a short one",

@@ -190,3 +190,21 @@ def test_a_receiver_of_sixteen_channels_has_a_pin_for_each_comparator(tmp_path, 
 def test_a_bad_channel_count_is_refused_by_value(tmp_path, channels):
     with pytest.raises(ValueError, match=f"not {channels!r}"):
         build_tree("icebreaker", tmp_path, channels=channels)
+
+
+def test_the_engine_structure_reaches_the_receiver_with_the_boards_memory(tmp_path):
+    """`build.py board NAME --structure engine`: the receiver's receive path is the shared
+    engine's (its state memories in the design: distributed RAM on a Xilinx board, block
+    RAM on the iCEBreaker, which has no LUT RAM); the SoC refuses it by name."""
+    for name, style in (("mercury", "distributed"), ("icebreaker", "block")):
+        report = build_tree(name, tmp_path / name, structure="engine")
+        tree = Path(report["receiver"]["dir"])
+        design = (tree / "receiver.v" if (tree / "receiver.v").exists() else tree / "receiver.il").read_text()
+        assert "engine" in design and "pulse_rise" in design
+        assert f'ram_style = "{style}"' in design or f'ram_style "{style}"' in design, name
+        plain = build_tree(name, tmp_path / f"{name}-checkers")
+        tree = Path(plain["receiver"]["dir"])
+        assert "pulse_rise" not in (tree / "receiver.v" if (tree / "receiver.v").exists()
+                                    else tree / "receiver.il").read_text()
+    with pytest.raises(ValueError, match="checkers structure only, not 'engine'"):
+        build_tree("mercury", tmp_path / "soc", soc="serv", structure="engine")

@@ -38,14 +38,16 @@ def exact_settings(params=TEST_PARAMS, **overrides):
 
 
 def run_both(bursts=None, *, edges=(), params=TEST_PARAMS, settings=None, duration_s=None, trigger_s=(),
-             timestamp_init=0, actions=()):
-    """Both structures on the same inputs; returns their records (each with ``cycle``, the
-    timestamp at ``done``, and ``words``, the edge store read through the read port while
-    the record is held), the engine path's delay and the front's overload count."""
+             timestamp_init=0, actions=(), ram="lut"):
+    """Both structures on the same inputs (``ram``: the engine's state memory); returns
+    their records (each with ``cycle``, the timestamp at ``done``, and ``words``, the edge
+    store read through the read port while the record is held), the engine path's delay
+    and the front's overload count."""
     settings = exact_settings(params) if settings is None else settings
     m = Module()
     m.submodules.checkers = chk = ReceivePath(params, timestamp_init=timestamp_init)
-    m.submodules.engine = eng = ReceivePath(params, timestamp_init=timestamp_init, structure="engine")
+    m.submodules.engine = eng = ReceivePath(params, timestamp_init=timestamp_init, structure="engine",
+                                                engine_ram=ram)
     m.d.comb += [eng.rx.eq(chk.rx), eng.trigger.eq(chk.trigger), eng.settings.eq(chk.settings)]
     all_edges = merge_edges(burst_edges(bursts or {}), list(edges),
                             [(t, "trig", v) for t0 in trigger_s for t, v in ((t0, 1), (t0 + 2e-6, 0))],
@@ -167,21 +169,23 @@ CASES = {
 }
 
 
+@pytest.mark.parametrize("ram", ["lut", "block"])
 @pytest.mark.parametrize("name", CASES)
-def test_the_same_records(name):
-    want = check(**CASES[name])
+def test_the_same_records(name, ram):
+    """Either engine memory (block RAM: iCE40's, its calendar in block RAM too)."""
+    want = check(**CASES[name], ram=ram)
     assert want
 
 
-def test_a_burst_that_outlasts_the_guard():
-    """Incomplete: the count so far when the guard time ran out, which the replay knows at
-    its window's start (the engine emits no event per pulse): the same record but for
-    that count, at most one less; here the same."""
-    want, got, delay, overloads = run_both({0: [burst(100, pulses=100)], 1: [burst(110)], 2: [burst(120)]})
-    assert overloads == 0 and len(want) == len(got) == 1 and want[0]["incomplete"]
-    [w], [g] = want, got
-    assert 0 <= w["pulses"][0] - g["pulses"][0] <= 1
-    assert {**g, "pulses": w["pulses"], "cycle": w["cycle"]} == w and g["cycle"] - w["cycle"] == delay
+@pytest.mark.parametrize("ram", ["lut", "block"])
+@pytest.mark.parametrize("start", [100, 103, 106, 109, 112, 115, 118, 121])
+def test_a_burst_that_outlasts_the_guard(start, ram):
+    """Incomplete: the count so far when the guard time ran out (the engine's count
+    changes, replayed), with the guard's end at every phase of the pulses' 25 cycles (by
+    steps of 3): the same record."""
+    bursts = {0: [burst(start, pulses=100)], 1: [burst(110)], 2: [burst(120)]}
+    want = check(bursts, ram=ram)
+    assert len(want) == 1 and want[0]["incomplete"]
 
 
 @pytest.mark.parametrize("channels, starts", [(2, [100, 160]), (4, [130, 100, 190, 100])])
@@ -213,8 +217,8 @@ def test_random_trains_give_the_same_records(per_channel, min_high, required, ce
     """Up to two trains a channel (start, pulses, period 20–31 cycles: some out of the
     21–29 window, high time), some with a glitch after each pulse; DTOA or TOA (a trigger
     before the first train); any min_high at or above the exactness bound, pulses
-    required, centre pulses, a short or long window. No record may differ but an
-    incomplete one's count (the guard, 500 cycles, is shorter than a long train)."""
+    required, centre pulses, a short or long window (the guard, 500 cycles, is shorter
+    than a long train: incomplete records, their running counts)."""
     bursts, edges = {}, []
     for k, channel in enumerate(per_channel):
         bursts[k] = []
@@ -235,10 +239,4 @@ def test_random_trains_give_the_same_records(per_channel, min_high, required, ce
                        guard=500, mode=int(toa))
     want, got, delay, overloads = run_both(bursts, edges=edges, settings=s, trigger_s=[cyc(60)] if toa else ())
     assume(overloads == 0)
-    assert len(got) in (len(want), len(want) - 1)
-    for w, g in zip(want, got):
-        assert g["cycle"] - w["cycle"] == delay
-        if w["incomplete"]:
-            assert all(0 <= a - b <= 1 for a, b in zip(w["pulses"], g["pulses"]))
-            g = {**g, "pulses": w["pulses"]}
-        assert {**g, "cycle": w["cycle"]} == w
+    assert_same(want, got, delay)
