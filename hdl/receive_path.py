@@ -213,7 +213,7 @@ class ReceivePath(wiring.Component):
                                                     edge_pulses=p.edge_pulses)
         m.d.comb += [replay.timestamp.eq(self.timestamp), replay.quiet_valid.eq(valid),
                      replay.required_is1.eq(self.settings.checker.pulses_required <= 1)]
-        m.d.comb += [getattr(replay, name).eq(getattr(engine, name)) for name in replay._events]
+        m.d.comb += [getattr(replay, name).eq(getattr(engine, name)) for name in replay.event_names]
 
         # The capture unit, D cycles behind: held in reset for the first D cycles, its
         # timestamp, trigger and enable, mode and clear delayed alike.

@@ -109,6 +109,8 @@ class EngineReplay(wiring.Component):
 
     Attributes
     ----------
+    event_names : tuple of str
+        The engine's event members this takes, by the engine's names (``In`` here).
     arrivals, calendar : Memory
         The calendar is read asynchronously, or, with the engine's block RAM (iCE40: no LUT
         RAM, where its entries would be flip-flops), in block RAM through a synchronous port
@@ -124,15 +126,16 @@ class EngineReplay(wiring.Component):
         self.edge_pulses = edge_pulses
         if edge_pulses != engine.edge_pulses:
             raise ValueError("the replay and the engine must time the same edges")
-        self._events = {name: In(member.shape) for name, member in engine.signature.members.items()
-                        if member.flow == Out}
+        events = {name: In(member.shape) for name, member in engine.signature.members.items()
+                  if member.flow == Out}
+        self.event_names = tuple(events)
         train = TrainSignature(timestamp_width=timestamp_width, pulse_width=engine.pulse_width,
                                edge_pulses=edge_pulses)
         super().__init__({
             "timestamp":    In(timestamp_width),
             "required_is1": In(1),
             "quiet_valid":  In(1),
-            **self._events,
+            **events,
             "train":        Out(train).array(self.channels),
             "arrival_addr": In(range(self.channels)),
             "arrival_data": Out(timestamp_width),
