@@ -122,6 +122,7 @@ class RegisterFile(wiring.Component):
         a_hit = Signal(len(regs))
         a_read_hit = Signal(len(regs))    # a_hit of a read: the read multiplexer's selects
         a_ring = Signal()
+        a_ring_addr = Signal.like(ring.read_addr)   # the word in the ring, registered with the request
         a_shadow_read = Signal()          # a read of a register the shadow holds
         # The range checks of the written value, one flip-flop per check.
         checks = [self._write_checks(reg, bus.dat_w) for reg in regs]
@@ -144,14 +145,18 @@ class RegisterFile(wiring.Component):
                          a_whole.eq(bus.sel == 0b1111),
                          a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
                          a_read_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs) & ~bus.we.replicate(len(regs))),
-                         a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words))]
+                         a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words)),
+                         a_ring_addr.eq(bus.adr - ring_base)]
             for flags, values in zip(a_checks, checks):
                 m.d.sync += [flag.eq(value) for flag, value in zip(flags, values)]
         commit_request = request & (bus.adr == rm.address("ACK") // 4) & bus.we
         m.d.sync += [commit[0].eq(commit_request), hold.eq(Cat(commit_request, *commit[:-1]).any())]
         m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
 
-        m.d.comb += ring.read_addr.eq(a_adr - ring_base)
+        # (Subtracted before the register: the ring RAM's read address, which Yosys compares
+        # with its write address for iCE40's read-during-write, was the iCEBreaker
+        # receiver's critical path with the edges.)
+        m.d.comb += ring.read_addr.eq(a_ring_addr)
         # The read values: the registers of live fields (hardware state, sticky bits) from
         # a multiplexer of them; every other one from a shadow in block RAM read in stage A
         # (so the multiplexer is narrow): the constants from its initial contents, the
