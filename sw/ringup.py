@@ -37,12 +37,17 @@ from .tracking import CARRIER_PERIOD
 from .walkfree import walkfree_arrival
 
 
-__all__ = ["RingUpFit", "fit_ringup", "TAU_S"]
+__all__ = ["RingUpFit", "fit_ringup", "TAU_S", "PERIOD_SHIFTS"]
 
 #: The nominal ring-up time constant of the 400ST/SR pair: Q 12 at 40 kHz, ``Q / (pi f0)``.
 TAU_S = 12 / (np.pi * 40e3)
 #: A channel's first pulse may come this many carrier periods after its arrival at most.
 MAX_LATE = 3
+#: :attr:`RingUpFit.period_chi2` moves each arrival by up to this many periods either way.
+#: Under noise a weak channel's fit is found that far off: the demo at ``--noise 0.03
+#: --gains 0.5 1.0 1.5`` has differences off by ±2 periods in a third of its measures, most
+#: of them the weak receiver's; 3 gave the same fixes there with 18 refits a record instead of 12.
+PERIOD_SHIFTS = 2
 #: Starting delays of the reflection, in periods: its phase makes the cost periodic in ``d``.
 _ECHO_STARTS = np.arange(0.5, 8.01, 0.5)
 #: Steps from each start, and how many of the best are then fitted to the end.
@@ -71,11 +76,11 @@ class RingUpFit:
         The arrivals' covariance for the noise given, from the Jacobian at the fit (the
         Cramér–Rao bound of the model, evaluated there); NaN rows for missing channels.
         A difference's variance is ``C[k, k] + C[0, 0] - 2 C[k, 0]``.
-    period_chi2 : ndarray, shape (channels, 3), or None
+    period_chi2 : ndarray, shape (channels, 2 PERIOD_SHIFTS + 1), or None
         With ``period_costs``: how much worse (chi-square, ``2 Δcost`` in noise units) the
-        record fits with each channel's arrival one carrier period earlier, as fitted, and
-        one period later (columns -1, 0, +1; the others refitted), 0 for the fit itself,
-        never negative; NaN for missing channels. The ring-up's own likelihood of a missed
+        record fits with each channel's arrival moved by whole carrier periods (columns
+        ``-PERIOD_SHIFTS .. PERIOD_SHIFTS``, earlier to later; the others refitted), 0 for the
+        fit itself, never negative; NaN for missing channels. The ring-up's own likelihood of a missed
         (or an invented) period, for a tracker to weigh against the geometry.
     """
     arrivals_s: np.ndarray
@@ -225,8 +230,8 @@ def fit_ringup(edges, *, burst_s=np.inf, period=CARRIER_PERIOD, tau_s=TAU_S, tau
     echo : bool
         Fit one reflection common to the channels (``False``: the direct path alone).
     period_costs : bool
-        Also refit with each channel's arrival a period earlier and later
-        (:attr:`RingUpFit.period_chi2`).
+        Also refit with each channel's arrival up to :data:`PERIOD_SHIFTS` periods earlier
+        and later (:attr:`RingUpFit.period_chi2`).
 
     Returns
     -------
@@ -283,11 +288,11 @@ def fit_ringup(edges, *, burst_s=np.inf, period=CARRIER_PERIOD, tau_s=TAU_S, tau
     cov[np.ix_(have, have)] = np.linalg.pinv(jacobian.T @ jacobian)[0:3 * len(have):3, 0:3 * len(have):3]
     chi2 = None
     if period_costs:
-        chi2 = np.full((len(pairs), 3), np.nan)
+        chi2 = np.full((len(pairs), 2 * PERIOD_SHIFTS + 1), np.nan)
         with_echo = len(x) > 3 * len(have)
         for j, k in enumerate(have):
-            chi2[k, 1] = 0.0
-            for column, shift in ((0, -1), (2, 1)):
+            chi2[k, PERIOD_SHIFTS] = 0.0
+            for shift in (*range(-PERIOD_SHIFTS, 0), *range(1, PERIOD_SHIFTS + 1)):
                 x0 = x.copy()
                 x0[3 * j] += shift * period
                 # The envelope is a period further on (or back) at the first pulse: the
@@ -296,7 +301,7 @@ def fit_ringup(edges, *, burst_s=np.inf, period=CARRIER_PERIOD, tau_s=TAU_S, tau
                 env = _envelope(np.array([u]), taus[k], burst_s)[0][0]
                 x0[3 * j + 1] = np.log(1 / max(env, 1e-3)) if env > 0 else x0[3 * j + 1]
                 trial = model.fit(x0, with_echo, max_nfev=30)
-                chi2[k, column] = max(0.0, 2 * (trial.cost - best.cost))
+                chi2[k, PERIOD_SHIFTS + shift] = max(0.0, 2 * (trial.cost - best.cost))
     return RingUpFit(arrivals, amplitudes, taus, late_periods, rho, d, rms, cov, chi2)
 
 

@@ -227,7 +227,7 @@ class Measure(NamedTuple):
     time_s: float
     dt_s: np.ndarray            # (T, 2) seconds, or None: a burst missing or flagged
     seqs: tuple
-    period_chi2: np.ndarray     # (T, channels, 3), or None (first edges: no ring-up fit)
+    period_chi2: np.ndarray     # (T, channels, 2 PERIOD_SHIFTS + 1), or None (first edges: no ring-up fit)
     cov_s2: np.ndarray          # (2T, 2T) s², the differences' covariance, or None (first edges)
     scatter: float = math.nan   # the edges' RMS residual to their ring-up fits over the noise believed
 
@@ -281,18 +281,18 @@ def _pattern_chi2(chi2, offsets):
     """The ring-up's chi-square of each whole-period pattern (shape (M, T, 2) in periods,
     as :func:`sw.tracking._slip_patterns`): a difference ``dt_k`` moved by ``o_k`` periods
     is receiver k's arrival moved by ``s_k`` and receiver 1's by ``s_1`` with ``o_k = s_k -
-    s_1``; of the shifts in -1..1 giving it, the likeliest."""
+    s_1``; of the shifts the ring-up fit scored (``-P .. P``) giving it, the likeliest."""
     m, n_tx, _ = offsets.shape
     total = np.zeros(m)
-    shifts = np.array([-1, 0, 1])
+    p = chi2.shape[-1] // 2
     for t in range(n_tx):
-        c = np.nan_to_num(chi2[t], nan=0.0)           # (channels, 3)
+        c = np.nan_to_num(chi2[t], nan=0.0)           # (channels, 2 P + 1)
         best = np.full(m, np.inf)
-        for s1 in shifts:
+        for s1 in range(-p, p + 1):
             s2 = offsets[:, t, 0] + s1
             s3 = offsets[:, t, 1] + s1
-            valid = (np.abs(s2) <= 1) & (np.abs(s3) <= 1)
-            cost = c[0, s1 + 1] + np.where(valid, c[1, np.clip(s2, -1, 1) + 1] + c[2, np.clip(s3, -1, 1) + 1], np.inf)
+            valid = (np.abs(s2) <= p) & (np.abs(s3) <= p)
+            cost = c[0, s1 + p] + np.where(valid, c[1, np.clip(s2, -p, p) + p] + c[2, np.clip(s3, -p, p) + p], np.inf)
             best = np.minimum(best, cost)
         total += best
     return total
@@ -344,10 +344,14 @@ class PeriodTracker:
         dh = wrap_angle(np.atleast_1d(cand_h) - previous[2])
         return (d / sigma_xy) ** 2 + (dh / sigma_h) ** 2
 
-    def fit_chi2(self, status, misfit, prior_chi2, moved=None):
+    def fit_chi2(self, status, misfit, prior_chi2, moved=None, scatter=1.0):
         """Each choice's chi-square from its measure alone (misfit, ring-up, the slip
-        prior); infinite for a choice with no solution."""
-        score = (misfit / self.fit_sigma_m) ** 2 + prior_chi2
+        prior); infinite for a choice with no solution. The misfit is weighed at
+        ``fit_sigma_m`` times ``scatter`` where that is above 1 (the measure's edges'
+        RMS residual to their ring-up fits over the noise believed, :attr:`Measure.scatter`):
+        the right choice's misfit grows with the noise."""
+        sigma = self.fit_sigma_m * (max(1.0, scatter) if np.isfinite(scatter) else 1.0)
+        score = (misfit / sigma) ** 2 + prior_chi2
         if moved is not None:
             score = score + self.slip_chi2 * moved
         return np.where((status == "ok") & np.isfinite(score), score, np.inf)
@@ -421,7 +425,16 @@ ACQUIRE_MEASURES = 4
 #: first edges walk by up to a quarter period, 2 mm of path, so their misfit is weighed at 1
 #: mm and has no margin of its own: a choice is kept as the fewest late periods that fit
 #: (seed 002 §5's rule), a slip a rare event (chi-square 9, about 1 %).
-TRACKERS = {"walkfree": PeriodTracker(), "walkfree-uncalibrated": PeriodTracker(fit_sigma_m=40e-6),
+#: In a noisier room the weights grow with the edges' scatter (:meth:`PeriodTracker.fit_chi2`):
+#: at ``--noise 0.03`` (the edges scatter 2.0 times the noise believed) the right choices'
+#: misfit was 48-73 µm RMS calibrated (seeds 1-2, and ``--gains 0.5 1.0 1.5``), 69-89 µm
+#: without; at 20 µm the wrong poses that fit within 10-40 µm won. The walk-free trackers
+#: look two periods each way (:data:`sw.ringup.PERIOD_SHIFTS` scores them): with
+#: ``--gains 0.5 1.0 1.5`` a third of the measures have a difference two periods off, and at
+#: one period those were unresolved or fixed wrong; three let wrong poses in (seed 2: 17.7
+#: cm calibrated against 1.9).
+TRACKERS = {"walkfree": PeriodTracker(max_periods=2),
+            "walkfree-uncalibrated": PeriodTracker(fit_sigma_m=40e-6, max_periods=2),
             "paper": PeriodTracker(fit_sigma_m=1e-3, slip_chi2=9.0, margin=0.0),
             "exact": PeriodTracker(fit_sigma_m=1e-3, slip_chi2=9.0, margin=0.0)}
 
@@ -483,7 +496,7 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
     fixes, previous, last_time = [], None, None
     pending = None          # a jump away from the track, waiting for the next measure to confirm it
     held = []               # with no track: the measures since, waiting for a first fix to stand out
-    for index, time_s, dt, seqs, chi2, cov, _ in measures(records, installation, estimator, noise=noise):
+    for index, time_s, dt, seqs, chi2, cov, scatter in measures(records, installation, estimator, noise=noise):
         base = dict(measure=index, time_s=time_s, seqs=seqs)
         if dt is None:
             fixes.append(Fix(status="incomplete", **base))
@@ -498,7 +511,7 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
             (x0, x1), (y0, y1) = installation.floor_m
             st = np.where((x0 <= xy[:, 0]) & (xy[:, 0] <= x1) & (y0 <= xy[:, 1]) & (xy[:, 1] <= y1), st, "off-floor")
         this = dict(base=base, cand=cand, xy=xy, h=h, cov=cov, time_s=time_s, position=len(fixes),
-                    chi2=tracker.fit_chi2(st, misfit, ringup, moved))
+                    chi2=tracker.fit_chi2(st, misfit, ringup, moved, scatter))
         if not np.any(st == "ok"):
             fixes.append(Fix(status="no-solution", **base))
             continue
