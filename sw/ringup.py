@@ -79,9 +79,10 @@ class RingUpFit:
     period_chi2 : ndarray, shape (channels, 2 PERIOD_SHIFTS + 1), or None
         With ``period_costs``: how much worse (chi-square, ``2 Δcost`` in noise units) the
         record fits with each channel's arrival moved by whole carrier periods (columns
-        ``-PERIOD_SHIFTS .. PERIOD_SHIFTS``, earlier to later; the others refitted), 0 for the
-        fit itself, never negative; NaN for missing channels. The ring-up's own likelihood of a missed
-        (or an invented) period, for a tracker to weigh against the geometry.
+        ``-PERIOD_SHIFTS .. PERIOD_SHIFTS``, earlier to later; the others refitted), 0 for
+        the fit itself, never negative; NaN for missing channels. The ring-up's own
+        likelihood of a missed (or an invented) period, for a tracker to weigh against the
+        geometry.
     """
     arrivals_s: np.ndarray
     amplitudes: np.ndarray

@@ -304,7 +304,8 @@ class PeriodTracker:
 
     Each choice (every receiver up to ``max_periods`` early or late against the others) is
     scored as a chi-square: the four differences' misfit to the three unknowns
-    (``(misfit / fit_sigma_m)**2``), the ring-up fit's own likelihood of the periods it
+    (``(misfit / fit_sigma_m)**2``, the weight scaled by the edges' scatter in a noisier room:
+    :meth:`fit_chi2`), the ring-up fit's own likelihood of the periods it
     moves (:attr:`sw.ringup.RingUpFit.period_chi2`; the first edges have none: then
     ``slip_chi2`` a period moved, a prior that slips are rare), and, once there is a
     previous fix, the distance from it (``motion_sigma_m`` plus ``max_speed_m_s`` per second

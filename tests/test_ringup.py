@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 
 from sim.physics import CARRIER_HZ, SINGLE, Channel, Emission, Room, synthesize
 from sw.alo import receiver_positions
-from sw.ringup import fit_ringup
+from sw.ringup import PERIOD_SHIFTS, fit_ringup
 from sw.walkfree import walkfree_arrival
 from tier import examples
 
@@ -151,6 +151,20 @@ def test_noise_gives_a_scatter_not_a_bias():
     # within a factor of 2 (32 differences give the RMS to about 13 %; the checkers' outer
     # crossings of a chattering edge are not the model's white noise).
     assert 0.5 < rms / np.sqrt(np.mean(bound)) < 2
+
+
+def test_period_costs_score_each_arrival_moved_by_up_to_period_shifts():
+    """A column per whole period an arrival is moved by, -PERIOD_SHIFTS .. PERIOD_SHIFTS,
+    0 for the fit itself. Without noise every move fits worse, and two periods worse than
+    one (at (1, 1) m, 0° and 135°: one period 82-1736, two 369-7757, at the 0.02 believed):
+    more than 25, five standard deviations, is a period the tracker need not consider."""
+    for heading in (0, 135):
+        edges, _ = record((1.0, 1.0), heading)
+        chi2 = fit_ringup(edges, burst_s=PULSES * PERIOD, noise=0.02, period_costs=True).period_chi2
+        assert chi2.shape == (3, 2 * PERIOD_SHIFTS + 1)
+        assert np.all(chi2[:, PERIOD_SHIFTS] == 0)
+        assert np.all(np.delete(chi2, PERIOD_SHIFTS, axis=1) > 25)
+        assert np.all(chi2[:, [0, -1]] > chi2[:, [1, -2]])
 
 
 def test_a_missing_channel_and_no_reflection_asked():

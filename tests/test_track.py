@@ -108,6 +108,17 @@ def test_a_first_fix_two_period_choices_explain_alike_is_unresolved():
     assert tracker.choose(xy, h, chi2(misfit), np.array([2.0, 1.02, 0.0]), 0.1) == (0, True)
 
 
+def test_a_noisier_measure_weighs_its_misfit_less():
+    """The misfit is weighed at fit_sigma_m times the edges' scatter where that is above 1
+    (the demo at --noise 0.03: scatter 2.0, the right choices' misfit 48-73 µm RMS
+    calibrated): 40 µm scores 4 at a scatter of 1 or less, 1 at 2; the first edges (no
+    ring-up fit, scatter NaN) keep the weight."""
+    tracker = PeriodTracker()
+    for scatter, chi2 in ((0.5, 4.0), (1.0, 4.0), (2.0, 1.0), (math.nan, 4.0)):
+        assert tracker.fit_chi2(np.array(["ok"]), np.array([40e-6]), np.zeros(1), scatter=scatter)[0] == \
+            pytest.approx(chi2)
+
+
 def test_a_first_fix_is_acquired_from_measures_that_agree():
     """The demo at --noise 0.03, seed 1, pose (1.6, 2.0) at 90°, its first two measures'
     scores: alone, the first measure's best choice (chi-square 3.9) is 107 cm off and the
