@@ -124,6 +124,7 @@ class EngineReplay(wiring.Component):
         self.ew, self.aw = engine.event_width, engine.arrival_width
         self.timestamp_width, self.pulse_width = timestamp_width, engine.pulse_width
         self.edge_pulses = edge_pulses
+        self.block = engine.ram == "block"
         if edge_pulses != engine.edge_pulses:
             raise ValueError("the replay and the engine must time the same edges")
         events = {name: In(member.shape) for name, member in engine.signature.members.items()
@@ -149,7 +150,6 @@ class EngineReplay(wiring.Component):
         if edge_pulses:
             # The pairs' calendar: an entry a take cycle, at most period + channels - 1 ahead.
             self.calendar_bits = (self.period + self.channels - 1).bit_length()
-            self.block = engine.ram == "block"
             self.calendar = Memory(shape=data.StructLayout({"channel": range(self.channels),
                                                             "index": range(edge_pulses),
                                                             "rise": EDGE_WIDTH, "fall": EDGE_WIDTH}),

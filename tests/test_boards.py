@@ -10,6 +10,12 @@ import pytest
 from boards import BOARDS, build_tree, synthesize
 
 
+def receiver_design(report):
+    """The receiver tree's design: Verilog for ISE, RTLIL for Yosys."""
+    tree = Path(report["receiver"]["dir"])
+    return (tree / "receiver.v" if (tree / "receiver.v").exists() else tree / "receiver.il").read_text()
+
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -50,9 +56,7 @@ def test_the_edge_count_reaches_the_receiver_and_its_default_is_the_boards(tmp_p
     the edge store, `edges`: Verilog for ISE, RTLIL for Yosys)."""
     for name, edge_pulses, has_edges in (("icebreaker", None, False), ("mercury", None, True),
                                          ("mercury", 0, False)):
-        report = build_tree(name, tmp_path / f"{name}-{edge_pulses}", edge_pulses=edge_pulses)
-        tree = Path(report["receiver"]["dir"])
-        design = (tree / "receiver.v" if (tree / "receiver.v").exists() else tree / "receiver.il").read_text()
+        design = receiver_design(build_tree(name, tmp_path / f"{name}-{edge_pulses}", edge_pulses=edge_pulses))
         assert ("edges" in design) == has_edges, (name, edge_pulses)
 
 
@@ -197,14 +201,9 @@ def test_the_engine_structure_reaches_the_receiver_with_the_boards_memory(tmp_pa
     engine's (its state memories in the design: distributed RAM on a Xilinx board, block
     RAM on the iCEBreaker, which has no LUT RAM); the SoC refuses it by name."""
     for name, style in (("mercury", "distributed"), ("icebreaker", "block")):
-        report = build_tree(name, tmp_path / name, structure="engine")
-        tree = Path(report["receiver"]["dir"])
-        design = (tree / "receiver.v" if (tree / "receiver.v").exists() else tree / "receiver.il").read_text()
+        design = receiver_design(build_tree(name, tmp_path / name, structure="engine"))
         assert "engine" in design and "pulse_rise" in design
         assert f'ram_style = "{style}"' in design or f'ram_style "{style}"' in design, name
-        plain = build_tree(name, tmp_path / f"{name}-checkers")
-        tree = Path(plain["receiver"]["dir"])
-        assert "pulse_rise" not in (tree / "receiver.v" if (tree / "receiver.v").exists()
-                                    else tree / "receiver.il").read_text()
+        assert "pulse_rise" not in receiver_design(build_tree(name, tmp_path / f"{name}-checkers"))
     with pytest.raises(ValueError, match="checkers structure only, not 'engine'"):
         build_tree("mercury", tmp_path / "soc", soc="serv", structure="engine")
