@@ -57,14 +57,14 @@ def to_markdown(rm):
         "byte addresses below.",
         "",
         "- **Timing.** An access is *taken* in the first cycle in which CYC and STB are high and no "
-        "access was taken in the three cycles before; it is answered, ACK or ERR for one cycle, on "
-        "the third cycle after the one in which it was taken. Back to back (the next STB on the "
+        "access was taken in the four cycles before; it is answered, ACK or ERR for one cycle, on "
+        "the fourth cycle after the one in which it was taken. Back to back (the next STB on the "
         "cycle after the answer) every access is taken in the cycle its STB is first seen, "
-        "four cycles an access. An abandoned access holds its four cycles too: after one taken "
-        "in cycle t, an access whose STB is first seen in cycle s is taken in max(s, t + 4) and "
-        "answered in max(s, t + 4) + 3 (dropped after one cycle, the next STB seen at t + 2 is "
-        "answered on the fifth cycle after it; after two, on the fourth).",
-        "- **Abandoned.** An access whose CYC or STB is low in one of the two cycles after the one "
+        "five cycles an access. An abandoned access holds its five cycles too: after one taken "
+        "in cycle t, an access whose STB is first seen in cycle s is taken in max(s, t + 5) and "
+        "answered in max(s, t + 5) + 4 (dropped after one cycle, the next STB seen at t + 2 is "
+        "answered on the seventh cycle after it; after two, on the sixth; after three, on the fifth).",
+        "- **Abandoned.** An access whose CYC or STB is low in one of the three cycles after the one "
         "in which it was taken is abandoned: no effect, no answer. CYC and STB in the answer's own "
         "cycle do not matter: an access held until then is answered and has its effect.",
         "- **Byte select.** A write with SEL other than 0b1111 is refused with ERR; a read ignores "

@@ -23,14 +23,15 @@ __all__ = ["RegisterFile"]
 class RegisterFile(wiring.Component):
     """Registers and measure ring of the peripheral, behind a Wishbone B4 classic slave.
 
-    Bus timing: an access is pipelined through three stages (request and address decode;
-    write checks and commit compares; answer, with the read value of that cycle), so it
-    ends on the third cycle after the one in which ``cyc & stb`` is first seen, with ``ack``
-    (or ``err``) high for exactly one cycle and ``dat_r`` valid with it; a master can start
-    the next access on the cycle after ``ack``, so back-to-back accesses take four cycles
-    each. An access whose ``cyc`` or ``stb`` is dropped before its answer (an abort) has no
-    effect and no answer (Wishbone B4 RULE 3.35: the answer responds to ``cyc & stb``); it
-    still holds the pipeline for four cycles, as any access does. ``err`` ends an access
+    Bus timing: an access is pipelined through four stages (the request registered; its
+    decode and write checks; what the access is and the commit compares; the answer, with
+    the read value of that cycle), so it ends on the fourth cycle after the one in which
+    ``cyc & stb`` is first seen, with ``ack`` (or ``err``) high for exactly one cycle and
+    ``dat_r`` valid with it; a master can start the next access on the cycle after ``ack``,
+    so back-to-back accesses take five cycles each. An access whose ``cyc`` or ``stb`` is
+    dropped before its answer (an abort) has no effect and no answer (Wishbone B4 RULE
+    3.35: the answer responds to ``cyc & stb``); it still holds the pipeline for five
+    cycles, as any access does. ``err`` ends an access
     to an unmapped address (``dat_r`` reads 0), a write to a read-only register or
     to the ring, a write with ``sel`` other than ``0b1111``, a write of a value a setting
     cannot hold (the register keeps its value and ``STATUS.WRITE_ERROR`` is set), and an
@@ -107,25 +108,33 @@ class RegisterFile(wiring.Component):
         m.d.comb += self.irq.eq(store["CTRL", "IRQ_ENABLE"] & store["STATUS", "IRQ_PENDING"])
 
         # --- Bus -----------------------------------------------------------------------------
-        # Three stages: A registers the request, its address decode and the range checks of
-        # the written value; B computes what the access is and the ACK commit's compares;
-        # C answers (the read value from the live registers and the RAMs' read ports, which
-        # hold what stage A read) and writes. The A registers hold until the answer
-        # (no request is taken before it), so B and C use them too.
+        # Four stages: R registers the request as it is (and reads its decode from a ROM);
+        # A registers the decode and the range checks of the written value; B computes what
+        # the access is and the ACK commit's compares; C answers (the read value from the
+        # live registers and the RAMs' read ports, which hold what was read for it) and
+        # writes. The R and A registers hold until the answer (no request is taken before
+        # it), so the later stages use them too. (Stage R keeps every decode off the
+        # master's address register: decoded from the bus, through compares of the whole
+        # address that Yosys shares into chains six LUTs deep, it was the iCEBreaker
+        # receiver's critical path with the edges.)
         regs = rm.registers
+        index_of = {reg.name: i for i, reg in enumerate(regs)}
+        settings = [index_of[reg.name] for reg in regs if reg.writable and reg.name != "ACK"]
         ring_base = rm.RING_BASE // 4
         ring_words = depth * layout.stride
-        a_valid, b_valid = Signal(), Signal()
+        r_valid, a_valid, a_held, b_valid = Signal(), Signal(), Signal(), Signal()
+        r_adr, r_we, r_dat, r_sel = Signal.like(bus.adr), Signal(), Signal(32), Signal(4)
         a_adr = Signal.like(bus.adr)
         a_we, a_whole = Signal(), Signal()
         a_dat = Signal(32)
         a_hit = Signal(len(regs))
         a_read_hit = Signal(len(regs))    # a_hit of a read: the read multiplexer's selects
+        a_mapped, a_writable, a_setting = Signal(), Signal(), Signal()  # a_hit of any, a writable, a setting
         a_ring = Signal()
         a_ring_addr = Signal.like(ring.read_addr)   # the word in the ring, registered with the request
-        a_shadow_read = Signal()          # a read of a register the shadow holds
+        b_shadow_read = Signal()          # a read of a register the shadow holds
         # The range checks of the written value, one flip-flop per check.
-        checks = [self._write_checks(reg, bus.dat_w) for reg in regs]
+        checks = [self._write_checks(reg, r_dat) for reg in regs]
         a_checks = [[Signal(name=f"a_check_{reg.name.lower()}_{j}") for j in range(len(checks[i]))]
                     for i, reg in enumerate(regs)]
         b_ok = Signal(len(regs))    # the access is a write to setting i that fits it
@@ -134,22 +143,44 @@ class RegisterFile(wiring.Component):
         # ~a_dat and ~(a_dat + depth - 1), so that the commit compares are plain additions.
         a_dat_n, a_dat_low_n = Signal(32), Signal(32)
 
-        # An access is in the pipeline (a_valid, b_valid, or answered this cycle), from a
-        # flip-flop of its own: the request enables most of stage A.
+        # An access is in the pipeline (r_valid, a_valid, b_valid, or answered this cycle),
+        # from a flip-flop of its own: the request enables stage R.
         in_pipeline = Signal()
         request = bus.cyc & bus.stb & ~in_pipeline
-        m.d.sync += [a_valid.eq(request), in_pipeline.eq(request | a_valid | b_valid)]
+        m.d.sync += [r_valid.eq(request), a_valid.eq(r_valid), in_pipeline.eq(request | r_valid | a_valid | b_valid)]
+        # The registers' words are the first 2**reg_bits. Their decode is a ROM (in block
+        # RAM) read with the request by the address's low bits: a flag per register, and
+        # whether the word is a register, a writable one, a setting; r_regs says whether
+        # the high bits are all zero. (The same table as LUTs was slower still.)
+        reg_bits = max(reg.address // 4 for reg in regs).bit_length()
+        n = len(regs)
+        table = []
+        for word in range(1 << reg_bits):
+            hit = [reg.address // 4 == word for reg in regs]
+            flags = [any(hit), any(h for h, reg in zip(hit, regs) if reg.writable), any(hit[i] for i in settings)]
+            table.append(sum(1 << i for i, f in enumerate(hit + flags) if f))
+        m.submodules.decode = decode = Memory(shape=n + 3, depth=1 << reg_bits, init=table,
+                                              attrs={"ram_style": "block"})
+        decode_rd = decode.read_port()
+        m.d.comb += [decode_rd.addr.eq(bus.adr[:reg_bits]), decode_rd.en.eq(request)]
+        r_regs = Signal()
         with m.If(request):
-            m.d.sync += [a_adr.eq(bus.adr), a_we.eq(bus.we), a_dat.eq(bus.dat_w), a_dat_n.eq(~bus.dat_w),
-                         a_dat_low_n.eq(~(bus.dat_w + depth - 1)[:32]),
-                         a_whole.eq(bus.sel == 0b1111),
-                         a_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs)),
-                         a_read_hit.eq(Cat(bus.adr == reg.address // 4 for reg in regs) & ~bus.we.replicate(len(regs))),
-                         a_ring.eq((bus.adr >= ring_base) & (bus.adr < ring_base + ring_words)),
-                         a_ring_addr.eq(bus.adr - ring_base)]
+            m.d.sync += [r_adr.eq(bus.adr), r_we.eq(bus.we), r_dat.eq(bus.dat_w), r_sel.eq(bus.sel),
+                         r_regs.eq(bus.adr[reg_bits:] == 0)]
+        decoded = decode_rd.data & r_regs.replicate(n + 3)
+        hits = decoded[:n]
+        with m.If(r_valid):
+            m.d.sync += [a_held.eq(bus.cyc & bus.stb),
+                         a_adr.eq(r_adr), a_we.eq(r_we), a_dat.eq(r_dat), a_dat_n.eq(~r_dat),
+                         a_dat_low_n.eq(~(r_dat + depth - 1)[:32]),
+                         a_whole.eq(r_sel == 0b1111),
+                         a_hit.eq(hits), a_read_hit.eq(hits & ~r_we.replicate(len(regs))),
+                         a_mapped.eq(decoded[n]), a_writable.eq(decoded[n + 1]), a_setting.eq(decoded[n + 2]),
+                         a_ring.eq((r_adr >= ring_base) & (r_adr < ring_base + ring_words)),
+                         a_ring_addr.eq(r_adr - ring_base)]
             for flags, values in zip(a_checks, checks):
                 m.d.sync += [flag.eq(value) for flag, value in zip(flags, values)]
-        commit_request = request & (bus.adr == rm.address("ACK") // 4) & bus.we
+        commit_request = r_valid & hits[index_of["ACK"]] & r_we
         m.d.sync += [commit[0].eq(commit_request), hold.eq(Cat(commit_request, *commit[:-1]).any())]
         m.d.sync += [commit[i].eq(commit[i - 1]) for i in range(1, len(commit))]
 
@@ -166,30 +197,27 @@ class RegisterFile(wiring.Component):
         # (`no_rw_check`: Yosys need not emulate iCE40's undefined collision).
         shadowed = [i for i, reg in enumerate(regs) if self._shadowed(reg, live)]
         written = {i: Signal(name=f"written_{regs[i].name.lower()}") for i in shadowed if regs[i].writable}
-        words = 1 << max(reg.address // 4 for reg in regs).bit_length()
+        words = 1 << reg_bits
         init = [0] * words
         for i in shadowed:
             init[regs[i].address // 4] = regs[i].reset
         m.submodules.shadow = shadow = Memory(shape=32, depth=words, init=init,
                                               attrs={"ram_style": "block", "no_rw_check": 1})
         shadow_rd, shadow_wr = shadow.read_port(), shadow.write_port()
-        m.d.comb += [shadow_rd.addr.eq(bus.adr), shadow_rd.en.eq(request)]
-        with m.If(request):
-            m.d.sync += a_shadow_read.eq(~bus.we & Cat(
-                (bus.adr == regs[i].address // 4) & written.get(i, 1) for i in shadowed).any())
+        m.d.comb += [shadow_rd.addr.eq(r_adr), shadow_rd.en.eq(r_valid)]
+        # Whether the answer is the shadow's word, from stage A's decode (the written flags
+        # do not change while the access is in the pipeline: only its own stage C writes).
+        m.d.sync += b_shadow_read.eq(Cat(a_read_hit[i] & written.get(i, 1) for i in shadowed).any())
         readable = [Mux(a_read_hit[i], self._read_value(reg, live, store), 0)
                     for i, reg in enumerate(regs) if i not in shadowed]
         resets = reduce(operator.or_, [Mux(a_read_hit[i], regs[i].reset, 0) for i in written])
-        readable.append(Mux(a_shadow_read, shadow_rd.data, resets))
+        readable.append(Mux(b_shadow_read, shadow_rd.data, resets))
         hit_fits = [Cat(a_hit[i], *a_checks[i]).all() for i in range(len(regs))]
-        index_of = {reg.name: i for i, reg in enumerate(regs)}
-        settings = [index_of[reg.name] for reg in regs if reg.writable and reg.name != "ACK"]
-        writable_hit = Cat(a_hit[i] for i, reg in enumerate(regs) if reg.writable).any()
         # What the access is, decided in stage B from the decode alone, for an access the
         # master still holds (`a_live`): one it abandoned has no effect and no answer.
         held = Signal()
         m.d.comb += held.eq(bus.cyc & bus.stb)
-        a_live = a_valid & held
+        a_live = a_valid & a_held & held
         # A commit of record v leaves wseq - v = SEQ - v + busy records not acknowledged
         # (wseq is SEQ, or the record being written), for the ring's count. SEQ - v as the
         # registered parts of a carry-select subtractor, read in stage B (its operands are
@@ -199,9 +227,9 @@ class RegisterFile(wiring.Component):
         b_read, b_refused, b_setting, b_commit = Signal(), Signal(), Signal(), Signal()
         m.d.sync += [
             b_valid.eq(a_valid),
-            b_read.eq(a_live & ~a_we & (a_ring | a_hit.any())),
-            b_refused.eq(a_live & Mux(a_we, a_ring | ~writable_hit | ~a_whole, ~a_ring & ~a_hit.any())),
-            b_setting.eq(a_live & a_we & a_whole & Cat(a_hit[i] for i in settings).any()),
+            b_read.eq(a_live & ~a_we & (a_ring | a_mapped)),
+            b_refused.eq(a_live & Mux(a_we, a_ring | ~a_writable | ~a_whole, ~a_ring & ~a_mapped)),
+            b_setting.eq(a_live & a_we & a_whole & a_setting),
             b_commit.eq(a_live & a_we & a_whole & a_hit[index_of["ACK"]]),
             b_ok.eq(Cat(*hit_fits)),
             b_fits.eq(Cat(hit_fits[i] for i in settings).any()),

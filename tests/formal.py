@@ -36,7 +36,9 @@ def free_register_file_inputs(m, dut, bus):
 
 def run_check(spec, directory, *, mode, depth, name="check"):
     """Check ``spec`` (every input free, no ports) with SymbiYosys in ``mode`` ("bmc" or
-    "prove": k-induction with k = ``depth``); return the completed process."""
+    "prove": k-induction with k = ``depth``); return the completed process. ROMs (the
+    register file's decode) become logic of their constants: as memories, their contents
+    would be free state in an induction step."""
     directory = Path(directory)
     (directory / f"{name}.il").write_text(rtlil.convert(spec, ports=[]))
     (directory / f"{name}.sby").write_text(textwrap.dedent(f"""\
@@ -50,6 +52,7 @@ def run_check(spec, directory, *, mode, depth, name="check"):
         [script]
         read_rtlil {name}.il
         prep -top top
+        memory_map -rom-only
 
         [files]
         {name}.il

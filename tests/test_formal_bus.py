@@ -18,13 +18,13 @@ from tests.formal import failed_asserts, free_register_file_inputs, line_of, pro
 
 #: The smallest map (2 channels, a ring of 2 records); the bus logic is the same for every map.
 REGMAP = RegisterMap(ReceiveParams(clk_freq=1e6, channels=2, max_window_s=0.01), ring_depth=2)
-#: A request is taken on its first cycle and answered on the fourth; an aborted access
-#: still holds the pipeline for its four cycles, so a request made two cycles after an
-#: aborted one (the earliest: the abort is a cycle without STB) waits 2 + 3 cycles.
-MAX_WAIT = 5
-#: k of the induction: the pipeline's state is a function of the last four cycles' inputs,
+#: A request is taken on its first cycle and answered on the fifth; an aborted access
+#: still holds the pipeline for its five cycles, so a request made two cycles after an
+#: aborted one (the earliest: the abort is a cycle without STB) waits 3 + 4 cycles.
+MAX_WAIT = 7
+#: k of the induction: the pipeline's state is a function of the last five cycles' inputs,
 #: and the spec's own state (the wait count) of the last MAX_WAIT + 1.
-DEPTH = 8
+DEPTH = 10
 
 EFFECT = "a register changed without an answer"
 STROBE = "a strobe without an answer"
@@ -63,19 +63,19 @@ class BusSpec(Elaboratable):
             return m
         # The timing rule of docs/regmap.md, exactly (soc/export.py writes it): an access is
         # taken in the first cycle in which CYC & STB are high and no access was taken in
-        # the three cycles before (an abandoned one too: it holds its four cycles); it is
-        # answered, ACK or ERR, on the third cycle after the one in which it was taken if
-        # CYC & STB stay high in the two cycles after that one (what they are in the
+        # the four cycles before (an abandoned one too: it holds its five cycles); it is
+        # answered, ACK or ERR, on the fourth cycle after the one in which it was taken if
+        # CYC & STB stay high in the three cycles after that one (what they are in the
         # answer's own cycle does not matter), and never otherwise.
         held = outer.cyc & outer.stb
-        age = Signal(range(5), init=4)       # cycles since an access was taken; 4: four or more
+        age = Signal(range(6), init=5)       # cycles since an access was taken; 5: five or more
         taken = Signal()
-        live = Signal(3)                     # taken 1, 2, 3 cycles ago, and held since
-        m.d.comb += taken.eq(held & (age == 4))
-        m.d.sync += [age.eq(Mux(taken, 1, Mux(age == 4, 4, age + 1))),
-                     live.eq(Cat(taken, live[0] & held, live[1] & held))]
+        live = Signal(4)                     # taken 1, 2, 3, 4 cycles ago, and held since
+        m.d.comb += taken.eq(held & (age == 5))
+        m.d.sync += [age.eq(Mux(taken, 1, Mux(age == 5, 5, age + 1))),
+                     live.eq(Cat(taken, live[0] & held, live[1] & held, live[2] & held))]
         with m.If(props.settled):
-            m.d.comb += Assert((outer.ack | outer.err) == live[2], TIMING)
+            m.d.comb += Assert((outer.ack | outer.err) == live[3], TIMING)
         return m
 
     def _bridge(self, m, outer, inner):
@@ -131,16 +131,16 @@ def test_each_bus_property_can_fail(tmp_path, mutant, where, texts):
 
 
 #: Cycles from reset the timing rule is checked over: every way of abandoning an access
-#: (after one or two cycles) followed by the next access at each distance, twice over.
-TIMING_DEPTH = 16
+#: (after one, two or three cycles) followed by the next access at each distance, twice over.
+TIMING_DEPTH = 20
 
 
 @pytest.mark.parametrize("mutant", [None, "answers a cycle late", "ignores aborts"])
 def test_the_timing_rule_of_the_documentation_holds_and_can_fail(tmp_path, mutant):
     """docs/regmap.md's timing and abandonment rules (issue 34 items 27, 28), exactly, as a
     bounded check from reset (the proof above bounds the wait; this states the cycle):
-    an access is answered on the third cycle after it is taken, and one taken within the
-    four cycles of an abandoned one waits for them. A mutant one cycle late, or one that
+    an access is answered on the fourth cycle after it is taken, and one taken within the
+    five cycles of an abandoned one waits for them. A mutant one cycle late, or one that
     answers an abandoned access, breaks it."""
     result = run_check(BusSpec(mutant, timing=True), tmp_path, mode="bmc", depth=TIMING_DEPTH)
     if mutant is None:

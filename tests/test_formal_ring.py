@@ -69,7 +69,7 @@ class RingSpec(Elaboratable):
         dut = RegisterFile(REGMAP) if self.mutant is None else mutant_register_file(self.mutant)
         m.submodules.dut = dut
         bus, ring = dut.bus, dut.ring
-        m.submodules.props = props = ClassicSlaveProperties(bus, max_wait=5)
+        m.submodules.props = props = ClassicSlaveProperties(bus, max_wait=7)
         free_register_file_inputs(m, dut, bus)
         measure = dut.measure
         tag_width = len(measure.delay[0])

@@ -70,8 +70,8 @@ def test_interrupt_driven_firmware_and_missing_channel():
     assert math.isnan(r.arrivals_s[1])
     # Waiting on the interrupt costs no polling. Accesses: CTRL read and write (enable the
     # interrupt), the IRQ clear, one SEQ read, the record's words, the ACK commit; each takes
-    # four cycles but the first (the bus was idle before it).
-    assert info["cycles_per_record"] == 4 * (REGMAP.record.words + 5) - 1
+    # five cycles but the first (the bus was idle before it).
+    assert info["cycles_per_record"] == 5 * (REGMAP.record.words + 5) - 1
 
 
 def test_toa_mode_through_ctrl():

@@ -186,9 +186,9 @@ def test_bus_protocol_timing_unmapped_and_partial_writes():
         before = master.cycles
         for _ in range(10):
             await master.read(REGMAP.address("ID"))
-        # ACK on the third cycle after STB, and the ACK cycle before the next access:
-        # 4 cycles per access but the first (the bus was idle before it).
-        assert master.cycles - before == 4 * 10 - 1
+        # ACK on the fourth cycle after STB, and the ACK cycle before the next access:
+        # 5 cycles per access but the first (the bus was idle before it).
+        assert master.cycles - before == 5 * 10 - 1
         for address in (0x01C, 0x038, 0x0FC):   # gaps in the map
             with pytest.raises(BusError):
                 await master.read(address)
@@ -442,7 +442,7 @@ def test_an_aborted_access_has_no_effect_and_no_answer(case, held, drop):
 
 def test_a_request_right_after_an_abort_gets_its_own_answer():
     """The master abandons a read of ID after one cycle and asks for WINDOW in the next:
-    it gets WINDOW's value, once: the aborted access holds the pipeline for the four
+    it gets WINDOW's value, once: the aborted access holds the pipeline for the five
     cycles of any access, then the read takes its own."""
     window = REGMAP.address("WINDOW")
 
@@ -455,7 +455,7 @@ def test_a_request_right_after_an_abort_gets_its_own_answer():
         await ctx.tick()
         start = master.cycles
         assert await master.read(window) == REGMAP["WINDOW"].reset
-        # Requested 2 cycles after the aborted one, taken 4 after it, answered 3 later.
-        assert master.cycles - start == 2 + 3
+        # Requested 2 cycles after the aborted one, taken 5 after it, answered 4 later.
+        assert master.cycles - start == 3 + 4
 
     simulate(body)
