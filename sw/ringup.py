@@ -76,6 +76,20 @@ class RingUpFit:
         The arrivals' covariance for the noise given, from the Jacobian at the fit (the
         Cramér–Rao bound of the model, evaluated there); NaN rows for missing channels.
         A difference's variance is ``C[k, k] + C[0, 0] - 2 C[k, 0]``.
+    band_cov_s2 : ndarray, shape (channels, channels), s²
+        The same arrivals' covariance where the noise is band-limited by each receiver's
+        resonance (white noise through it, as :mod:`sim.physics`'s cascade channel has it):
+        the noise at two edges of a channel ``Δ`` apart is correlated by ``exp(-|Δ| / tau)
+        cos(2 pi Δ / period)`` (``tau`` the channel's fitted time constant; the resonator's
+        own correction, ``1 / (2 pi tau / period)``, 4 % at Q 12, left out), independent
+        between channels. The fit is still least squares on the edges as if white: this is
+        that estimate's covariance (``A J^T S J A``, ``A = (J^T J)^-1``, ``S`` the
+        correlation). The crossings of one channel are microseconds apart and the noise's
+        correlation time is ``tau`` (95 µs at Q 12, four periods), so their errors move
+        together and the white bound understates the scatter: on the demo's calibration
+        runs (seed 1; ``--noise 0.03`` and with ``--gains 0.5 1.0 1.5``, seed 3) the
+        differences scattered 2.0-3.0 times :attr:`arrivals_cov_s2`'s RMS and 0.8-1.2 times
+        this one's.
     period_chi2 : ndarray, shape (channels, 2 PERIOD_SHIFTS + 1), or None
         With ``period_costs``: how much worse (chi-square, ``2 Δcost`` in noise units) the
         record fits with each channel's arrival moved by whole carrier periods (columns
@@ -93,6 +107,7 @@ class RingUpFit:
     rms: float
     arrivals_cov_s2: np.ndarray = None
     period_chi2: np.ndarray = None
+    band_cov_s2: np.ndarray = None
 
 
 def _envelope(u, tau, burst_s):
@@ -170,6 +185,13 @@ class _Model:
         j_prior = np.zeros((n, cols))
         j_prior[k, 3 * k + 2] = 1 / self.tau_spread
         return np.concatenate([edges, excess, prior]), np.vstack([j_edges, j_excess, j_prior])
+
+    def correlation(self, taus):
+        """The edges' noise correlation (:attr:`RingUpFit.band_cov_s2`), one block a
+        channel, for each channel's time constant ``taus``."""
+        lag = self.t[:, None] - self.t[None, :]
+        tau = np.asarray(taus, dtype=float)[self.ch][:, None]
+        return np.where(self.ch[:, None] == self.ch[None, :], np.exp(-np.abs(lag) / tau) * np.cos(self.w * lag), 0.0)
 
     def fit(self, x0, echo, max_nfev=None):
         """Least squares from ``x0`` (``max_nfev``: at most that many steps)."""
@@ -253,7 +275,7 @@ def fit_ringup(edges, *, burst_s=np.inf, period=CARRIER_PERIOD, tau_s=TAU_S, tau
     nan = np.full(len(pairs), np.nan)
     if not have:
         return RingUpFit(nan, nan.copy(), nan.copy(), np.zeros(len(pairs), int), 0.0, 0.0, float("nan"),
-                         np.full((len(pairs), len(pairs)), np.nan))
+                         np.full((len(pairs), len(pairs)), np.nan), band_cov_s2=np.full((len(pairs), len(pairs)), np.nan))
     used = [pairs[k] for k in have]
     # Each channel alone, without the reflection, from its walk-free centre (a quarter
     # period after the arrival) less each count of periods it may have missed.
@@ -286,7 +308,14 @@ def fit_ringup(edges, *, burst_s=np.inf, period=CARRIER_PERIOD, tau_s=TAU_S, tau
     rms = float(np.sqrt(np.mean(residuals[:model.t.size] ** 2)) * noise)
     # Residuals in noise units: the inverse of J^T J is the parameters' covariance.
     cov = np.full((len(pairs), len(pairs)), np.nan)
-    cov[np.ix_(have, have)] = np.linalg.pinv(jacobian.T @ jacobian)[0:3 * len(have):3, 0:3 * len(have):3]
+    inverse = np.linalg.pinv(jacobian.T @ jacobian)
+    cov[np.ix_(have, have)] = inverse[0:3 * len(have):3, 0:3 * len(have):3]
+    # The same with the edges' noise band-limited (the other rows, the crests' excess and
+    # the time constants' prior, independent as before).
+    edges, rest = jacobian[:model.t.size], jacobian[model.t.size:]
+    sandwich = inverse @ (edges.T @ model.correlation(taus[have]) @ edges + rest.T @ rest) @ inverse
+    band = np.full_like(cov, np.nan)
+    band[np.ix_(have, have)] = sandwich[0:3 * len(have):3, 0:3 * len(have):3]
     chi2 = None
     if period_costs:
         chi2 = np.full((len(pairs), 2 * PERIOD_SHIFTS + 1), np.nan)
@@ -303,6 +332,6 @@ def fit_ringup(edges, *, burst_s=np.inf, period=CARRIER_PERIOD, tau_s=TAU_S, tau
                 x0[3 * j + 1] = np.log(1 / max(env, 1e-3)) if env > 0 else x0[3 * j + 1]
                 trial = model.fit(x0, with_echo, max_nfev=30)
                 chi2[k, PERIOD_SHIFTS + shift] = max(0.0, 2 * (trial.cost - best.cost))
-    return RingUpFit(arrivals, amplitudes, taus, late_periods, rho, d, rms, cov, chi2)
+    return RingUpFit(arrivals, amplitudes, taus, late_periods, rho, d, rms, cov, chi2, band)
 
 

@@ -230,6 +230,7 @@ class Measure(NamedTuple):
     period_chi2: np.ndarray     # (T, channels, 2 PERIOD_SHIFTS + 1), or None (first edges: no ring-up fit)
     cov_s2: np.ndarray          # (2T, 2T) s², the differences' covariance, or None (first edges)
     scatter: float = math.nan   # the edges' RMS residual to their ring-up fits over the noise believed
+    band_cov_s2: np.ndarray = None  # (2T, 2T) s², the same for noise band-limited by the receivers, or None
 
 
 #: The differences ``[a2 - a1, a3 - a1]`` of one record's three arrivals.
@@ -243,6 +244,8 @@ def measures(records, installation, estimator="walkfree", *, noise=0.1):
     Cramér–Rao bound, :attr:`sw.ringup.RingUpFit.arrivals_cov_s2`), scaled up where the edges
     scatter more than the noise believed; the records of a measure are independent, so
     the differences' covariance is block-diagonal, one 2 × 2 block per transmitter.
+    ``band_cov_s2`` is the same from :attr:`sw.ringup.RingUpFit.band_cov_s2` (the receivers'
+    noise band-limited by their resonance: the scatter the differences have).
     """
     if estimator not in ESTIMATORS:
         raise TrackError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {estimator!r}")
@@ -252,7 +255,7 @@ def measures(records, installation, estimator="walkfree", *, noise=0.1):
         if any(r is None or not r["complete"] for r in m.records):
             out.append(Measure(m.index, m.time_s, None, seqs, None, None))
             continue
-        dt, chi2, blocks, rms = [], [], [], []
+        dt, chi2, blocks, band, rms = [], [], [], [], []
         for t, r in enumerate(m.records):
             if estimator == "walkfree":
                 fit = fit_ringup(r["edges"], burst_s=installation.burst_pulses[t] / CARRIER_HZ, noise=noise,
@@ -264,17 +267,24 @@ def measures(records, installation, estimator="walkfree", *, noise=0.1):
                 rms.append(fit.rms)
                 chi2.append(fit.period_chi2 / excess)
                 blocks.append(excess * _DIFFERENCES @ fit.arrivals_cov_s2 @ _DIFFERENCES.T)
+                band.append(excess * _DIFFERENCES @ fit.band_cov_s2 @ _DIFFERENCES.T)
             else:
                 a = np.array(r["arrivals"], dtype=float)
             dt.append([a[1] - a[0], a[2] - a[0]])
-        cov = None
-        if blocks:
-            cov = np.zeros((2 * len(blocks),) * 2)
-            for t, block in enumerate(blocks):
-                cov[2 * t:2 * t + 2, 2 * t:2 * t + 2] = block
+        cov, band_cov = _block_diagonal(blocks), _block_diagonal(band)
         out.append(Measure(m.index, m.time_s, np.array(dt), seqs, np.array(chi2) if chi2 else None, cov,
-                           float(np.sqrt(np.mean(np.square(rms)))) / noise if rms else math.nan))
+                           float(np.sqrt(np.mean(np.square(rms)))) / noise if rms else math.nan, band_cov))
     return out
+
+
+def _block_diagonal(blocks):
+    """One 2 × 2 block a transmitter (None: no blocks)."""
+    if not blocks:
+        return None
+    cov = np.zeros((2 * len(blocks),) * 2)
+    for t, block in enumerate(blocks):
+        cov[2 * t:2 * t + 2, 2 * t:2 * t + 2] = block
+    return cov
 
 
 def _pattern_chi2(chi2, offsets):
@@ -497,7 +507,7 @@ def track(records, installation=Installation(), *, calibration=None, estimator="
     fixes, previous, last_time = [], None, None
     pending = None          # a jump away from the track, waiting for the next measure to confirm it
     held = []               # with no track: the measures since, waiting for a first fix to stand out
-    for index, time_s, dt, seqs, chi2, cov, scatter in measures(records, installation, estimator, noise=noise):
+    for index, time_s, dt, seqs, chi2, cov, scatter, _ in measures(records, installation, estimator, noise=noise):
         base = dict(measure=index, time_s=time_s, seqs=seqs)
         if dt is None:
             fixes.append(Fix(status="incomplete", **base))

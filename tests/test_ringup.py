@@ -215,3 +215,22 @@ def test_bad_edges_are_refused_by_channel(edges, message):
 def test_bad_parameters_are_refused(name, kwargs):
     with pytest.raises(ValueError, match=f"{name} must be a positive number"):
         fit_ringup([[[0, 1e-6]]], **kwargs)
+
+
+def test_band_limited_noise_moves_a_channels_edges_together():
+    """The receivers' noise is band-limited by their resonance: its correlation time (95 µs
+    at Q 12) spans a channel's timed pulses, so their errors move together and the
+    arrivals scatter more than the white bound says. ``band_cov_s2`` is that least-squares
+    estimate's covariance under the correlation: here its differences' standard deviations
+    are 2.7 times the white bound's, within the 2.0-3.0 the demo's calibration runs
+    scattered by (seed 1; ``--noise 0.03`` with and without ``--gains 0.5 1.0 1.5``, seed
+    3), and below the bound of errors all alike (a correlation of at most 1 between a
+    channel's 16 edges: 4 times, Cauchy-Schwarz)."""
+    for heading in (0, 135):
+        edges, _ = record((1.0, 1.0), heading)
+        fit = fit_ringup(edges, burst_s=PULSES * PERIOD, noise=0.02)
+        white, band = fit.arrivals_cov_s2, fit.band_cov_s2
+        assert np.allclose(band, band.T) and np.all(np.linalg.eigvalsh(band) > 0)
+        var = lambda c: np.array([c[k, k] + c[0, 0] - 2 * c[k, 0] for k in (1, 2)])     # noqa: E731
+        ratio = np.sqrt(var(band) / var(white))
+        assert np.all((2.0 < ratio) & (ratio < 3.0)) and np.all(ratio <= np.sqrt(2 * PULSES)), ratio
