@@ -105,8 +105,8 @@ def apply_delays(dt, calibration):
 
 
 def calibrate(dt, poses, transmitters, *, points=None, spacing=0.03, speed=343.2, fit_speed=False,
-              fit_spacing=False, noise_s=50e-9, transmitter_sigma_m=None, pose_sigma=None, speed_sigma_m_s=None,
-              rank_tolerance=1e-6):
+              fit_spacing=False, noise_s=50e-9, cov_s2=None, transmitter_sigma_m=None, pose_sigma=None,
+              speed_sigma_m_s=None, rank_tolerance=1e-6):
     """Fit the installation to arrival differences measured at known (or partly unknown) poses.
 
     Parameters
@@ -127,6 +127,12 @@ def calibrate(dt, poses, transmitters, *, points=None, spacing=0.03, speed=343.2
     noise_s : float
         The differences' noise, seconds: the scale of the robust loss (residuals beyond
         about three times it pull less and less).
+    cov_s2 : array_like, shape (n, 2T, 2T), s², or None
+        Each measure's own covariance of its differences (``[dt2, dt3]`` of each transmitter
+        in turn, as :attr:`sw.track.Measure.band_cov_s2`), in place of ``noise_s``: its
+        residuals are whitened by it (a weak channel's measures weigh less, and the two
+        differences of a transmitter share its reference receiver's error), the robust
+        loss and the outliers' 5 are in its standard deviations. None: ``noise_s`` for all.
     transmitter_sigma_m : float, array_like of shape (T, 3), or None; metres
         How far the transmitters may be from where they are believed, one standard
         deviation per coordinate (a tape measure's few centimetres; ``inf`` for a coordinate
@@ -185,8 +191,22 @@ def calibrate(dt, poses, transmitters, *, points=None, spacing=0.03, speed=343.2
     if unlabelled.any():
         raise CalibrationError(f"measure {int(np.argmax(unlabelled))} has an unknown position and no point label")
     good = np.all(np.isfinite(dt.reshape(len(dt), dt.shape[1] * 2)), axis=1)
-    dt, poses, labels = dt[good], poses[good].copy(), labels[good]
     t = len(tx0)
+    if cov_s2 is not None:
+        cov_s2 = np.asarray(cov_s2, dtype=float)
+        if cov_s2.shape != (len(dt), 2 * t, 2 * t):
+            raise CalibrationError(f"need one covariance of shape ({2 * t}, {2 * t}) per measure ({len(dt)}), not "
+                                   f"{cov_s2.shape}")
+        good &= np.all(np.isfinite(cov_s2.reshape(len(dt), -1)), axis=1)
+    dt, poses, labels = dt[good], poses[good].copy(), labels[good]
+    # The residuals' whitening, one (2T, 2T) matrix a measure: L^-1 of its covariance L L^T.
+    if cov_s2 is None:
+        whiten = np.tile(np.eye(2 * t) / noise_s, (len(dt), 1, 1))
+    else:
+        try:
+            whiten = np.linalg.inv(np.linalg.cholesky(cov_s2[good]))
+        except np.linalg.LinAlgError:
+            raise CalibrationError("a measure's covariance is not positive definite") from None
     names = ["delay_2", "delay_3"] + [f"tx{i + 1}_{a}" for i in range(t) for a in "xyz"]
     # Parameters in units that make the Jacobian's columns comparable: delays in µs,
     # positions in metres, the speed as a fraction of its start, the spacing in metres.
@@ -276,7 +296,7 @@ def calibrate(dt, poses, transmitters, *, points=None, spacing=0.03, speed=343.2
     def residual(p):
         delays, tx, c, a, pose, _, offsets = unpack(p)
         model, _ = alo_jacobian(pose[:, :2], pose[:, 2], tx, a, c)
-        data = ((model.reshape(-1, t, 2) + delays) - dt).ravel() / noise_s
+        data = np.einsum("nij,nj->ni", whiten, ((model.reshape(-1, t, 2) + delays) - dt).reshape(len(dt), -1)).ravel()
         priors = [data, offsets / pose_scale]
         if speed_sigma_m_s is not None and fit_speed:
             priors.append(np.array([(c - speed) / speed_sigma_m_s]))
@@ -286,7 +306,8 @@ def calibrate(dt, poses, transmitters, *, points=None, spacing=0.03, speed=343.2
 
     p0 = np.array(start) / scale
     n = dt.size                                        # the measures' residuals; then the prior's
-    if not (unknown_xy.any() or unknown_heading.any()) and pose_sigma is None and speed_sigma_m_s is None:
+    if not (unknown_xy.any() or unknown_heading.any()) and pose_sigma is None and speed_sigma_m_s is None \
+            and cov_s2 is None:
         # Every pose known: the model's residuals and Jacobian in closed form, the robust
         # fit on normal equations summed over blocks of measures (10⁶ measures: a minute
         # and a few vectors of memory, where scipy's dense differenced fit took 13 minutes
@@ -317,11 +338,13 @@ def calibrate(dt, poses, transmitters, *, points=None, spacing=0.03, speed=343.2
         _check_rank(fit.jac, names, rank_tolerance, len(dt))
         x, fun = fit.x, fit.fun
         gram = lambda rows: fit.jac[rows].T @ fit.jac[rows]                       # noqa: E731
-    res = fun[:n] * noise_s
+    # The residuals in seconds (the whitening undone) and in standard deviations.
+    res = np.einsum("nij,nj->ni", np.linalg.inv(whiten), fun[:n].reshape(len(dt), -1)).ravel()
     outliers = np.abs(fun[:n]) > 5                     # beyond 5 noise_s: not used for the uncertainties
     given = np.nonzero(good)[0]
     worst = np.abs(res).reshape(len(dt), -1).max(axis=1)
-    rejected = [(int(given[i]), f"a difference {worst[i] * 1e9:.0f} ns off the fit (more than 5 x {noise_s * 1e9:g} ns: "
+    scale_text = f"{noise_s * 1e9:g} ns" if cov_s2 is None else "its standard deviations"
+    rejected = [(int(given[i]), f"a difference {worst[i] * 1e9:.0f} ns off the fit (more than 5 x {scale_text}: "
                  f"a whole period, or a bad measure)") for i in np.nonzero(outliers.reshape(len(dt), -1).any(axis=1))[0]]
     rejected = [(int(i), "not a finite number") for i in np.nonzero(~good)[0]] + rejected
     rejected.sort()
@@ -333,10 +356,10 @@ def calibrate(dt, poses, transmitters, *, points=None, spacing=0.03, speed=343.2
         baseline = float("nan")
     inl = ~outliers
     dof = max(1, inl.sum() - len(names))
-    s2 = np.sum(res[inl] ** 2) / dof
+    s2 = np.sum(fun[:n][inl] ** 2) / dof               # the observed variance, in the rows' standard deviations
     # Covariance from the whitened Jacobian (d residual / d scaled parameter, in units of
     # each row's standard deviation): the measures' rows scaled to their observed variance.
-    information = gram(np.concatenate([inl, np.zeros(len(fun) - n, bool)])) * (noise_s ** 2 / s2)
+    information = gram(np.concatenate([inl, np.zeros(len(fun) - n, bool)])) / s2
     if len(fun) > n:                                   # the priors' information
         information += gram(np.concatenate([np.zeros(n, bool), np.ones(len(fun) - n, bool)]))
     cov = np.linalg.pinv(information)
@@ -346,8 +369,9 @@ def calibrate(dt, poses, transmitters, *, points=None, spacing=0.03, speed=343.2
     if bad > len(dt) / 2:
         # Most measures do not fit: the model (spacing, speed, columns, poses) is wrong,
         # not the measures, and the installation fitted to the rest is meaningless.
-        raise CalibrationError(f"{bad} of the {len(dt)} measures are outliers (misfit beyond 5 × noise_s = "
-                               f"{5 * noise_s:.3g} s; residual {np.sqrt(np.mean(res ** 2)):.3g} s RMS): the model "
+        beyond = f"5 × noise_s = {5 * noise_s:.3g} s" if cov_s2 is None else "5 of their standard deviations"
+        raise CalibrationError(f"{bad} of the {len(dt)} measures are outliers (misfit beyond {beyond}; "
+                               f"residual {np.sqrt(np.mean(res ** 2)):.3g} s RMS): the model "
                                f"does not fit them; check --spacing ({spacing:g} m), the speed of sound, the columns' "
                                f"order and the poses")
     # Receivers on the floor (z = 0) hear a transmitter and its mirror image below the

@@ -374,30 +374,73 @@ class PeriodTracker:
         plus the move between them, :meth:`motion_chi2`), or None. A measure may be left
         out at the cost of ``gate`` (an outlier: a record torn by noise, whose every choice
         is far off or fits badly), but a path must fix two at least. Kept if its score is
-        within ``gate`` a measure and every path ending more than ``separation_m`` from the
-        best's end scores at least ``margin`` more."""
+        within ``gate`` a measure and every rival, a path ending more than ``separation_m``
+        from the best's end, scores at least ``margin`` more. A rival fixes two measures, or
+        one where a path fixing two within the gate ends too (a first fix that could be
+        acquired there, whose measure left out costs less than its choice there): the demo
+        at ``--noise 0.03 --gains 0.5 1.0 1.5``, seed 3, calibrated, pose (1.0, 1.0) at
+        270°: a wrong pair 2 m off scored 41.8, the right one 55.7 (its second measure's
+        right choice 37.4) and the right first measure alone 48.3; acquired, the wrong pair
+        held the track for three measures. A lone choice with no pair near it is no rival:
+        two measures that agree stand against a third explanation of one of them with the
+        other an outlier."""
         # The paths' states: the last choice's pose and time (NaN: none yet), the score,
-        # and the path itself. Each measure either extends every state by one of its
-        # choices (from the state that reaches it best) or is left out of it.
+        # how many measures the path fixes (0, 1, or 2 for two or more), and the path
+        # itself. Each measure either extends the states by one of its choices or is left
+        # out of them. A choice is reached from the state that reaches it best among those
+        # fixing none, and again among those fixing one or more: the best path to a choice
+        # that fixes two must not be lost to a cheaper one that fixes only it (the measures
+        # before it left out), or a right pair is missing from the rivals (the demo at
+        # ``--noise 0.03 --gains 0.5 1.0 1.5``, seed 3, calibrated, pose (1.6, 2.0) at 0°: the
+        # right choice of a second measure (0.06) was reached best with the first left out
+        # (30.06), its right pair (47.5) was never scored, and a wrong pair 2 m off (39.4)
+        # was acquired).
         xy, h, t = np.full((1, 2), np.nan), np.full(1, np.nan), np.full(1, np.nan)
-        cost, paths = np.zeros(1), [()]
+        cost, paths, fixes = np.zeros(1), [()], np.zeros(1, int)
         for cur_xy, cur_h, cur_chi2, cur_t in chain:
-            motion = np.array([self.motion_chi2(cur_xy, cur_h, np.r_[p, q], cur_t - s) if np.isfinite(s)
-                               else np.zeros(len(cur_xy)) for p, q, s in zip(xy, h, t)])
+            motion = np.zeros((len(xy), len(cur_xy)))
+            moved = np.isfinite(t)
+            if moved.any():
+                elapsed = cur_t - t[moved][:, None]
+                d = np.linalg.norm(np.asarray(cur_xy)[None] - xy[moved][:, None], axis=2)
+                dh = wrap_angle(np.asarray(cur_h)[None] - h[moved][:, None])
+                motion[moved] = (d / (self.motion_sigma_m + self.max_speed_m_s * elapsed)) ** 2 + \
+                    (dh / (self.motion_sigma_rad + self.max_turn_rad_s * elapsed)) ** 2
             total = np.where(np.isfinite(motion), motion, np.inf) + cost[:, None] + cur_chi2[None]
-            best_from = np.argmin(total, axis=0)
-            xy, h = np.concatenate([cur_xy, xy]), np.concatenate([cur_h, h])
-            t = np.concatenate([np.full(len(cur_xy), cur_t), t])
-            cost = np.concatenate([total[best_from, np.arange(len(cur_xy))], cost + self.gate])
-            paths = [paths[b] + (k,) for k, b in enumerate(best_from)] + [p + (None,) for p in paths]
+            new_xy, new_h, new_t, new_cost, new_paths, new_fixes = [], [], [], [], [], []
+            for count, start in ((1, fixes == 0), (2, fixes >= 1)):
+                if not start.any():
+                    continue
+                reach = np.where(start[:, None], total, np.inf)
+                best_from = np.argmin(reach, axis=0)
+                new_xy.append(cur_xy)
+                new_h.append(cur_h)
+                new_t.append(np.full(len(cur_xy), cur_t))
+                new_cost.append(reach[best_from, np.arange(len(cur_xy))])
+                new_paths += [paths[b] + (k,) for k, b in enumerate(best_from)]
+                new_fixes.append(np.full(len(cur_xy), count))
+            xy, h = np.concatenate([*new_xy, xy]), np.concatenate([*new_h, h])
+            t = np.concatenate([*new_t, t])
+            cost = np.concatenate([*new_cost, cost + self.gate])
+            paths = new_paths + [p + (None,) for p in paths]
+            fixes = np.concatenate([*new_fixes, fixes])
+            keep = np.isfinite(cost)                    # (a state no path reaches leads nowhere)
+            xy, h, t, cost, fixes = xy[keep], h[keep], t[keep], cost[keep], fixes[keep]
+            paths = [p for p, k in zip(paths, keep) if k]
         # The hypotheses: paths that fix two measures at least.
-        cost = np.where([sum(k is not None for k in p) >= 2 for p in paths], cost, np.inf)
+        raw, cost = cost, np.where(fixes >= 2, cost, np.inf)
+        if not len(cost):
+            return None
         end = int(np.argmin(cost))
         if not cost[end] <= self.gate * len(chain):
             return None
         with np.errstate(invalid="ignore"):
             far = np.linalg.norm(xy - xy[end], axis=1) > self.separation_m
-        if np.min(np.where(far, cost, np.inf)) - cost[end] < self.margin:
+        rival = far & (fixes >= 2)
+        pairs = np.nonzero(cost <= self.gate * len(chain))[0]
+        for i in np.nonzero(far & (fixes == 1) & (raw - cost[end] < self.margin))[0]:
+            rival[i] = np.any(np.linalg.norm(xy[pairs] - xy[i], axis=1) <= self.separation_m)
+        if np.min(np.where(rival, raw, np.inf)) - cost[end] < self.margin:
             return None
         return list(paths[end])
 

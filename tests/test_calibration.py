@@ -381,3 +381,30 @@ def test_the_command_line_on_a_header_only_file_and_an_output_it_cannot_write(tm
     assert exit_.value.code == 2 and "is a file, not a directory" in capsys.readouterr().err
     build.main(["calibrate", str(full), "--method", "alo", "-o", str(tmp_path / "new" / "dir" / "cal.json")])
     assert (tmp_path / "new" / "dir" / "cal.json").exists()
+
+
+def test_each_measure_weighed_by_its_own_covariance():
+    """A weak channel's measures scatter more (the demo's --gains 0.5 1.0 1.5 at --noise
+    0.03: 310-460 ns RMS, against 220-330 ns at --noise 0.03 alone): with each measure's
+    covariance (``cov_s2``, here every other measure's a hundred times the others') none
+    of them is an outlier and the uncertainties cover the errors (within 4 of them: 1 in
+    16 000 for a normal error); with one noise for all, the noisy measures beyond 5 x 30
+    ns are left out. With the same covariance for every measure, the fit is the one of
+    ``noise_s`` (the same minimum of the same cost, to the fits' tolerance: 1e-12)."""
+    rng = np.random.default_rng(6)
+    sigma = np.where(np.arange(len(POSES)) % 2, 300e-9, 30e-9)
+    dt = measured(POSES) + sigma[:, None, None] * rng.standard_normal((len(POSES), 2, 2))
+    cov = sigma[:, None, None] ** 2 * np.eye(4)
+    cal = calibrate(dt, POSES, TX, speed=343.9, cov_s2=cov)
+    assert cal.outliers == 0
+    errors = {"delay_2": cal.receiver_delays_s[1] - DELAYS[1], "delay_3": cal.receiver_delays_s[2] - DELAYS[2],
+              "tx2_z": cal.transmitters_m[1, 2] - TRUE_TX[1, 2]}
+    for name, error in errors.items():
+        assert abs(error) < 4 * cal.uncertainty[name], (name, error, cal.uncertainty[name])
+    assert calibrate(dt, POSES, TX, speed=343.9, noise_s=30e-9).outliers > 0
+    same = calibrate(dt, POSES, TX, speed=343.9, cov_s2=np.tile((30e-9) ** 2 * np.eye(4), (len(POSES), 1, 1)))
+    scalar = calibrate(dt, POSES, TX, speed=343.9, noise_s=30e-9)
+    np.testing.assert_allclose(same.receiver_delays_s, scalar.receiver_delays_s, atol=1e-12)
+    assert same.outliers == scalar.outliers
+    with pytest.raises(CalibrationError, match="one covariance of shape"):
+        calibrate(dt, POSES, TX, cov_s2=cov[:3])

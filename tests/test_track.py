@@ -143,6 +143,33 @@ def test_a_first_fix_is_acquired_from_measures_that_agree():
     assert tracker.acquire(chain) == [0, 0, 0, 0]
 
 
+def test_a_first_fix_waits_while_a_pair_elsewhere_or_its_measure_alone_is_within_the_margin():
+    """The demo at --noise 0.03 --gains 0.5 1.0 1.5, seed 3, calibrated (scores as there,
+    the poses simplified). At (1.6, 2.0), 0°: a wrong pair 1.9 m off scores 38.7; the
+    right choice of the second measure (0.06) is reached best with the first left out
+    (30.06), and with the first's near-right choice (44.6, 12 cm off) the right pair scores
+    47.5. Kept only the cheapest way to each choice, the pair was lost to the lone one and
+    the wrong pair was acquired; scored, it is within the margin (9), and so is its lone
+    version: no first fix until the third measure, which the right pose explains. At
+    (1.0, 1.0), 270°: a wrong pair scores 41.8, the right one 55.7 (its second measure
+    fits the right pose at 37.4), the right first measure alone 48.3: within the margin,
+    a first fix waits; the fourth measure makes the right path stand out, the second left
+    out (it fits better as an outlier, 30, than at the right pose)."""
+    tracker = PeriodTracker()
+    right, near_right, wrong = [1.6, 2.0], [1.6, 2.119], [3.2, 0.9]
+    first = (np.array([wrong, near_right]), np.array([0.3, 1.57]), np.array([20.6, 44.6]), 0.0)
+    second = (np.array([right, [3.2, 0.93]]), np.array([1.57, 0.3]), np.array([0.06, 17.9]), 0.1)
+    third = (np.array([right, [3.2, 0.95]]), np.array([1.57, 0.3]), np.array([1.3, 22.4]), 0.2)
+    assert tracker.acquire([first, second]) is None
+    assert tracker.acquire([first, second, third]) == [None, 0, 0]
+    right, wrong = [1.0, 1.0], [2.6, 2.3]
+    cand, heading = np.array([right, wrong]), np.array([4.71, 2.0])
+    scores = [[18.3, 39.06], [37.42, 2.72], [14.2, 45.6], [9.2, 18.1]]
+    chain = [(cand, heading, np.array(c), 0.1 * n) for n, c in enumerate(scores)]
+    assert tracker.acquire(chain[:2]) is None
+    assert tracker.acquire(chain) == [0, None, 0, 0]
+
+
 def test_a_first_fix_leaves_out_a_measure_no_choice_explains():
     """The demo at --noise 0.03 (the lone-train rule on), seed 1, pose (1.0, 1.0) at 90°:
     the second measure's every choice misfits (chi-square 243 and more: a record torn by
