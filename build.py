@@ -718,7 +718,7 @@ def main(argv=None):
                    help="nextpnr placement seed for the icebreaker build (default: nextpnr's own)")
     p.add_argument("--edge-pulses", type=int, metavar="K",
                    help="pulses whose two edges the receiver times for the walk-free arrival, 0 to 15 "
-                        "(0: none; default: 8, 0 on the icebreaker, where they miss 52.5 MHz: see --clk-freq)")
+                        "(0: none; default: 8; the icebreaker's SoC: 0, its block RAM holds no more)")
     p.add_argument("--soc", nargs="?", const="serv", choices=["serv", "picorv32"], metavar="CPU",
                    help="the SoC (CPU serv, the default, or picorv32, with the C firmware) in place of the "
                         "receiver's UART bridge")

@@ -48,11 +48,13 @@ def default_soc(regmap, cpu, out):
 
 def soc_for_board(board, cpu, out, *, edge_pulses=None, clk_freq=None):
     """:func:`default_soc` for ``board`` at its SoC clock (``clk_freq``, else
-    ``soc_clk_freq``, else ``clk_freq``) and its edge count (or ``edge_pulses``)."""
+    ``soc_clk_freq``, else ``clk_freq``) and its SoC's edge count (``soc_edge_pulses``, else
+    ``edge_pulses``; or the ``edge_pulses`` given)."""
     from hdl.params import ReceiveParams
     from soc.regmap import RegisterMap
 
-    pulses = board.edge_pulses if edge_pulses is None else edge_pulses
+    pulses = edge_pulses if edge_pulses is not None else (
+        board.edge_pulses if board.soc_edge_pulses is None else board.soc_edge_pulses)
     regmap = RegisterMap(ReceiveParams(clk_freq=clk_freq or board.soc_clk_freq or board.clk_freq,
                                        channels=len(board.comparators), edge_pulses=pulses))
     return default_soc(regmap, cpu, out)

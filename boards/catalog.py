@@ -16,7 +16,8 @@ class Board:
     resource), ``leds`` (None: the board's own LED resources) and ``transmitters`` (the
     beacon outputs, then the driver enable) are connector pins, ``(connector, number, pin)``.
     ``edge_pulses`` is the receiver's :attr:`hdl.params.ReceiveParams.edge_pulses` (0: no
-    walk-free edge timing) unless a build asks for another. ``soc_clk_freq`` is the SoC
+    walk-free edge timing) unless a build asks for another; ``soc_edge_pulses`` the SoC's, where
+    it is not ``edge_pulses`` (where its RAM and the edges' ring do not both fit). ``soc_clk_freq`` is the SoC
     top's clock where it is not ``clk_freq`` (from the PLL: the core misses the receiver's
     clock there). ``extra_comparators`` are free header pins for the comparators of a
     receiver with more than ``len(comparators)`` channels (:meth:`with_channels`).
@@ -36,6 +37,7 @@ class Board:
     iostandard: str = "LVCMOS33"
     pll: bool = False
     edge_pulses: int = 8
+    soc_edge_pulses: int = None
     soc_clk_freq: float = None
     extra_comparators: tuple = ()
     engine_ram: str = "lut"
@@ -78,15 +80,15 @@ BOARDS = {
                    uart=None, leds=None, transmitters=_pins(("pmod", 0), 1, 2, 3),
                    extra_comparators=_pins(("pmod", 0), 7, 8, 9, 10) + _pins(("vhdci", 0), 1, 3, 4, 6, 7, 9, 10, 12,
                                                                               13, 15)),
-    # 12 MHz in, 52.5 MHz from the PLL (the paper's MicroBlaze ran at 52 MHz). Without
-    # the edge timing by default: with it (edge_pulses=8) the UP5K is 78 % full and
-    # nextpnr reaches 46-52.45 MHz only (docs/walk-free-timing.md; they meet a 42 MHz clock,
-    # `board icebreaker --edge-pulses 8 --clk-freq 42e6`); without, 54.22 MHz. The
-    # SoC at 35.25 MHz: SERV's own paths reach 37 MHz on the UP5K (README).
+    # 12 MHz in, 52.5 MHz from the PLL (the paper's MicroBlaze ran at 52 MHz); the receiver
+    # with the edge timing meets it at nextpnr's default seed (the spread over seeds is in
+    # the README). The SoC at 35.25 MHz (SERV's own paths reach 37 MHz on the UP5K) and
+    # without the edges: with them its RAM and the record ring need more than the UP5K's 30
+    # block RAMs.
     "icebreaker": Board("icebreaker", "icebreaker", "ICEBreakerPlatform", 52.5e6,
                         comparators=_pins(("pmod", 1), 1, 2, 3), trigger=_pins(("pmod", 1), 4)[0],
                         uart=None, leds=None, transmitters=_pins(("pmod", 1), 1, 2, 3),
-                        iostandard="SB_LVCMOS", pll=True, edge_pulses=0, soc_clk_freq=35.25e6, engine_ram="block",
+                        iostandard="SB_LVCMOS", pll=True, soc_edge_pulses=0, soc_clk_freq=35.25e6, engine_ram="block",
                         extra_comparators=_pins(("pmod", 1), 7, 8, 9, 10) + _pins(("pmod", 0), 1, 2, 3, 4, 7, 8, 9, 10)
                         + _pins(("pmod", 2), 1, 2, 3, 4)),
 }

@@ -36,8 +36,8 @@ def yowasp_ready():
 # Each has a cheaper relative in the contributor's tier, named in its reason.
 SLOW = {
     # Place and route, synthesis of the SoC: minutes of nextpnr / yosys.
-    "test_boards.py::test_icebreaker_receiver_with_edges_meets_a_lower_clock":
-        "place and route (nextpnr) of the receiver with edges; test_every_board_tree_is_written writes the trees",
+    "test_boards.py::test_icebreaker_receiver_meets_a_lower_clock":
+        "place and route (nextpnr) of the receiver at 42 MHz; test_every_board_tree_is_written writes the trees",
     "test_boards.py::test_icebreaker_bitstream_and_fmax":
         "place and route (nextpnr) and a bitstream; test_receiver_fits_every_family[ice40] synthesizes",
     "test_boards.py::test_soc_fits_the_papers_fpga": "synthesis of the whole SoC (CPU, RAM, peripheral)",

@@ -51,10 +51,10 @@ def test_a_bad_edge_count_is_refused_by_value(tmp_path, value):
 
 
 def test_the_edge_count_reaches_the_receiver_and_its_default_is_the_boards(tmp_path):
-    """The iCEBreaker's receiver leaves the edges out by default (they miss its clock), the
-    Mercury's has them; `edge_pulses` overrides either (the generated Verilog says so by
-    the edge store, `edges`: Verilog for ISE, RTLIL for Yosys)."""
-    for name, edge_pulses, has_edges in (("icebreaker", None, False), ("mercury", None, True),
+    """Every board's receiver times the edges by default; `edge_pulses` overrides it (the
+    generated Verilog says so by the edge store, `edges`: Verilog for ISE, RTLIL for
+    Yosys)."""
+    for name, edge_pulses, has_edges in (("icebreaker", None, True), ("mercury", None, True),
                                          ("mercury", 0, False)):
         design = receiver_design(build_tree(name, tmp_path / f"{name}-{edge_pulses}", edge_pulses=edge_pulses))
         assert ("edges" in design) == has_edges, (name, edge_pulses)
@@ -96,11 +96,12 @@ def test_icebreaker_bitstream_and_fmax(tmp_path):
         assert Path(again[kind]["bitstream"]).read_bytes() == Path(report[kind]["bitstream"]).read_bytes()
 
 
-def test_icebreaker_receiver_with_edges_meets_a_lower_clock(tmp_path):
-    """With the walk-free edges the UP5K is 78 % full and misses 52.5 MHz (46-51 over
-    seeds, docs/walk-free-timing.md); at 42 MHz (12 MHz x 56 / 16) it meets timing: the
-    receiver runs at the clock asked for and its registers say so."""
-    report = build_tree("icebreaker", tmp_path, build=True, edge_pulses=8, clk_freq=42e6)
+def test_icebreaker_receiver_meets_a_lower_clock(tmp_path):
+    """With the walk-free edges the UP5K is 79 % full and meets 52.5 MHz at nextpnr's
+    default seed but not at every seed (the README's resources); at 42 MHz (12 MHz x 56 /
+    16) it meets timing with room: the receiver runs at the clock asked for and its
+    registers say so."""
+    report = build_tree("icebreaker", tmp_path, build=True, clk_freq=42e6)
     design = (Path(report["receiver"]["dir"]) / "receiver.il").read_text()
     assert "edges" in design and "DIVF 55" in design
     assert report["receiver"]["fmax_mhz"] >= 42, report["receiver"]["fmax_mhz"]
@@ -157,6 +158,7 @@ def test_icebreaker_soc_tree_runs_at_the_socs_clock(tmp_path):
     report = build_tree("icebreaker", tmp_path, soc="serv")
     design = (Path(report["soc"]["dir"]) / "soc.il").read_text()
     assert "DIVF" in design and "46" in design and "serv_rf_top" in design
+    assert "edges" not in design        # (Board.soc_edge_pulses: the UP5K's block RAMs)
     header = (tmp_path / "firmware" / "dtoa_regs.h").read_text()
     assert "#define DTOA_CFG_CLK_FREQ_HZ 35250000u" in header
 
