@@ -808,12 +808,15 @@ def main(argv=None):
     p.set_defaults(func=cmd_analyze)
 
     args = parser.parse_args(argv)
+    from toolchain import ToolFailed
     try:
         args.func(args)
     except KeyboardInterrupt:       # Ctrl-C: one line (the workers of a local cluster do not hear it)
         parser.exit(130, f"build.py {args.command}: interrupted\n")
     except (ValueError, TypeError) as error:
         parser.exit(2, f"build.py {args.command}: error: {error}\n")
+    except ToolFailed as error:     # a tool ran and failed: what it said, and where its log is
+        parser.exit(1, f"build.py {args.command}: error: {error}\n")
     except OSError as error:        # an output (or input) path that cannot be used
         where = f"{error.filename}: " if error.filename else ""
         parser.exit(2, f"build.py {args.command}: error: {where}{error.strerror or error}\n")

@@ -4,6 +4,7 @@ iCE40)."""
 
 import os
 import re
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -153,8 +154,7 @@ def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None,
                     plan.execute_local(str(work), env=_yowasp_env())
                 except subprocess.CalledProcessError as error:
                     check_signal(error, ["sh", f"build_{kind}.sh"])      # a tool killed: say by what
-                    raise ToolFailed(f"the {name} {kind} build failed (exit status {error.returncode}); "
-                                     f"see {work / (kind + '.rpt')} and {work / (kind + '.tim')}") from error
+                    raise ToolFailed(_failure(name, kind, error.returncode, work, directory)) from error
             entry["cached"] = cached_tree("ice40", key_of(plan.digest().hex()), make, directory)
             entry["bitstream"] = str(directory / f"{kind}.bin")
             entry["fmax_mhz"] = _nextpnr_fmax(directory)
@@ -166,6 +166,20 @@ def build_tree(name, out, *, build=False, seed=None, edge_pulses=None, soc=None,
                     "not built: Xilinx ISE (xst, ngdbuild, map, par, bitgen) is not installed here"
         report[kind] = entry
     return report
+
+
+def _failure(name, kind, status, work, directory):
+    """What a failed iCE40 build says: the tools' first error line, and their logs, kept in
+    ``directory`` (the cache's work folder is removed)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    logs, first = [], None
+    for log in (work / f"{kind}.rpt", work / f"{kind}.tim"):
+        if log.exists():
+            logs.append(str(shutil.copy2(log, directory)))
+            first = first or next((line.strip() for line in log.read_text(errors="replace").splitlines()
+                                   if line.startswith("ERROR:")), None)
+    return (f"the {name} {kind} build failed (exit status {status})" + (f": {first}" if first else "")
+            + (f"; see {' and '.join(logs)}" if logs else ""))
 
 
 def _nextpnr_fmax(directory):

@@ -209,3 +209,17 @@ def test_the_engine_structure_reaches_the_receiver_with_the_boards_memory(tmp_pa
         assert "pulse_rise" not in receiver_design(build_tree(name, tmp_path / f"{name}-checkers"))
     with pytest.raises(ValueError, match="checkers structure only, not 'engine'"):
         build_tree("mercury", tmp_path / "soc", soc="serv", structure="engine")
+
+
+def test_a_failed_ice40_build_says_the_tools_error_and_keeps_its_logs(tmp_path):
+    """The cache removes a failed build's work folder: the error names the tools' first
+    ERROR line and points to copies of the logs in the tree."""
+    from boards.build import _failure
+    work, tree = tmp_path / "work", tmp_path / "tree" / "soc"
+    work.mkdir()
+    (work / "soc.rpt").write_text("Warning: something\n")
+    (work / "soc.tim").write_text("Info: placing\nERROR: Unable to place cell 'ram', no BELs remaining\nERROR: later\n")
+    message = _failure("icebreaker", "soc", 125, work, tree)
+    assert message == (f"the icebreaker soc build failed (exit status 125): ERROR: Unable to place cell 'ram', "
+                       f"no BELs remaining; see {tree / 'soc.rpt'} and {tree / 'soc.tim'}")
+    assert (tree / "soc.tim").read_text().startswith("Info: placing")
