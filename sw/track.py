@@ -348,11 +348,13 @@ class PeriodTracker:
 
     def motion_chi2(self, cand_xy, cand_h, previous, elapsed_s):
         """How unlikely a move from ``previous`` (x, y, heading) to each candidate is in
-        ``elapsed_s`` seconds, a chi-square."""
-        sigma_xy = self.motion_sigma_m + self.max_speed_m_s * elapsed_s
-        sigma_h = self.motion_sigma_rad + self.max_turn_rad_s * elapsed_s
-        d = np.linalg.norm(np.atleast_2d(cand_xy) - previous[:2], axis=1)
-        dh = wrap_angle(np.atleast_1d(cand_h) - previous[2])
+        ``elapsed_s`` seconds, a chi-square; for a stack of previous poses (shape (S, 3),
+        ``elapsed_s`` of shape (S,)), one row of them a previous pose."""
+        previous, elapsed = np.asarray(previous, float), np.asarray(elapsed_s, float)[..., None]
+        sigma_xy = self.motion_sigma_m + self.max_speed_m_s * elapsed
+        sigma_h = self.motion_sigma_rad + self.max_turn_rad_s * elapsed
+        d = np.linalg.norm(np.atleast_2d(cand_xy) - previous[..., None, :2], axis=-1)
+        dh = wrap_angle(np.atleast_1d(cand_h) - previous[..., None, 2])
         return (d / sigma_xy) ** 2 + (dh / sigma_h) ** 2
 
     def fit_chi2(self, status, misfit, prior_chi2, moved=None, scatter=1.0):
@@ -401,11 +403,7 @@ class PeriodTracker:
             motion = np.zeros((len(xy), len(cur_xy)))
             moved = np.isfinite(t)
             if moved.any():
-                elapsed = cur_t - t[moved][:, None]
-                d = np.linalg.norm(np.asarray(cur_xy)[None] - xy[moved][:, None], axis=2)
-                dh = wrap_angle(np.asarray(cur_h)[None] - h[moved][:, None])
-                motion[moved] = (d / (self.motion_sigma_m + self.max_speed_m_s * elapsed)) ** 2 + \
-                    (dh / (self.motion_sigma_rad + self.max_turn_rad_s * elapsed)) ** 2
+                motion[moved] = self.motion_chi2(cur_xy, cur_h, np.c_[xy[moved], h[moved]], cur_t - t[moved])
             total = np.where(np.isfinite(motion), motion, np.inf) + cost[:, None] + cur_chi2[None]
             new_xy, new_h, new_t, new_cost, new_paths, new_fixes = [], [], [], [], [], []
             for count, start in ((1, fixes == 0), (2, fixes >= 1)):
