@@ -56,9 +56,6 @@ THRESHOLD = 0.1                 # the comparators', in the units of sim.physics.
 #: The comparator noise the robot believes, in threshold units (the ring-up fit's weights;
 #: it rescales the fit's chi-square by the residual it finds where the noise is higher).
 BELIEVED_NOISE = 0.1
-#: The walk-free differences' noise at the noise believed (the calibration's scale; the
-#: demo's records: 50-110 ns RMS, more at the far poses).
-DIFFERENCE_NOISE_S = 50e-9
 #: The robot's thermometer, °C (one standard deviation): the calibration's prior on the
 #: speed of sound, which it fits.
 THERMOMETER_C = 1.0
@@ -418,7 +415,7 @@ def _calibration_run(client, cfg, fast_forward, log):
     rng = np.random.default_rng([cfg.seed, 999])
     point_error = rng.normal(0, cfg.calibration_pose_error_m, (len(CALIBRATION_POSITIONS), 2))
     heading_error = rng.normal(0, np.radians(cfg.calibration_pose_error_deg), len(poses))
-    dts, known, labels, rejected, scatter, cycles, skipped = [], [], [], [], [], 0, 0
+    dts, known, labels, rejected, covs, cycles, skipped = [], [], [], [], [], 0, 0
     for i, ((xy, h), future) in enumerate(zip(poses, futures)):
         _, records, info = future.result()
         cycles += info["cycles"]
@@ -430,7 +427,7 @@ def _calibration_run(client, cfg, fast_forward, log):
             rejected.append(f"P{point + 1} at {h}°: no complete pair of bursts")
             continue
         measured = found[0].dt_s[None]
-        scatter.append(found[0].scatter)
+        covs.append(found[0].band_cov_s2)
         if point < cfg.known_points:
             pose = np.array([[xy[0] + point_error[point, 0], xy[1] + point_error[point, 1],
                               np.radians(h) + heading_error[i]]])
@@ -446,11 +443,16 @@ def _calibration_run(client, cfg, fast_forward, log):
     if not dts:
         return "the calibration run gave no complete measure: " + "; ".join(rejected), (cycles, skipped)
     dts, known = np.concatenate(dts), np.array(known)
-    # The differences' noise: 50 ns where the edges scatter about their ring-up fits as
-    # much as the noise believed, in proportion where they scatter more (a noisier room:
-    # measured from the edges alone, whatever the installation's model).
-    noise_s = DIFFERENCE_NOISE_S * max(1.0, float(np.median(scatter)))
-    options = dict(points=labels, spacing=cfg.spacing, speed=c, fit_speed=cfg.fit_speed, noise_s=noise_s,
+    # Each measure weighed by its own differences' covariance, from its edges: the ring-up
+    # fit's, with the receivers' noise band-limited by their resonance (a channel's edges
+    # move together: sw.ringup.RingUpFit.band_cov_s2), scaled up where the edges scatter
+    # more than the noise believed (sw.track.measures). On the demo's calibration runs the
+    # differences scatter 0.8-1.2 times it (seed 1; --noise 0.03 with and without --gains
+    # 0.5 1.0 1.5, seed 3): a weak receiver's measures weigh less, and a measure is an
+    # outlier beyond 5 of its own standard deviations.
+    covs = np.array(covs)
+    noise_s = float(np.median(np.sqrt(np.diagonal(covs, axis1=1, axis2=2))))      # (for the log)
+    options = dict(points=labels, spacing=cfg.spacing, speed=c, fit_speed=cfg.fit_speed, cov_s2=covs,
                    transmitter_sigma_m=cfg.transmitter_sigma_m, pose_sigma=POSE_PRIOR,
                    speed_sigma_m_s=speed_of_sound(cfg.temperature_c + THERMOMETER_C) - c)
     try:
@@ -474,8 +476,8 @@ def _calibration_run(client, cfg, fast_forward, log):
         f"(residual {calibration.residual_rms_s * 1e9:.0f} ns RMS, against {calibration.baseline_rms_s * 1e9:.0f} ns "
         f"for the installation as believed"
         + (f"; {len(rejected)} poses without a measure: {'; '.join(rejected)}" if rejected else "")
-        + (f"; the edges scatter {noise_s / DIFFERENCE_NOISE_S:.1f} times the noise believed: a difference's noise "
-           f"taken as {noise_s * 1e9:.0f} ns" if noise_s > DIFFERENCE_NOISE_S else "") + "):")
+        + f"; each measure weighed by its differences' covariance from its edges: {noise_s * 1e9:.0f} ns "
+          f"the median standard deviation):")
     for index, why in calibration.rejected:
         log(f"  measure {labels[index]} #{index} left out: {why}")
     if not calibration.residual_rms_s < calibration.baseline_rms_s:
