@@ -745,8 +745,8 @@ def main(argv=None):
                    help="receive channels of the receiver, peripheral or soc top, 2 to 16 (default: 3)")
     p.add_argument("--structure", choices=["checkers", "engine"], default="checkers",
                    help="the receive path: one US checker per channel (default), or the per-channel front, "
-                        "one shared train engine and the capture unit on a delayed timeline (issue 33; "
-                        "receiver and peripheral tops)")
+                        "one shared train engine and the capture unit on a delayed timeline, "
+                        "the redesign under way: docs/gateware-redesign.md (receiver and peripheral tops)")
     p.add_argument("--json", action="store_true", help="print the whole report as JSON")
     p.set_defaults(func=cmd_synth)
 
