@@ -18,13 +18,16 @@ struct Events {
         next = 0;
     }
 
-    // Apply every event due by cycle `now`.
-    template <class Top> void apply(Top *top, uint64_t now) {
+    // Apply every event due by cycle `now`; whether there was one.
+    template <class Top> bool apply(Top *top, uint64_t now) {
+        bool any = false;
         while (next < cycle.size() && cycle[next] <= now) {
             uint32_t l = level[next++];
             top->rx = l & ((1u << channels) - 1);
             top->trigger = (l >> channels) & 1;
+            any = true;
         }
+        return any;
     }
 
     // The cycle of the next event, or `limit` if there is none before it.

@@ -26,6 +26,7 @@ struct Sim {
     uint64_t cycle = 0;
     Events events;
     uint64_t skipped = 0;             // cycles left out by the fast-forward
+    bool settled = true;              // no input has changed since the last eval()
 #ifdef TRACE
     VerilatedVcdC *vcd = nullptr;     // built with -DTRACE: a VCD of every signal, each half cycle
     uint64_t half_ps = 0;
@@ -46,8 +47,8 @@ static void dump(Sim *s, uint64_t half) {
 // 1.1 × as fast, on top of -fno-semantic-interposition; same records). The record is a member of the
 // generated model (Verilator 5's __Vtrigprevexpr___TOP__clk__0); a Verilator that names it
 // otherwise gets the second eval() (the overload below), not a build error. Tracing keeps
-// it, for the falling edge's dump. Leaps (fast-forward) keep it too: they read ff_quiet,
-// input-combinational, between the two.
+// it, for the falling edge's dump. Leaps (fast-forward) keep it when an input has changed:
+// they read ff_quiet, input-combinational, between the two (leap).
 template <class Root>
 static auto falling_edge(Vperipheral *top, Root *root, int) -> decltype(root->__Vtrigprevexpr___TOP__clk__0, void()) {
     root->__Vtrigprevexpr___TOP__clk__0 = 0;
@@ -69,15 +70,22 @@ static void tick(Sim *s) {
     s->top->eval();
     dump(s, 2 * s->cycle + 1);
     s->cycle++;
+    s->settled = true;
 }
 
 #ifdef FAST_FORWARD
 // One clock edge that stands for as many cycles as may be left out before `limit` (at
 // least one cycle, the one of this edge).
+//
+// ff_quiet is input-combinational: the falling edge's eval() makes it follow the inputs of
+// this cycle. If none has changed since the last eval() (no event now, no bus access or
+// ff_skip put back since), that eval() would leave it as it is (an eval() settles all of
+// the model's logic), and the leap goes without it, as a tick does (falling_edge).
 static void leap(Sim *s, uint64_t limit) {
-    s->events.apply(s->top, s->cycle);
+    bool changed = s->events.apply(s->top, s->cycle);
     s->top->clk = 0;
-    s->top->eval();
+    if (changed || !s->settled) s->top->eval();
+    else falling_edge(s->top, s->top->rootp, 0);
     uint64_t gap = 0;
     if (s->top->ff_quiet) {
         gap = s->events.next_before(limit) - s->cycle - 1;              // the event's cycle is simulated
@@ -87,6 +95,7 @@ static void leap(Sim *s, uint64_t limit) {
     s->top->clk = 1;
     s->top->eval();
     s->top->ff_skip = 0;
+    s->settled = gap == 0;
     s->cycle += 1 + gap;
     s->skipped += gap;
 }
@@ -185,6 +194,7 @@ uint32_t sim_bus(void *p, uint32_t adr, int we, uint32_t dat_w, int *err, uint64
     uint32_t data = t->WB(dat_r);
     t->WB(cyc) = 0;
     t->WB(stb) = 0;
+    s->settled = false;
     *cycles = n;
     return data;
 }
