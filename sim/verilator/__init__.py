@@ -33,7 +33,12 @@ CACHE = Path(__file__).resolve().parents[2] / "build" / "verilator"
 CXXFLAGS = ("-fPIC", "-O2", "-fno-semantic-interposition")
 #: What the build adds to a model's sources, in its cache key: the options above and
 #: Verilator's (a change of either makes new libraries, not a reuse of stale ones).
-BUILD = (CXXFLAGS, ("-O3",))
+#: --output-split-cfuncs 500 cuts the model's one clock-edge function (some 3700 lines of C++
+#: for 3 channels) into functions of some 500 of Verilator's operations each, still in one
+#: file, that GCC compiles with its locals in registers (the instructions that touch the
+#: stack, 1321 of 4806 in that function, become 18 of 4706): the bare clock loop 1.2 × as
+#: fast (median of 7, alternating).
+BUILD = (CXXFLAGS, ("-O3", "--output-split-cfuncs", "500"))
 
 
 def _design_key(regmap, timestamp_init, fast_forward, trace=False, reset=False, structure="checkers"):
