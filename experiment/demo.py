@@ -451,7 +451,7 @@ def _calibration_run(client, cfg, fast_forward, log):
     # 0.5 1.0 1.5, seed 3): a weak receiver's measures weigh less, and a measure is an
     # outlier beyond 5 of its own standard deviations.
     covs = np.array(covs)
-    noise_s = float(np.median(np.sqrt(np.diagonal(covs, axis1=1, axis2=2))))      # (for the log)
+    median_sigma_s = float(np.median(np.sqrt(np.diagonal(covs, axis1=1, axis2=2))))      # (for the log)
     options = dict(points=labels, spacing=cfg.spacing, speed=c, fit_speed=cfg.fit_speed, cov_s2=covs,
                    transmitter_sigma_m=cfg.transmitter_sigma_m, pose_sigma=POSE_PRIOR,
                    speed_sigma_m_s=speed_of_sound(cfg.temperature_c + THERMOMETER_C) - c)
@@ -476,7 +476,7 @@ def _calibration_run(client, cfg, fast_forward, log):
         f"(residual {calibration.residual_rms_s * 1e9:.0f} ns RMS, against {calibration.baseline_rms_s * 1e9:.0f} ns "
         f"for the installation as believed"
         + (f"; {len(rejected)} poses without a measure: {'; '.join(rejected)}" if rejected else "")
-        + f"; each measure weighed by its differences' covariance from its edges: {noise_s * 1e9:.0f} ns "
+        + f"; each measure weighed by its differences' covariance from its edges: {median_sigma_s * 1e9:.0f} ns "
           f"the median standard deviation):")
     for index, why in calibration.rejected:
         log(f"  measure {labels[index]} #{index} left out: {why}")

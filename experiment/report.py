@@ -35,7 +35,12 @@ def print_table(table, solvers, log):
         log(f"  {SOLVER_NAMES[solver]}: {s['median_cm']:.2f} cm at the median position, {s['mean_cm']:.2f} cm mean "
             f"error, {s['heading_deg']:.2f}° heading error (over the {s['rows_fixed']} of {s['rows']} rows with a "
             f"fix); {s['fixed']} of {s['measures']} measures fixed ({s['coverage']:.0%}); first fixes "
-            f"{s['first_cm']:.2f} cm, tracked {s['tracked_cm']:.2f} cm mean")
+            f"{_mean_text(s['first_cm'])}, tracked {_mean_text(s['tracked_cm'])}")
+
+
+def _mean_text(cm):
+    """A mean error of some fixes, or that there were none (one measure a pose: no tracked fix)."""
+    return f"{cm:.2f} cm mean" if math.isfinite(cm) else "none"
 
 
 def summarize(table, solver):
